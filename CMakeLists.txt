@@ -1,0 +1,83 @@
+cmake_minimum_required(VERSION 3.18)
+project(rubble VERSION 0.1.0 LANGUAGES C CXX)
+
+# Release by default: the physics tests and benchmarks assume optimised code.
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+    set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+
+# A portable instruction-set default; -DRUBBLE_MARCH=native for the build machine.
+# Results are bit-identical only between binaries built with the same flags.
+set(RUBBLE_MARCH "x86-64-v3" CACHE STRING "value passed to -march (x86-64-v3, native, ...)")
+option(RUBBLE_WERROR "treat warnings as errors" OFF)
+
+add_compile_options(-Wall -Wextra -Wpedantic -Wshadow -Wconversion -Wno-sign-conversion)
+if(RUBBLE_WERROR)
+    add_compile_options(-Werror)
+endif()
+if(RUBBLE_MARCH)
+    add_compile_options(-march=${RUBBLE_MARCH})
+endif()
+# No -ffast-math: the determinism contract needs IEEE semantics and no
+# reassociation; contraction into FMA is allowed only where the compiler is told.
+add_compile_options(-ffp-contract=off)
+
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(OpenMP REQUIRED)
+find_package(HDF5 REQUIRED COMPONENTS C)
+find_package(SQLite3 REQUIRED)
+find_package(CLI11 CONFIG REQUIRED)
+find_package(nlohmann_json 3 REQUIRED)
+find_package(GTest REQUIRED)
+
+# Source revision for `rubble --version`.
+execute_process(
+    COMMAND git describe --always --dirty --abbrev=12
+    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
+    OUTPUT_VARIABLE RUBBLE_REVISION
+    OUTPUT_STRIP_TRAILING_WHITESPACE
+    ERROR_QUIET)
+if(NOT RUBBLE_REVISION)
+    set(RUBBLE_REVISION "unknown")
+endif()
+configure_file(engine/version.hpp.in ${CMAKE_BINARY_DIR}/generated/rubble/version.hpp @ONLY)
+
+# --- engine: the physics; links Eigen, OpenMP and (for its state files) HDF5 only.
+file(GLOB RUBBLE_ENGINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/engine/*.cpp)
+add_library(rubble_engine STATIC ${RUBBLE_ENGINE_SOURCES})
+target_include_directories(rubble_engine PUBLIC ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR}/generated)
+target_link_libraries(rubble_engine PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX)
+target_include_directories(rubble_engine PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
+target_link_libraries(rubble_engine PRIVATE ${HDF5_C_LIBRARIES} ${HDF5_LIBRARIES})
+
+# --- pipeline: the only place that ties engine, scenes, files and the command line together.
+file(GLOB RUBBLE_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline/*.cpp)
+list(FILTER RUBBLE_PIPELINE_SOURCES EXCLUDE REGEX ".*/main\\.cpp$")
+add_library(rubble_pipeline STATIC ${RUBBLE_PIPELINE_SOURCES})
+target_link_libraries(rubble_pipeline PUBLIC rubble_engine nlohmann_json::nlohmann_json CLI11::CLI11)
+
+add_executable(rubble pipeline/main.cpp)
+target_link_libraries(rubble PRIVATE rubble_pipeline)
+set_target_properties(rubble PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
+
+# --- tests: one executable per label; file prefix gives the label.
+enable_testing()
+include(GoogleTest)
+foreach(label unit integration validation)
+    file(GLOB sources CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/tests/${label}_*.cpp)
+    if(sources)
+        add_executable(test_${label} ${sources})
+        target_link_libraries(test_${label} PRIVATE rubble_pipeline GTest::gtest GTest::gtest_main)
+        target_compile_definitions(test_${label} PRIVATE
+            RUBBLE_BINARY="${CMAKE_BINARY_DIR}/rubble"
+            RUBBLE_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
+        gtest_discover_tests(test_${label}
+            PROPERTIES LABELS ${label}
+            DISCOVERY_TIMEOUT 60)
+    endif()
+endforeach()

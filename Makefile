@@ -1,0 +1,31 @@
+# Thin wrapper. `make demo` and `make test` install what is missing (Debian
+# packages), configure, build, then run the main job or every test.
+BUILD ?= build
+JOBS ?= $(shell nproc)
+CMAKE_FLAGS ?=
+
+.PHONY: deps configure build demo test bench clean format
+
+deps:
+	@./tools/install-deps
+
+configure: deps
+	@cmake -S . -B $(BUILD) -DCMAKE_BUILD_TYPE=Release $(CMAKE_FLAGS) > /dev/null
+
+build: configure
+	@cmake --build $(BUILD) -j $(JOBS)
+
+demo: build
+	@./$(BUILD)/rubble demo
+
+test: build
+	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900
+
+bench: build
+	@./bench/run
+
+format:
+	@clang-format -i engine/*.hpp engine/*.cpp pipeline/*.hpp pipeline/*.cpp tests/*.cpp
+
+clean:
+	@rm -rf $(BUILD)

@@ -1,0 +1,152 @@
+#pragma once
+/// The soft-sphere contact law of MODEL.md section 3, as one pure function of the
+/// pair geometry, the parameters and the pair's history.
+
+#include "engine/state.hpp"
+
+#include <array>
+#include <cmath>
+
+namespace rubble {
+
+/// Index of the cohesive strength of a contact: the sum of the two region labels
+/// (0 shell-shell, 1 interface, 2 core-core).
+inline int region_pair(std::uint8_t a, std::uint8_t b) { return int(a) + int(b); }
+
+/// Parameters of the contact law (MODEL.md section 3).
+struct ContactParams {
+    double k_n = 0.0;        ///< Hertz stiffness k_n [force / length^{3/2}]
+    double gamma_n = 0.0;    ///< linear normal dashpot gamma_n [force / velocity]
+    double kt_ratio = 2.0 / 7.0; ///< k_t over the tangent normal stiffness dF_e/dxi = 1.5 k_n sqrt(xi)
+    double mu = 0.5;         ///< sliding friction coefficient
+    double mu_r = 0.8;       ///< rolling friction coefficient (0 switches rolling off)
+    double eta_r = 0.3;      ///< rolling damping ratio
+    std::array<double, 3> sigma_yy{0.0, 0.0, 0.0}; ///< contact tensile strength by region_pair [stress]
+    /// When true the elastic plus dashpot part of the normal force is never attractive
+    /// (the dashpot cannot pull a separating pair together); cohesion is added after.
+    bool clamp_normal = true;
+
+    bool cohesion() const { return sigma_yy[0] > 0 || sigma_yy[1] > 0 || sigma_yy[2] > 0; }
+    bool friction() const { return mu > 0; }
+    bool rolling() const { return mu_r > 0; }
+};
+
+/// What the law needs of one pair. n points from j to i; lever arms follow from it.
+struct Geometry {
+    double xi;        ///< overlap r_i + r_j - |x_i - x_j| (> 0)
+    Vec3 n;           ///< unit normal from j to i
+    double ri, rj;    ///< radii
+    double mi, mj;    ///< masses
+    Vec3 vi, vj;      ///< velocities at force time
+    Vec3 wi, wj;      ///< spins at force time
+    double sigma_yy;  ///< tensile strength of this contact
+    double dt;        ///< time step
+};
+
+/// History of one contact: lives as long as the contact is closed.
+struct History {
+    Vec3 s = Vec3::Zero();  ///< tangential spring displacement, in the tangent plane of n_prev
+    Vec3 M = Vec3::Zero();  ///< rotational (rolling and twisting) spring moment on i
+    Vec3 n = Vec3::Zero();  ///< normal at the last evaluation (zero before the first)
+    double age = 0.0;       ///< time since the contact formed
+};
+
+/// Result for one pair: force on i (j gets -F) and the torque on each.
+struct ContactForce {
+    Vec3 F;       ///< force on i
+    Vec3 tau_i;   ///< torque on i about its centre
+    Vec3 tau_j;   ///< torque on j about its centre
+    double fn;    ///< signed normal force (positive repulsive)
+};
+
+/// Minimal rotation taking unit vector a to unit vector b, applied to x (Rodrigues).
+inline Vec3 rotate_between(const Vec3& a, const Vec3& b, const Vec3& x) {
+    const Vec3 k = a.cross(b);
+    const double c = a.dot(b);
+    return c * x + k.cross(x) + k * (k.dot(x) / (1.0 + c));
+}
+
+/// Evaluates the contact law for one closed contact and advances its history.
+/// Terms are selected at compile time so that a scene without cohesion, friction
+/// or rolling pays nothing for them.
+template <bool kCohesion, bool kFriction, bool kRolling>
+inline ContactForce evaluate(const Geometry& g, const ContactParams& p, History& h) {
+    ContactForce out;
+    const Vec3& n = g.n;
+    const double sqrt_xi = std::sqrt(g.xi);
+    const Vec3 vrel = g.vi - g.vj;
+    const double vn = vrel.dot(n); // negative while approaching
+
+    // 3.1 normal: Hertz elastic k_n xi^{3/2} and linear dashpot -gamma_n v_n.
+    double fn = p.k_n * g.xi * sqrt_xi - p.gamma_n * vn;
+    if (p.clamp_normal && fn < 0.0) fn = 0.0;
+    if constexpr (kCohesion) {
+        // constant attraction while overlapping: 2 pi r_i^2 r_j^2 / (r_i^2 + r_j^2) sigma_yy
+        const double ri2 = g.ri * g.ri, rj2 = g.rj * g.rj;
+        fn -= 2.0 * M_PI * ri2 * rj2 / (ri2 + rj2) * g.sigma_yy;
+    }
+    out.fn = fn;
+    out.F = fn * n;
+    out.tau_i.setZero();
+    out.tau_j.setZero();
+    const double fn_abs = std::abs(fn);
+    const bool first = h.n.squaredNorm() == 0.0;
+
+    if constexpr (kFriction) {
+        // 3.2 tangential spring at the contact point, local Coulomb limit.
+        const Vec3 li = -(g.ri - 0.5 * g.xi) * n;
+        const Vec3 lj = (g.rj - 0.5 * g.xi) * n;
+        const Vec3 vc = vrel + g.wi.cross(li) - g.wj.cross(lj);
+        const Vec3 vt = vc - vc.dot(n) * n;
+        Vec3 s = first ? Vec3::Zero() : rotate_between(h.n, n, h.s);
+        s -= s.dot(n) * n; // remove round-off drift out of the tangent plane
+        s += vt * g.dt;
+        const double kt = p.kt_ratio * 1.5 * p.k_n * sqrt_xi;
+        Vec3 ft = -kt * s;
+        const double flim = p.mu * fn_abs;
+        const double ft2 = ft.squaredNorm();
+        if (ft2 > flim * flim) {
+            const double scale = flim / std::sqrt(ft2);
+            ft *= scale;
+            s *= scale;
+        }
+        h.s = s;
+        out.F += ft;
+        out.tau_i = li.cross(ft);
+        out.tau_j = -lj.cross(ft);
+    }
+    if constexpr (kRolling) {
+        // 3.3 rolling and twisting: elastic-plastic spring-dashpot, Ai et al. 2011 (type C),
+        // on the whole relative rotation (omega_i - omega_j) dt.
+        const double Rr = g.ri * g.rj / (g.ri + g.rj);
+        const double kr = 2.25 * (p.k_n * sqrt_xi) * p.mu_r * p.mu_r * Rr * Rr;
+        // reduced inertia about the contact point (parallel axes): I + m r^2 = 1.4 m r^2
+        const double Ii = 1.4 * g.mi * g.ri * g.ri, Ij = 1.4 * g.mj * g.rj * g.rj;
+        const double Ir = Ii * Ij / (Ii + Ij);
+        const Vec3 wrel = g.wi - g.wj;
+        Vec3 M = first ? Vec3::Zero() : rotate_between(h.n, n, h.M);
+        M -= kr * g.dt * wrel;
+        const double mmax = p.mu_r * Rr * fn_abs;
+        const double m2 = M.squaredNorm();
+        Vec3 Mt = M;
+        if (m2 >= mmax * mmax) {
+            M *= (m2 > 0.0 ? mmax / std::sqrt(m2) : 0.0); // fully mobilised: no damping
+            Mt = M;
+        } else {
+            Mt -= p.eta_r * 2.0 * std::sqrt(Ir * kr) * wrel;
+        }
+        h.M = M;
+        out.tau_i += Mt;
+        out.tau_j -= Mt;
+    }
+    h.n = n;
+    h.age += g.dt;
+    return out;
+}
+
+/// Tangent normal stiffness dF_e/dxi at overlap xi.
+inline double hertz_tangent_stiffness(double k_n, double xi) { return 1.5 * k_n * std::sqrt(xi); }
+/// Elastic energy of a Hertz contact, (2/5) k_n xi^{5/2}.
+inline double hertz_energy(double k_n, double xi) { return 0.4 * k_n * xi * xi * std::sqrt(xi); }
+
+}  // namespace rubble

@@ -1,0 +1,63 @@
+#include "engine/gravity.hpp"
+
+#include <cmath>
+
+namespace rubble {
+
+void DirectGravity::forces(const State& s, std::vector<Vec3>& force) {
+    const std::size_t n = s.size();
+    force.resize(n);
+    // Compact the active particles so the inner loop is branch-free and contiguous.
+    std::vector<std::size_t> act;
+    act.reserve(n);
+    for (std::size_t i = 0; i < n; ++i)
+        if (s.active[i]) act.push_back(i);
+    const std::size_t na = act.size();
+    std::vector<double> px(na), py(na), pz(na), pm(na);
+    for (std::size_t k = 0; k < na; ++k) {
+        px[k] = s.x[act[k]].x();
+        py[k] = s.x[act[k]].y();
+        pz[k] = s.x[act[k]].z();
+        pm[k] = s.m[act[k]];
+    }
+    for (std::size_t i = 0; i < n; ++i) force[i].setZero();
+    const double g = G;
+#pragma omp parallel for schedule(static)
+    for (std::size_t a = 0; a < na; ++a) {
+        double fx = 0, fy = 0, fz = 0;
+        const double xa = px[a], ya = py[a], za = pz[a], ma = pm[a];
+        for (std::size_t b = 0; b < na; ++b) {
+            if (b == a) continue;
+            const double dx = px[b] - xa, dy = py[b] - ya, dz = pz[b] - za;
+            const double d2 = dx * dx + dy * dy + dz * dz;
+            const double d = std::sqrt(d2);
+            // G (m_a m_b) / d^3: the product m_a m_b commutes exactly, so the force of
+            // b on a is bit for bit the negative of that of a on b.
+            const double c = g * (ma * pm[b]) / (d2 * d);
+            fx += c * dx;
+            fy += c * dy;
+            fz += c * dz;
+        }
+        force[act[a]] = Vec3(fx, fy, fz);
+    }
+}
+
+double DirectGravity::potential(const State& s) const {
+    const std::size_t n = s.size();
+    std::vector<double> row(n, 0.0);
+#pragma omp parallel for schedule(dynamic, 16)
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!s.active[i]) continue;
+        double e = 0.0;
+        for (std::size_t j = i + 1; j < n; ++j) {
+            if (!s.active[j]) continue;
+            e -= G * (s.m[i] * s.m[j]) / (s.x[i] - s.x[j]).norm();
+        }
+        row[i] = e;
+    }
+    double e = 0.0;
+    for (double v : row) e += v; // fixed order
+    return e;
+}
+
+}  // namespace rubble

@@ -1,0 +1,210 @@
+#include "engine/neighbor.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <stdexcept>
+#include <string>
+
+namespace rubble {
+
+bool NeighborList::stale(const State& s) const {
+    if (x_ref.size() != s.size() || builds == 0) return true;
+    const double lim2 = 0.25 * skin * skin;
+    const std::size_t n = s.size();
+    bool out = false;
+#pragma omp parallel for schedule(static) reduction(|| : out)
+    for (std::size_t i = 0; i < n; ++i) {
+        if (s.active[i] && (s.x[i] - x_ref[i]).squaredNorm() > lim2) out = true;
+    }
+    return out;
+}
+
+namespace {
+
+/// A uniform grid over the active particles' bounding box.
+struct CellGrid {
+    Vec3 lo;
+    double h = 1.0;
+    long nx = 1, ny = 1, nz = 1;
+    std::vector<std::uint32_t> start; // cell c holds sorted[start[c] .. start[c+1])
+    std::vector<std::uint32_t> sorted;
+    std::vector<long> cell_of;
+
+    long cell(const Vec3& p, long& ix, long& iy, long& iz) const {
+        ix = std::clamp(long((p.x() - lo.x()) / h), 0L, nx - 1);
+        iy = std::clamp(long((p.y() - lo.y()) / h), 0L, ny - 1);
+        iz = std::clamp(long((p.z() - lo.z()) / h), 0L, nz - 1);
+        return (iz * ny + iy) * nx + ix;
+    }
+};
+
+CellGrid make_grid(const State& s, double cutoff) {
+    CellGrid g;
+    const std::size_t n = s.size();
+    Vec3 lo = Vec3::Constant(1e300), hi = Vec3::Constant(-1e300);
+    std::size_t n_active = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!s.active[i]) continue;
+        lo = lo.cwiseMin(s.x[i]);
+        hi = hi.cwiseMax(s.x[i]);
+        ++n_active;
+    }
+    if (n_active == 0) lo = hi = Vec3::Zero();
+    g.lo = lo;
+    const Vec3 ext = hi - lo;
+    // Cells no smaller than the cutoff, and no more cells than a few per particle,
+    // so that a few far-away grains cannot make the grid huge.
+    const double max_cells = std::max<double>(8.0, 4.0 * double(n_active));
+    double h = std::max(cutoff, 1e-12);
+    while ((std::floor(ext.x() / h) + 1) * (std::floor(ext.y() / h) + 1) *
+               (std::floor(ext.z() / h) + 1) >
+           max_cells)
+        h *= 1.25;
+    g.h = h;
+    g.nx = long(ext.x() / h) + 1;
+    g.ny = long(ext.y() / h) + 1;
+    g.nz = long(ext.z() / h) + 1;
+    const std::size_t ncell = std::size_t(g.nx * g.ny * g.nz);
+    g.cell_of.assign(n, -1);
+    std::vector<std::uint32_t> count(ncell + 1, 0);
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!s.active[i]) continue;
+        long ix, iy, iz;
+        g.cell_of[i] = g.cell(s.x[i], ix, iy, iz);
+        ++count[std::size_t(g.cell_of[i]) + 1];
+    }
+    for (std::size_t c = 0; c < ncell; ++c) count[c + 1] += count[c];
+    g.start = count;
+    g.sorted.resize(n_active);
+    std::vector<std::uint32_t> fill(count.begin(), count.end() - 1);
+    for (std::size_t i = 0; i < n; ++i) // slot order inside each cell
+        if (s.active[i]) g.sorted[fill[std::size_t(g.cell_of[i])]++] = std::uint32_t(i);
+    return g;
+}
+
+} // namespace
+
+void NeighborList::build(const State& s) {
+    const std::size_t n = s.size();
+    double rmax = 0.0;
+    for (std::size_t i = 0; i < n; ++i)
+        if (s.active[i]) rmax = std::max(rmax, s.r[i]);
+    const CellGrid g = make_grid(s, 2.0 * rmax + skin);
+
+    // For slot i, the candidates j > i in the 27 surrounding cells, ascending.
+    auto candidates = [&](std::size_t i, auto&& emit) {
+        if (!s.active[i]) return;
+        long ix, iy, iz;
+        g.cell(s.x[i], ix, iy, iz);
+        for (long dz = -1; dz <= 1; ++dz) {
+            const long cz = iz + dz;
+            if (cz < 0 || cz >= g.nz) continue;
+            for (long dy = -1; dy <= 1; ++dy) {
+                const long cy = iy + dy;
+                if (cy < 0 || cy >= g.ny) continue;
+                for (long dx = -1; dx <= 1; ++dx) {
+                    const long cx = ix + dx;
+                    if (cx < 0 || cx >= g.nx) continue;
+                    const std::size_t c = std::size_t((cz * g.ny + cy) * g.nx + cx);
+                    for (std::uint32_t k = g.start[c]; k < g.start[c + 1]; ++k) {
+                        const std::uint32_t j = g.sorted[k];
+                        if (j <= i) continue;
+                        const double cut = s.r[i] + s.r[j] + skin;
+                        if ((s.x[i] - s.x[j]).squaredNorm() < cut * cut) emit(j);
+                    }
+                }
+            }
+        }
+    };
+
+    // Two passes (count, fill) so that the pair order depends on slots only, never
+    // on the number of threads.
+    std::vector<std::uint32_t> count(n + 1, 0);
+#pragma omp parallel for schedule(dynamic, 64)
+    for (std::size_t i = 0; i < n; ++i) {
+        std::uint32_t c = 0;
+        candidates(i, [&](std::uint32_t) { ++c; });
+        count[i + 1] = c;
+    }
+    for (std::size_t i = 0; i < n; ++i) count[i + 1] += count[i];
+    const std::size_t np = count[n];
+    std::vector<std::uint32_t> other(np);
+#pragma omp parallel for schedule(dynamic, 64)
+    for (std::size_t i = 0; i < n; ++i) {
+        std::uint32_t k = count[i];
+        candidates(i, [&](std::uint32_t j) { other[k++] = j; });
+        std::sort(other.begin() + count[i], other.begin() + count[i + 1]);
+    }
+
+    std::vector<ContactRecord> old = contacts();
+    pi.resize(np);
+    pj.resize(np);
+    key.resize(np);
+    for (std::size_t i = 0; i < n; ++i) {
+        for (std::uint32_t k = count[i]; k < count[i + 1]; ++k) {
+            std::uint32_t a = std::uint32_t(i), b = other[k];
+            if (s.id[a] > s.id[b]) std::swap(a, b);
+            pi[k] = a;
+            pj[k] = b;
+            key[k] = pair_key(s.id[a], s.id[b]);
+        }
+    }
+    hist.assign(np, History{});
+    assign_history(std::move(old));
+
+    // Gather index, in pair order for every slot.
+    offset.assign(n + 1, 0);
+    for (std::size_t p = 0; p < np; ++p) {
+        ++offset[pi[p] + 1];
+        ++offset[pj[p] + 1];
+    }
+    for (std::size_t i = 0; i < n; ++i) offset[i + 1] += offset[i];
+    entry.resize(2 * np);
+    std::vector<std::uint32_t> fill(offset.begin(), offset.end() - 1);
+    for (std::size_t p = 0; p < np; ++p) {
+        entry[fill[pi[p]]++] = std::uint32_t(2 * p);
+        entry[fill[pj[p]]++] = std::uint32_t(2 * p + 1);
+    }
+    x_ref = s.x;
+    ++builds;
+}
+
+void NeighborList::assign_history(std::vector<ContactRecord> old) {
+    // `old` is sorted by key; a contact that is no longer a candidate pair has opened
+    // by more than the skin and its history is dropped.
+    for (std::size_t p = 0; p < key.size(); ++p) {
+        auto it = std::lower_bound(old.begin(), old.end(), key[p],
+                                   [](const ContactRecord& c, std::uint64_t k) { return c.key < k; });
+        if (it != old.end() && it->key == key[p]) hist[p] = it->h;
+    }
+}
+
+std::vector<ContactRecord> NeighborList::contacts() const {
+    std::vector<ContactRecord> out;
+    for (std::size_t p = 0; p < key.size(); ++p)
+        if (hist[p].age > 0.0) out.push_back({key[p], hist[p]});
+    std::sort(out.begin(), out.end(),
+              [](const ContactRecord& a, const ContactRecord& b) { return a.key < b.key; });
+    return out;
+}
+
+void NeighborList::restore(const std::vector<ContactRecord>& records) {
+    for (auto& h : hist) h = History{};
+    std::vector<ContactRecord> sorted = records;
+    std::sort(sorted.begin(), sorted.end(),
+              [](const ContactRecord& a, const ContactRecord& b) { return a.key < b.key; });
+    std::size_t matched = 0;
+    for (std::size_t p = 0; p < key.size(); ++p) {
+        auto it = std::lower_bound(sorted.begin(), sorted.end(), key[p],
+                                   [](const ContactRecord& c, std::uint64_t k) { return c.key < k; });
+        if (it != sorted.end() && it->key == key[p]) {
+            hist[p] = it->h;
+            ++matched;
+        }
+    }
+    if (matched != sorted.size())
+        throw std::runtime_error("NeighborList::restore: " + std::to_string(sorted.size() - matched) +
+                                 " contact records name pairs that are not neighbours");
+}
+
+}  // namespace rubble

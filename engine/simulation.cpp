@@ -1,0 +1,247 @@
+#include "engine/simulation.hpp"
+
+#include "engine/timestep.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+namespace rubble {
+
+Simulation::Simulation(State s, ContactParams c, std::unique_ptr<Gravity> g, double dt_,
+                       double skin)
+    : state(std::move(s)), contact(c), gravity(std::move(g)), neighbors(skin), dt(dt_) {
+    check_time_step();
+}
+
+void Simulation::check_time_step() const {
+    if (!(dt > 0.0) || !std::isfinite(dt)) {
+        std::ostringstream m;
+        m << "time step must be positive and finite, got " << dt;
+        throw std::invalid_argument(m.str());
+    }
+    if (state.size() < 2 || contact.k_n <= 0.0) return;
+    const double lim = stable_time_step(state, contact, guards.max_overlap);
+    if (dt > lim) {
+        std::ostringstream m;
+        m.precision(6);
+        m << "time step " << dt << " is above the stability limit " << lim
+          << " of the contact stiffness k_n = " << contact.k_n
+          << " (smallest pair at the overlap limit " << guards.max_overlap
+          << " of its radius); use dt <= " << lim;
+        throw std::invalid_argument(m.str());
+    }
+}
+
+namespace {
+
+template <bool kCoh, bool kFric, bool kRoll>
+void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double dt,
+               std::vector<Vec3>& pf, std::vector<Vec3>& pti, std::vector<Vec3>& ptj,
+               ContactStats& st) {
+    const std::size_t np = nl.size();
+    std::size_t contacts = 0;
+    double maxov = 0.0;
+    std::size_t maxp = 0;
+#pragma omp parallel
+    {
+        double my_max = 0.0;
+        std::size_t my_p = 0;
+#pragma omp for schedule(static) reduction(+ : contacts)
+        for (std::size_t k = 0; k < np; ++k) {
+            const std::uint32_t i = nl.pi[k], j = nl.pj[k];
+            const Vec3 d = s.x[i] - s.x[j];
+            const double dist2 = d.squaredNorm();
+            const double rs = s.r[i] + s.r[j];
+            if (dist2 >= rs * rs || !s.active[i] || !s.active[j]) {
+                nl.hist[k] = History{}; // the contact opened: its history ends
+                pf[k].setZero();
+                pti[k].setZero();
+                ptj[k].setZero();
+                continue;
+            }
+            const double dist = std::sqrt(dist2);
+            Geometry g;
+            g.xi = rs - dist;
+            g.n = d / dist;
+            g.ri = s.r[i];
+            g.rj = s.r[j];
+            g.mi = s.m[i];
+            g.mj = s.m[j];
+            g.vi = s.v[i];
+            g.vj = s.v[j];
+            g.wi = s.w[i];
+            g.wj = s.w[j];
+            g.sigma_yy = p.sigma_yy[std::size_t(region_pair(s.region[i], s.region[j]))];
+            g.dt = dt;
+            const ContactForce cf = evaluate<kCoh, kFric, kRoll>(g, p, nl.hist[k]);
+            pf[k] = cf.F;
+            pti[k] = cf.tau_i;
+            ptj[k] = cf.tau_j;
+            ++contacts;
+            const double ov = g.xi / std::min(g.ri, g.rj);
+            if (ov > my_max || (ov == my_max && k < my_p)) {
+                my_max = ov;
+                my_p = k;
+            }
+        }
+#pragma omp critical
+        {
+            if (my_max > maxov || (my_max == maxov && my_p < maxp)) {
+                maxov = my_max;
+                maxp = my_p;
+            }
+        }
+    }
+    st.contacts = contacts;
+    st.max_overlap = maxov;
+    st.max_i = np ? s.id[nl.pi[maxp]] : 0;
+    st.max_j = np ? s.id[nl.pj[maxp]] : 0;
+}
+
+using PairLoop = void (*)(const State&, NeighborList&, const ContactParams&, double,
+                          std::vector<Vec3>&, std::vector<Vec3>&, std::vector<Vec3>&,
+                          ContactStats&);
+
+PairLoop select_pair_loop(const ContactParams& p) {
+    static const PairLoop table[8] = {
+        pair_loop<false, false, false>, pair_loop<false, false, true>,
+        pair_loop<false, true, false>,  pair_loop<false, true, true>,
+        pair_loop<true, false, false>,  pair_loop<true, false, true>,
+        pair_loop<true, true, false>,   pair_loop<true, true, true>,
+    };
+    const int idx = (p.cohesion() ? 4 : 0) + (p.friction() ? 2 : 0) + (p.rolling() ? 1 : 0);
+    return table[idx];
+}
+
+} // namespace
+
+void Simulation::contact_forces() {
+    State& s = state;
+    NeighborList& nl = neighbors;
+    const std::size_t np = nl.size();
+    m_pair_f.resize(np);
+    m_pair_ti.resize(np);
+    m_pair_tj.resize(np);
+    select_pair_loop(contact)(s, nl, contact, dt, m_pair_f, m_pair_ti, m_pair_tj, stats);
+    // Gather: every slot sums its own pairs in pair order, the same on any thread count.
+    const std::size_t n = s.size();
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+        Vec3 f = Vec3::Zero(), t = Vec3::Zero();
+        for (std::uint32_t e = nl.offset[i]; e < nl.offset[i + 1]; ++e) {
+            const std::uint32_t code = nl.entry[e];
+            const std::size_t k = code >> 1;
+            if (code & 1u) {
+                f -= m_pair_f[k];
+                t += m_pair_tj[k];
+            } else {
+                f += m_pair_f[k];
+                t += m_pair_ti[k];
+            }
+        }
+        s.f[i] = f;
+        s.tau[i] = t;
+    }
+}
+
+void Simulation::preparation_forces() {
+    State& s = state;
+    const std::size_t n = s.size();
+    const PreparationForces& pr = prep;
+    if (pr.wall_radius <= 0.0 && pr.drag <= 0.0) return;
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!s.active[i]) continue;
+        if (pr.wall_radius > 0.0) {
+            const double d = s.x[i].norm();
+            const double xi = d + s.r[i] - pr.wall_radius;
+            if (xi > 0.0 && d > 0.0) {
+                const Vec3 nrm = -s.x[i] / d; // from the wall towards the centre
+                const double vn = s.v[i].dot(nrm);
+                double fn = pr.wall_k * xi * std::sqrt(xi) - pr.wall_gamma * vn;
+                if (fn < 0.0) fn = 0.0;
+                s.f[i] += fn * nrm;
+            }
+        }
+        if (pr.drag > 0.0) {
+            s.f[i] -= pr.drag * s.m[i] * s.v[i];
+            s.tau[i] -= pr.drag * s.inertia(i) * s.w[i];
+        }
+    }
+}
+
+void Simulation::compute_forces() {
+    if (neighbors.stale(state)) neighbors.build(state);
+    contact_forces();
+    if (gravity) {
+        gravity->forces(state, f_grav);
+        const std::size_t n = state.size();
+        for (std::size_t i = 0; i < n; ++i) state.f[i] += f_grav[i];
+    }
+    preparation_forces();
+    forces_valid = true;
+}
+
+void Simulation::check_state() const {
+    const State& s = state;
+    if (stats.max_overlap > guards.max_overlap) {
+        std::ostringstream m;
+        m << "step " << step_count << ": overlap of particles " << stats.max_i << " and "
+          << stats.max_j << " is " << stats.max_overlap
+          << " of the smaller radius, above the limit " << guards.max_overlap
+          << " (contacts too soft for the impact speed, or the time step too large)";
+        throw SimulationError(m.str());
+    }
+    const std::size_t n = s.size();
+    for (std::size_t i = 0; i < n; ++i) {
+        const char* what = nullptr;
+        if (!s.x[i].allFinite()) what = "position";
+        else if (!s.v[i].allFinite()) what = "velocity";
+        else if (!s.w[i].allFinite()) what = "spin";
+        else if (!s.f[i].allFinite()) what = "force";
+        else if (!s.tau[i].allFinite()) what = "torque";
+        if (what) {
+            std::ostringstream m;
+            m << "step " << step_count << ": " << what << " of particle " << s.id[i]
+              << " is not finite";
+            throw SimulationError(m.str());
+        }
+    }
+}
+
+void Simulation::step() {
+    State& s = state;
+    const std::size_t n = s.size();
+    if (!forces_valid) compute_forces();
+    const double h = 0.5 * dt;
+    // 1. half kick with the forces of the last step; 2. drift.
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!s.active[i]) continue;
+        s.v[i] += (h / s.m[i]) * s.f[i];
+        s.w[i] += (h / s.inertia(i)) * s.tau[i];
+        s.x[i] += dt * s.v[i];
+    }
+    // 3-4. neighbours if stale, then forces at the new positions; velocity-dependent
+    // terms see the half-step velocities v(t + dt/2), w(t + dt/2).
+    compute_forces();
+    // 5. second half kick.
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!s.active[i]) continue;
+        s.v[i] += (h / s.m[i]) * s.f[i];
+        s.w[i] += (h / s.inertia(i)) * s.tau[i];
+    }
+    ++step_count;
+    time += dt;
+    // 6. guards.
+    if (guards.check_every > 0 && step_count % std::uint64_t(guards.check_every) == 0)
+        check_state();
+}
+
+void Simulation::advance(std::uint64_t nsteps) {
+    for (std::uint64_t k = 0; k < nsteps; ++k) step();
+}
+
+}  // namespace rubble

@@ -1,0 +1,14 @@
+#pragma once
+/// `rubble bench ...`: timing commands whose output carries its own reference.
+
+#include <CLI/CLI.hpp>
+
+#include <functional>
+
+namespace rubble {
+
+/// Adds the `bench` subcommands; `bind` attaches each leaf's action.
+void register_bench_commands(CLI::App& app,
+                             const std::function<void(const CLI::App*, std::function<int()>)>& bind);
+
+}  // namespace rubble

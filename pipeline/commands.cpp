@@ -1,0 +1,102 @@
+#include "pipeline/commands.hpp"
+
+#include "engine/diagnostics.hpp"
+#include "pipeline/bench.hpp"
+#include "engine/timestep.hpp"
+#include "pipeline/setup.hpp"
+
+#include <omp.h>
+
+#include <chrono>
+#include <cstdio>
+#include <functional>
+#include <map>
+#include <string>
+
+namespace rubble {
+
+namespace {
+
+std::map<const CLI::App*, std::function<int()>>& actions() {
+    static std::map<const CLI::App*, std::function<int()>> a;
+    return a;
+}
+
+void print_energies(const Simulation& sim) {
+    const Energies e = energies(sim);
+    std::printf("%8llu %9.4f %13.6e %13.6e %13.6e %14.7e %14.7e %6zu %9.2e\n",
+                static_cast<unsigned long long>(sim.step_count), sim.time,
+                e.kinetic_translation + e.kinetic_spin, e.elastic, e.gravitational, e.total(),
+                e.angular_momentum.norm(), sim.stats.contacts, sim.stats.max_overlap);
+}
+
+struct DemoOptions {
+    std::size_t particles = 400;
+    std::uint64_t seed = 1;
+    double cloud = 2.0;
+    double time = 6.0;
+    int threads = 0;
+};
+
+int demo(const DemoOptions& o) {
+    if (o.threads > 0) omp_set_num_threads(o.threads);
+    GrainSpec gs;
+    gs.count = o.particles;
+    Rng rng(o.seed);
+    State s = random_cloud(gs, o.cloud, rng);
+    ContactSettings cs;
+    ContactParams p = calibrated_contact(s, cs);
+    const double dt = calibrated_time_step(s, p, cs);
+    const double skin = 0.3 * packing_scales(s).mean_radius;
+    Simulation sim(std::move(s), p, std::make_unique<DirectGravity>(kG), dt, skin);
+    std::printf("rubble demo: collapse of %zu grains from a cloud of radius %.2f R, direct "
+                "gravity, full contact law (k_n = %.4g, gamma_n = %.4g, dt = %.4g)\n",
+                o.particles, o.cloud, p.k_n, p.gamma_n, dt);
+    std::printf("%8s %9s %13s %13s %13s %14s %14s %6s %9s\n", "step", "time", "kinetic",
+                "elastic", "gravity", "total", "|L|", "cont", "max_ov");
+    const auto t0 = std::chrono::steady_clock::now();
+    const std::uint64_t nsteps = std::uint64_t(o.time / dt);
+    const std::uint64_t every = std::max<std::uint64_t>(1, nsteps / 12);
+    sim.compute_forces();
+    print_energies(sim);
+    for (std::uint64_t k = 1; k <= nsteps; ++k) {
+        sim.step();
+        if (k % every == 0 || k == nsteps) print_energies(sim);
+    }
+    const double wall =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::printf("steps %llu, wall %.2f s (%.3f ms/step), state digest %s\n",
+                static_cast<unsigned long long>(nsteps), wall, 1e3 * wall / double(nsteps),
+                hex_digest(state_digest(sim)).c_str());
+    return 0;
+}
+
+} // namespace
+
+void register_commands(CLI::App& app) {
+    auto* d = app.add_subcommand("demo", "a small self-gravitating collapse; prints its energies");
+    static DemoOptions demo_opts;
+    d->add_option("--particles", demo_opts.particles, "number of grains")->capture_default_str();
+    d->add_option("--seed", demo_opts.seed, "random seed")->capture_default_str();
+    d->add_option("--cloud", demo_opts.cloud, "initial cloud radius [R]")->capture_default_str();
+    d->add_option("--time", demo_opts.time, "simulated time")->capture_default_str();
+    d->add_option("--threads", demo_opts.threads, "OpenMP threads (0: default)");
+    actions()[d] = [] { return demo(demo_opts); };
+
+    register_bench_commands(app, [](const CLI::App* sub, std::function<int()> f) {
+        actions()[sub] = std::move(f);
+    });
+}
+
+int run_selected(const CLI::App& app) {
+    for (const CLI::App* sub : app.get_subcommands()) {
+        const CLI::App* leaf = sub;
+        while (!leaf->get_subcommands().empty()) leaf = leaf->get_subcommands().front();
+        auto it = actions().find(leaf);
+        if (it != actions().end()) return it->second();
+    }
+    std::printf("%s", app.help().c_str());
+    return 2;
+}
+
+} // namespace rubble

@@ -1,0 +1,44 @@
+#include "pipeline/setup.hpp"
+
+#include "engine/timestep.hpp"
+
+namespace rubble {
+
+ContactParams calibrated_contact(const State& s, const ContactSettings& cs) {
+    const PackingScales sc = packing_scales(s);
+    ContactParams p;
+    // central pressure 2/3, filling fraction 0.63, coordination 6 (MODEL.md 3.5)
+    p.k_n = stiffness_for_overlap(sc.mean_radius, cs.overlap, 2.0 / 3.0, 0.63, 6.0);
+    p.mu = cs.mu;
+    p.mu_r = cs.mu_r;
+    p.eta_r = cs.eta_r;
+    p.sigma_yy = {cs.sigma_yy, cs.sigma_yy, cs.sigma_yy};
+    const double v = escape_speed(kG, sc.total_mass, 1.0);
+    p.gamma_n = cs.restitution < 1.0
+                    ? dashpot_for_restitution(0.5 * sc.mean_mass, p.k_n, v, cs.restitution,
+                                              p.clamp_normal)
+                    : 0.0;
+    return p;
+}
+
+double calibrated_time_step(const State& s, const ContactParams& p, const ContactSettings& cs) {
+    const PackingScales sc = packing_scales(s);
+    return contact_time_step(sc, p.k_n, escape_speed(kG, sc.total_mass, 1.0),
+                             cs.steps_per_contact);
+}
+
+std::unique_ptr<Simulation> make_ball(std::size_t n, std::uint64_t seed, const ContactSettings& cs,
+                                      bool with_gravity, double gap) {
+    GrainSpec gs;
+    gs.count = n;
+    Rng rng(seed);
+    State s = lattice_ball(gs, gap, rng);
+    ContactParams p = calibrated_contact(s, cs);
+    const double dt = calibrated_time_step(s, p, cs);
+    std::unique_ptr<Gravity> g;
+    if (with_gravity) g = std::make_unique<DirectGravity>(kG);
+    const double skin = 0.3 * packing_scales(s).mean_radius;
+    return std::make_unique<Simulation>(std::move(s), p, std::move(g), dt, skin);
+}
+
+}  // namespace rubble
