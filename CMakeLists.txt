@@ -24,8 +24,9 @@ if(RUBBLE_MARCH)
     add_compile_options(-march=${RUBBLE_MARCH})
 endif()
 # No -ffast-math: the determinism contract needs IEEE semantics and no
-# reassociation; contraction into FMA is allowed only where the compiler is told.
-add_compile_options(-ffp-contract=off)
+# reassociation. -fno-math-errno only drops errno from sqrt (results unchanged), so it
+# can be vectorized.
+add_compile_options(-ffp-contract=off -fno-math-errno)
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)

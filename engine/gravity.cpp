@@ -4,6 +4,31 @@
 
 namespace rubble {
 
+namespace {
+// Adds the pull of partners [b0, b1) on (xa, ya, za, ma). G (m_a m_b) / d^3: the product
+// m_a m_b commutes exactly, so the force of b on a is bit for bit the negative of that of a
+// on b. The simd reduction order is fixed by the binary, so the sum is the same on any
+// number of threads.
+void partner_sum(const double* __restrict px, const double* __restrict py,
+                 const double* __restrict pz, const double* __restrict pm, std::size_t b0,
+                 std::size_t b1, double xa, double ya, double za, double ma, double g, double& fx,
+                 double& fy, double& fz) {
+    double sx = 0.0, sy = 0.0, sz = 0.0;
+#pragma omp simd reduction(+ : sx, sy, sz)
+    for (std::size_t b = b0; b < b1; ++b) {
+        const double dx = px[b] - xa, dy = py[b] - ya, dz = pz[b] - za;
+        const double d2 = dx * dx + dy * dy + dz * dz;
+        const double c = g * (ma * pm[b]) / (d2 * std::sqrt(d2));
+        sx += c * dx;
+        sy += c * dy;
+        sz += c * dz;
+    }
+    fx += sx;
+    fy += sy;
+    fz += sz;
+}
+} // namespace
+
 void DirectGravity::forces(const State& s, std::vector<Vec3>& force) {
     const std::size_t n = s.size();
     force.resize(n);
@@ -26,18 +51,10 @@ void DirectGravity::forces(const State& s, std::vector<Vec3>& force) {
     for (std::size_t a = 0; a < na; ++a) {
         double fx = 0, fy = 0, fz = 0;
         const double xa = px[a], ya = py[a], za = pz[a], ma = pm[a];
-        for (std::size_t b = 0; b < na; ++b) {
-            if (b == a) continue;
-            const double dx = px[b] - xa, dy = py[b] - ya, dz = pz[b] - za;
-            const double d2 = dx * dx + dy * dy + dz * dz;
-            const double d = std::sqrt(d2);
-            // G (m_a m_b) / d^3: the product m_a m_b commutes exactly, so the force of
-            // b on a is bit for bit the negative of that of a on b.
-            const double c = g * (ma * pm[b]) / (d2 * d);
-            fx += c * dx;
-            fy += c * dy;
-            fz += c * dz;
-        }
+        partner_sum(px.data(), py.data(), pz.data(), pm.data(), 0, a, xa, ya, za, ma, g, fx, fy,
+                    fz);
+        partner_sum(px.data(), py.data(), pz.data(), pm.data(), a + 1, na, xa, ya, za, ma, g, fx,
+                    fy, fz);
         force[act[a]] = Vec3(fx, fy, fz);
     }
 }

@@ -174,14 +174,24 @@ void Simulation::preparation_forces() {
 void Simulation::compute_forces() {
     if (neighbors.stale(state)) neighbors.build(state);
     contact_forces();
-    if (gravity) {
-        gravity->forces(state, f_grav);
-        const std::size_t n = state.size();
-        for (std::size_t i = 0; i < n; ++i) state.f[i] += f_grav[i];
-    }
     preparation_forces();
     forces_valid = true;
 }
+
+void Simulation::compute_gravity() {
+    if (gravity) gravity->forces(state, f_grav);
+    gravity_valid = true;
+}
+
+namespace {
+// v += (tau / m) F for every active particle.
+void gravity_impulse(State& s, const std::vector<Vec3>& fg, double tau) {
+    const std::size_t n = s.size();
+#pragma omp parallel for schedule(static)
+    for (std::size_t i = 0; i < n; ++i)
+        if (s.active[i]) s.v[i] += (tau / s.m[i]) * fg[i];
+}
+} // namespace
 
 void Simulation::check_state() const {
     const State& s = state;
@@ -213,8 +223,14 @@ void Simulation::check_state() const {
 void Simulation::step() {
     State& s = state;
     const std::size_t n = s.size();
+    if (gravity_every < 1) throw std::invalid_argument("gravity_every must be >= 1");
     if (!forces_valid) compute_forces();
+    if (gravity && !gravity_valid) compute_gravity();
     const double h = 0.5 * dt;
+    // Impulse multiple time stepping: gravity kicks K dt / 2 at both ends of a block of
+    // K contact steps (Tuckerman, Berne & Martyna 1992); K = 1 is plain leapfrog.
+    const double tau_g = 0.5 * dt * double(gravity_every);
+    if (gravity && gravity_phase() == 0) gravity_impulse(s, f_grav, tau_g);
     // 1. half kick with the forces of the last step; 2. drift.
 #pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
@@ -235,6 +251,10 @@ void Simulation::step() {
     }
     ++step_count;
     time += dt;
+    if (gravity && gravity_phase() == 0) {
+        compute_gravity();
+        gravity_impulse(s, f_grav, tau_g);
+    }
     // 6. guards.
     if (guards.check_every > 0 && step_count % std::uint64_t(guards.check_every) == 0)
         check_state();

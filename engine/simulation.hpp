@@ -56,18 +56,25 @@ public:
     double dt;                         ///< time step [1/sqrt(pi rho G)]
     std::uint64_t step_count = 0;      ///< steps taken
     double time = 0.0;                 ///< simulated time
+    int gravity_every = 1;             ///< K: gravity evaluated every K steps (impulse MTS)
     bool forces_valid = false;         ///< state.f / state.tau hold the forces of the current x
+    bool gravity_valid = false;        ///< f_grav holds gravity at the last block boundary
     ContactStats stats;                ///< of the last force evaluation
     std::vector<Vec3> f_grav;          ///< gravitational force of the last evaluation
 
-    /// Advances by one step. Phases, in order: half kick (forces of the last step),
-    /// drift, neighbour-list check, forces (contacts, gravity, preparation forces),
-    /// half kick, guards.
+    /// Advances by one step. Phases, in order: gravity impulse (K dt / 2, at the start of a
+    /// gravity block), half kick (forces of the last step), drift, neighbour-list check,
+    /// forces (contacts, preparation forces), half kick, gravity evaluation and impulse
+    /// (K dt / 2, at the end of a block), guards. state.f holds the non-gravitational forces.
     void step();
     /// Advances by n steps.
     void advance(std::uint64_t n);
-    /// Evaluates forces and torques at the current positions (velocities as they are).
+    /// Evaluates contact (and preparation) forces and torques at the current positions.
     void compute_forces();
+    /// Evaluates gravity at the current positions into f_grav.
+    void compute_gravity();
+    /// Position inside the current gravity block: step_count mod K.
+    int gravity_phase() const { return int(step_count % std::uint64_t(gravity_every)); }
     /// Checks that the time step is below the stability limit; throws with the limit.
     void check_time_step() const;
 

@@ -57,13 +57,7 @@ int bench_step(const StepBenchOptions& o) {
         omp_set_num_threads(t);
         Simulation& s = *sim;
         const int rep_c = o.repeat;
-        const double tc = time_per_call(rep_c, [&] {
-            if (s.neighbors.stale(s.state)) s.neighbors.build(s.state);
-            // contacts only: drop gravity for the call
-            auto g = std::move(s.gravity);
-            s.compute_forces();
-            s.gravity = std::move(g);
-        });
+        const double tc = time_per_call(rep_c, [&] { s.compute_forces(); });
         std::vector<Vec3> fg;
         const int rep_g = std::max(1, o.repeat / 20);
         const double tg = time_per_call(rep_g, [&] { s.gravity->forces(s.state, fg); });
