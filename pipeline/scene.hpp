@@ -1,0 +1,115 @@
+#pragma once
+/// A scene: every parameter of one run, read from JSON (documented in docs/scene.md).
+/// Unknown keys and out-of-range values are refused with a message naming the key and
+/// the value. The resolved scene (every default filled in) is canonical JSON: it is what
+/// results record and what a run's identity is hashed from.
+
+#include <nlohmann/json.hpp>
+
+#include <cstdint>
+#include <string>
+
+namespace rubble {
+
+/// Normalized cohesive strengths sigma_c of the three region pairs [pi rho^2 G R^2].
+struct Cohesion {
+    double shell = 0.1;      ///< shell-shell
+    double interface = 0.1;  ///< core-shell
+    double core = 0.1;       ///< core-core
+};
+
+/// Spin-up protocol (MODEL.md section 8).
+struct SpinupSpec {
+    double omega0 = 0.0;       ///< initial spin [sqrt(pi rho G)]
+    double d_omega = 5.5e-3;   ///< spin increment per hold
+    double hold_time = 1.95;   ///< T_hold [1/sqrt(pi rho G)]
+    double max_spin = 2.0;     ///< stop when the imposed spin exceeds this
+    int samples = 10;          ///< spin samples averaged over the second half of a hold
+};
+
+/// Stopping rule.
+struct StopSpec {
+    int holds_after_failure = 3; ///< holds run after the first hold of failure
+};
+
+/// Failure detection (see engine/measure.hpp).
+struct FailureSpec {
+    double deficit = 0.5;      ///< measured below imposed by more than deficit * d_omega
+    double mass_loss = 0.002;  ///< or the main body lost more than this mass fraction
+};
+
+/// Grain sizes (MODEL.md section 2).
+struct GrainsSpec {
+    double size_ratio = 1.4;         ///< r_max / r_min
+    double filling_fraction = 0.63;  ///< phi
+};
+
+/// Contact law (MODEL.md section 3).
+struct ContactSpec {
+    double overlap = 0.002;          ///< typical central overlap over the mean radius (sets k_n)
+    double restitution = 0.5;        ///< at the surface escape speed, mean pair (sets gamma_n)
+    double mu = 0.5;                 ///< sliding friction
+    double mu_r = 0.8;               ///< rolling friction
+    double eta_r = 0.3;              ///< rolling damping ratio
+    double kt_ratio = 2.0 / 7.0;     ///< k_t over the tangent normal stiffness
+    double friction_angle = 35.0;    ///< theta of sigma_t = sigma_c / tan(theta) [deg]
+};
+
+/// Self-gravity (MODEL.md section 4).
+struct GravitySpec {
+    std::string method = "direct";   ///< "direct" or "tree"
+    double theta = 0.5;              ///< tree opening angle
+    int every = 0;                   ///< steps between evaluations; 0 = chosen from `interval`
+    double interval = 0.01;          ///< target time between evaluations when every = 0
+};
+
+/// Time stepping (MODEL.md section 5).
+struct TimeSpec {
+    double steps_per_contact = 30.0; ///< Hertz duration of the smallest pair / dt
+    double max_overlap = 0.05;       ///< stop when an overlap passes this fraction of a radius
+};
+
+/// Escaping grains (MODEL.md section 6).
+struct EscapeSpec {
+    double removal_radius = 3.0;     ///< unbound grains beyond this distance leave [R]
+};
+
+/// Aggregate preparation (MODEL.md section 7).
+struct PreparationSpec {
+    double cloud_radius = 2.5;       ///< initial random cloud [R]
+    double collapse_time = 10.0;     ///< gravitational collapse with drag
+    double drag = 0.5;               ///< drag rate during collapse and compaction [1/time]
+    double compaction_time = 4.0;    ///< wall shrinks to R over this time
+    double relax_time = 2.0;         ///< after the wall is removed
+    int gravity_every = 10;          ///< gravity cadence during preparation
+};
+
+/// Every parameter of a run.
+struct Scene {
+    int particles = 3000;            ///< N
+    std::uint64_t seed = 1;          ///< seed of the random placement
+    double core_radius = 0.0;        ///< R_b [R]; 0 = homogeneous
+    Cohesion cohesion;
+    SpinupSpec spinup;
+    StopSpec stop;
+    FailureSpec failure;
+    GrainsSpec grains;
+    ContactSpec contact;
+    GravitySpec gravity;
+    TimeSpec time;
+    EscapeSpec escape;
+    PreparationSpec preparation;
+};
+
+/// Parses and validates a scene; throws std::invalid_argument naming the key and value.
+Scene parse_scene(const nlohmann::json& j);
+/// Reads a scene file (JSON); errors name the file.
+Scene load_scene(const std::string& path);
+/// The resolved scene: every key with its value.
+nlohmann::json to_json(const Scene& s);
+/// The preparation-relevant part of a scene (what determines the packing).
+nlohmann::json packing_json(const Scene& s);
+/// Markdown documentation of every key: type, default, range, meaning.
+std::string scene_schema_markdown();
+
+}  // namespace rubble
