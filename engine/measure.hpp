@@ -1,0 +1,147 @@
+#pragma once
+/// The measurements of MODEL.md section 9 (main body, spin, DEEVE shape, fragments,
+/// escape test of section 6, critical spin from the hold series) as pure functions.
+
+#include "engine/simulation.hpp"
+#include "engine/state.hpp"
+
+#include <Eigen/Core>
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace rubble {
+
+/// Connected components of the contact graph of the active particles, one index per slot
+/// (-1 for inactive slots). A contact is a pair of sim.neighbors with overlap
+/// r_i + r_j - |x_i - x_j| > 0 at the current positions; if the list is stale for the
+/// current positions a fresh one is built locally, so no contact is missed. Components
+/// are numbered 0, 1, ... in ascending order of their smallest stable id.
+std::vector<std::int32_t> contact_components(const Simulation& sim);
+
+/// Mass, motion and shape of a set of particles (MODEL.md section 9).
+struct BodyMeasure {
+    std::size_t count = 0;    ///< number of particles
+    double mass = 0.0;        ///< M [rho R^3]
+    double extent = 0.0;      ///< largest |x_i - x_cm| over the members [R]
+    Vec3 com = Vec3::Zero();  ///< centre of mass x_cm [R]
+    Vec3 v_cm = Vec3::Zero(); ///< velocity of the centre of mass [R sqrt(pi rho G)]
+    Eigen::Matrix3d inertia =
+        Eigen::Matrix3d::Zero(); ///< I about x_cm, grains' own (2/5) m r^2 included [rho R^5]
+    Vec3 angular_momentum =
+        Vec3::Zero(); ///< L about x_cm, orbital plus grain spins I_i w_i [rho R^5 sqrt(pi rho G)]
+    Vec3 omega = Vec3::Zero();   ///< spin vector I^{-1} L [sqrt(pi rho G)]
+    Vec3 moments = Vec3::Zero(); ///< principal moments I_1 <= I_2 <= I_3 [rho R^5]
+    Eigen::Matrix3d axes =
+        Eigen::Matrix3d::Identity(); ///< columns: unit principal axes of I_1, I_2, I_3 (along a_1,
+                                     ///< a_2, a_3), right-handed
+    double a1 = 0.0;                 ///< DEEVE semi-axis a_1 (longest) [R]
+    double a2 = 0.0;                 ///< DEEVE semi-axis a_2 [R]
+    double a3 = 0.0;                 ///< DEEVE semi-axis a_3 (shortest) [R]
+    double q2 = 1.0;                 ///< q_2 = a_2 / a_1 (1 for an empty body)
+    double q3 = 1.0;                 ///< q_3 = a_3 / a_1 (1 for an empty body)
+    double eps = 0.0;                ///< ellipticity 1 - (q_2 + q_3) / 2 (0 for a sphere)
+};
+
+/// Measures the active slots with member[i] != 0 (member has one entry per slot).
+/// omega = I^{-1} L through the eigen-decomposition of I (directions whose moment is below
+/// 1e-12 of the largest are left out, so a degenerate body gives no NaN). DEEVE: from the
+/// principal moments, a_1^2 = (5/2M)(I_2 + I_3 - I_1), a_2^2 = (5/2M)(I_1 + I_3 - I_2),
+/// a_3^2 = (5/2M)(I_1 + I_2 - I_3), then scaled together so that a_1 a_2 a_3 = 3 V / (4 pi)
+/// with the body's volume V = M / bulk_density [rho]. One grain gives a sphere.
+BodyMeasure measure_body(const State& s, const std::vector<std::uint8_t>& member,
+                         double bulk_density = 1.0);
+
+/// The main body and the debris (MODEL.md section 9: failure pattern).
+struct BodyCensus {
+    std::vector<std::uint8_t> main; ///< per slot: 1 if the particle is in the main body
+    BodyMeasure body;               ///< measure of the main body
+    double mass_fraction = 0.0;     ///< main body mass over the total mass passed in
+    std::size_t fragments = 0; ///< components other than the main body (clusters + single grains)
+    std::size_t clusters = 0;  ///< of those, components of 2 or more grains
+    std::size_t single_grains = 0; ///< of those, lone grains
+    std::vector<std::size_t>
+        fragment_sizes;                  ///< particle counts of the other components, descending
+    std::vector<double> fragment_masses; ///< their masses, in the order of fragment_sizes [rho R^3]
+};
+
+/// Census of the active particles: the main body is the contact component of the largest
+/// mass (ties: the one with the smallest id); total_mass is the initial total mass, so that
+/// escaped (inactive) grains count as lost. Fragments of equal size are ordered by mass
+/// (descending), then smallest id. bulk_density scales the DEEVE as in measure_body.
+BodyCensus census(const Simulation& sim, double total_mass, double bulk_density = 1.0);
+
+/// Escape test of MODEL.md section 6: the active slots, ascending, that are not in the main
+/// body, lie farther than removal_radius [R] from its centre of mass, and have positive
+/// two-body energy per unit mass 0.5 |v - v_cm|^2 - G M / d relative to it. Membership
+/// needs no list: a grain is also required to lie beyond main.extent, the farthest member,
+/// so a member is never selected (a debris grain inside that distance waits for a later
+/// test). The caller deactivates the grains returned.
+std::vector<std::uint32_t> escaping_slots(const State& s, const BodyMeasure& main,
+                                          double removal_radius, double G);
+
+/// What is recorded at the end of every hold (MODEL.md section 9, per hold).
+struct HoldRecord {
+    int hold = 0;               ///< hold number
+    double time = 0.0;          ///< t at the end of the hold [1/sqrt(pi rho G)]
+    double imposed_spin = 0.0;  ///< omega_0 + (increments so far) d_omega [sqrt(pi rho G)]
+    double measured_spin = 0.0; ///< omega_z of the main body, averaged over the second half of the
+                                ///< hold [sqrt(pi rho G)]
+    double a1 = 0.0;            ///< DEEVE a_1 [R]
+    double a2 = 0.0;            ///< DEEVE a_2 [R]
+    double a3 = 0.0;            ///< DEEVE a_3 [R]
+    double eps = 0.0;           ///< ellipticity 1 - (q_2 + q_3) / 2
+    double mass_fraction = 0.0; ///< main body mass over the initial total mass
+    std::size_t fragments = 0;  ///< components other than the main body
+    double kinetic = 0.0;       ///< kinetic energy, translation plus spin [rho R^5 pi rho G]
+    double elastic = 0.0;       ///< Hertz elastic energy [rho R^5 pi rho G]
+    double gravitational = 0.0; ///< gravitational energy [rho R^5 pi rho G]
+    double max_overlap = 0.0;   ///< largest xi / min(r_i, r_j)
+    std::size_t contacts = 0;   ///< closed contacts
+};
+
+/// When a hold counts as failed (MODEL.md section 9: critical spin).
+///
+/// While the body holds its shape, every increment adds I d_omega to L and the measured
+/// spin follows the imposed staircase; elastic stretching lowers it by far less than one
+/// step. After failure it falls below the staircase: a deformed body has more inertia for
+/// the same L, a shedding body loses angular momentum with its mass. The deficit is
+/// measured in units of the step d_omega because that is the resolution of the staircase:
+/// half a step (the default) is well above the noise of a hold average and the elastic
+/// deficit, and below the one-step lag a body that stops following would show at the next
+/// hold. Mass loss catches shedding before it shows in the spin: the default 0.002 is
+/// about 6 grains of 3000, more than the flicker of a loose surface grain or two.
+struct FailureCriteria {
+    /// Failure when measured_spin < imposed_spin - deficit * d_omega.
+    double deficit = 0.5;
+    /// Or when the main body has lost more than this fraction of the initial mass since the
+    /// first record: holds[0].mass_fraction - mass_fraction > mass_loss (the first record is
+    /// the reference, so grains loose before the spin-up are not counted as failure).
+    double mass_loss = 0.002;
+    /// d_omega, the spin increment of one hold [sqrt(pi rho G)] (study value 5.5e-3).
+    double d_omega = 5.5e-3;
+};
+
+/// The critical spin of a hold series.
+struct CriticalSpin {
+    bool failed = false;        ///< some hold meets a failure criterion
+    int failure_hold = -1;      ///< hold number of the first record that meets one, -1 if none
+    double critical_spin = 0.0; ///< peak measured_spin over the records up to and including the
+                                ///< failure (all if none) [sqrt(pi rho G)]
+    int critical_hold = -1; ///< hold number of that peak (the first, if repeated); -1 if no records
+    double eps_at_critical = 0.0; ///< ellipticity at the critical hold
+    std::string failure_mode =
+        "none"; ///< "none", "spin_deficit" or "mass_loss" (mass loss named first when both hold)
+};
+
+/// Analyzes a hold series in record order. Throws std::invalid_argument for d_omega <= 0 or
+/// a negative deficit or mass_loss.
+CriticalSpin analyze_holds(const std::vector<HoldRecord>& holds, const FailureCriteria& c);
+
+/// Stopping rule of MODEL.md section 9: failure found and at least holds_after_failure
+/// records after the failure record.
+bool failure_established(const std::vector<HoldRecord>& holds, const FailureCriteria& c,
+                         int holds_after_failure);
+
+} // namespace rubble
