@@ -47,7 +47,7 @@ void DirectGravity::forces(const State& s, std::vector<Vec3>& force) {
     }
     for (std::size_t i = 0; i < n; ++i) force[i].setZero();
     const double g = G;
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for if(na >= 1000) schedule(static)
     for (std::size_t a = 0; a < na; ++a) {
         double fx = 0, fy = 0, fz = 0;
         const double xa = px[a], ya = py[a], za = pz[a], ma = pm[a];
@@ -62,7 +62,7 @@ void DirectGravity::forces(const State& s, std::vector<Vec3>& force) {
 double DirectGravity::potential(const State& s) const {
     const std::size_t n = s.size();
     std::vector<double> row(n, 0.0);
-#pragma omp parallel for schedule(dynamic, 16)
+#pragma omp parallel for if(n >= 1000) schedule(dynamic, 16)
     for (std::size_t i = 0; i < n; ++i) {
         if (!s.active[i]) continue;
         double e = 0.0;

@@ -12,7 +12,7 @@ bool NeighborList::stale(const State& s) const {
     const double lim2 = 0.25 * skin * skin;
     const std::size_t n = s.size();
     bool out = false;
-#pragma omp parallel for schedule(static) reduction(|| : out)
+#pragma omp parallel for if(n >= 20000) schedule(static) reduction(|| : out)
     for (std::size_t i = 0; i < n; ++i) {
         if (s.active[i] && (s.x[i] - x_ref[i]).squaredNorm() > lim2) out = true;
     }
@@ -120,7 +120,7 @@ void NeighborList::build(const State& s) {
     // Two passes (count, fill) so that the pair order depends on slots only, never
     // on the number of threads.
     std::vector<std::uint32_t> count(n + 1, 0);
-#pragma omp parallel for schedule(dynamic, 64)
+#pragma omp parallel for if(n >= 4000) schedule(dynamic, 64)
     for (std::size_t i = 0; i < n; ++i) {
         std::uint32_t c = 0;
         candidates(i, [&](std::uint32_t) { ++c; });
@@ -129,7 +129,7 @@ void NeighborList::build(const State& s) {
     for (std::size_t i = 0; i < n; ++i) count[i + 1] += count[i];
     const std::size_t np = count[n];
     std::vector<std::uint32_t> other(np);
-#pragma omp parallel for schedule(dynamic, 64)
+#pragma omp parallel for if(n >= 4000) schedule(dynamic, 64)
     for (std::size_t i = 0; i < n; ++i) {
         std::uint32_t k = count[i];
         candidates(i, [&](std::uint32_t j) { other[k++] = j; });

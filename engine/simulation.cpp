@@ -43,7 +43,7 @@ void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double 
     std::size_t contacts = 0;
     double maxov = 0.0;
     std::size_t maxp = 0;
-#pragma omp parallel
+#pragma omp parallel if(np >= 8000)
     {
         double my_max = 0.0;
         std::size_t my_p = 0;
@@ -126,7 +126,7 @@ void Simulation::contact_forces() {
     select_pair_loop(contact)(s, nl, contact, dt, m_pair_f, m_pair_ti, m_pair_tj, stats);
     // Gather: every slot sums its own pairs in pair order, the same on any thread count.
     const std::size_t n = s.size();
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for if(n >= 4000) schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
         Vec3 f = Vec3::Zero(), t = Vec3::Zero();
         for (std::uint32_t e = nl.offset[i]; e < nl.offset[i + 1]; ++e) {
@@ -150,7 +150,7 @@ void Simulation::preparation_forces() {
     const std::size_t n = s.size();
     const PreparationForces& pr = prep;
     if (pr.wall_radius <= 0.0 && pr.drag <= 0.0) return;
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for if(n >= 20000) schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
         if (!s.active[i]) continue;
         if (pr.wall_radius > 0.0) {
@@ -187,7 +187,7 @@ namespace {
 // v += (tau / m) F for every active particle.
 void gravity_impulse(State& s, const std::vector<Vec3>& fg, double tau) {
     const std::size_t n = s.size();
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for if(n >= 20000) schedule(static)
     for (std::size_t i = 0; i < n; ++i)
         if (s.active[i]) s.v[i] += (tau / s.m[i]) * fg[i];
 }
@@ -232,7 +232,7 @@ void Simulation::step() {
     const double tau_g = 0.5 * dt * double(gravity_every);
     if (gravity && gravity_phase() == 0) gravity_impulse(s, f_grav, tau_g);
     // 1. half kick with the forces of the last step; 2. drift.
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for if(n >= 20000) schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
         if (!s.active[i]) continue;
         s.v[i] += (h / s.m[i]) * s.f[i];
@@ -243,7 +243,7 @@ void Simulation::step() {
     // terms see the half-step velocities v(t + dt/2), w(t + dt/2).
     compute_forces();
     // 5. second half kick.
-#pragma omp parallel for schedule(static)
+#pragma omp parallel for if(n >= 20000) schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
         if (!s.active[i]) continue;
         s.v[i] += (h / s.m[i]) * s.f[i];

@@ -3,6 +3,8 @@
 #include "engine/diagnostics.hpp"
 #include "pipeline/bench.hpp"
 #include "engine/timestep.hpp"
+#include "pipeline/run.hpp"
+#include "pipeline/scene.hpp"
 #include "pipeline/setup.hpp"
 
 #include <omp.h>
@@ -82,6 +84,56 @@ void register_commands(CLI::App& app) {
     d->add_option("--time", demo_opts.time, "simulated time")->capture_default_str();
     d->add_option("--threads", demo_opts.threads, "OpenMP threads (0: default)");
     actions()[d] = [] { return demo(demo_opts); };
+
+    static std::string scene_path;
+    static RunOptions run_opts;
+    auto* r = app.add_subcommand("run", "run one scene to its end (spin-up until failure)");
+    r->add_option("scene", scene_path, "scene file (JSON, docs/scene.md)")->required();
+    r->add_option("--out", run_opts.out_dir, "run directory")->required();
+    r->add_option("--packings", run_opts.packings_dir,
+                  "packing cache directory (default: <out>/../packings)");
+    r->add_option("--threads", run_opts.threads, "OpenMP threads (0: default)");
+    r->add_flag("--quiet", run_opts.quiet, "no progress lines");
+    actions()[r] = [] {
+        run_scene(load_scene(scene_path), run_opts);
+        return 0;
+    };
+
+    static std::string prep_scene;
+    static std::string prep_dir = "packings";
+    static int prep_threads = 0;
+    auto* pr = app.add_subcommand("prepare", "prepare (or find cached) the packing of a scene");
+    pr->add_option("scene", prep_scene, "scene file")->required();
+    pr->add_option("--packings", prep_dir, "packing cache directory")->capture_default_str();
+    pr->add_option("--threads", prep_threads, "OpenMP threads (0: default)");
+    actions()[pr] = [] {
+        if (prep_threads > 0) omp_set_num_threads(prep_threads);
+        PackingReport rep;
+        const Scene sc = load_scene(prep_scene);
+        State s = obtain_packing(sc, prep_dir, rep, false);
+        std::printf("packing %s: N %zu, filling fraction %.4f (centres within 0.8 R), outer "
+                    "radius %.4f (filling %.4f), ellipticity %.5f, max overlap %.4g\n",
+                    packing_key(sc).c_str(), s.size(), rep.filling_fraction, rep.outer_radius,
+                    rep.filling_fraction_outer, rep.ellipticity, rep.max_overlap);
+        return 0;
+    };
+
+    auto* sc = app.add_subcommand("scene", "scene files");
+    sc->require_subcommand(1);
+    auto* schema = sc->add_subcommand("schema", "print every scene key as Markdown");
+    actions()[schema] = [] {
+        std::printf("%s", scene_schema_markdown().c_str());
+        return 0;
+    };
+    static std::string resolve_path;
+    auto* resolve = sc->add_subcommand("resolve", "print the resolved scene and its run id");
+    resolve->add_option("scene", resolve_path, "scene file")->required();
+    actions()[resolve] = [] {
+        const Scene s = load_scene(resolve_path);
+        std::printf("%s\nrun_id %s\npacking_key %s\n", to_json(s).dump(2).c_str(),
+                    run_id(s).c_str(), packing_key(s).c_str());
+        return 0;
+    };
 
     register_bench_commands(app, [](const CLI::App* sub, std::function<int()> f) {
         actions()[sub] = std::move(f);

@@ -12,6 +12,7 @@ ContactParams calibrated_contact(const State& s, const ContactSettings& cs) {
     p.mu = cs.mu;
     p.mu_r = cs.mu_r;
     p.eta_r = cs.eta_r;
+    p.kt_ratio = cs.kt_ratio;
     p.sigma_yy = {cs.sigma_yy, cs.sigma_yy, cs.sigma_yy};
     const double v = escape_speed(kG, sc.total_mass, 1.0);
     p.gamma_n = cs.restitution < 1.0

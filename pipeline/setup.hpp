@@ -17,6 +17,7 @@ struct ContactSettings {
     double mu = 0.5;                ///< sliding friction
     double mu_r = 0.8;              ///< rolling friction
     double eta_r = 0.3;             ///< rolling damping ratio
+    double kt_ratio = 2.0 / 7.0;    ///< k_t over the tangent normal stiffness
     double sigma_yy = 0.0;          ///< tensile strength of every contact [stress]
     double steps_per_contact = 30;  ///< time step = Hertz duration / this
 };

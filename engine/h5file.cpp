@@ -1,0 +1,202 @@
+#include "engine/h5file.hpp"
+
+#include <hdf5.h>
+
+#include <stdexcept>
+
+namespace rubble {
+
+namespace {
+
+[[noreturn]] void fail(const std::string& path, const std::string& what) {
+    throw std::runtime_error("HDF5 file " + path + ": " + what);
+}
+
+template <class T> hid_t native();
+template <> hid_t native<double>() { return H5T_NATIVE_DOUBLE; }
+template <> hid_t native<std::uint8_t>() { return H5T_NATIVE_UINT8; }
+template <> hid_t native<std::uint32_t>() { return H5T_NATIVE_UINT32; }
+template <> hid_t native<std::uint64_t>() { return H5T_NATIVE_UINT64; }
+template <> hid_t native<std::int32_t>() { return H5T_NATIVE_INT32; }
+
+struct Quiet { // HDF5 prints its error stack by default; we throw our own messages
+    Quiet() { H5Eset_auto2(H5E_DEFAULT, nullptr, nullptr); }
+};
+const Quiet quiet;
+
+void write_raw(hid_t file, const std::string& path, const std::string& name, hid_t type,
+               const void* data, hsize_t rows, hsize_t cols) {
+    hsize_t dims[2] = {rows, cols};
+    const hid_t space = H5Screate_simple(cols ? 2 : 1, dims, nullptr);
+    if (H5Lexists(file, name.c_str(), H5P_DEFAULT) > 0) H5Ldelete(file, name.c_str(), H5P_DEFAULT);
+    const hid_t lcpl = H5Pcreate(H5P_LINK_CREATE);
+    H5Pset_create_intermediate_group(lcpl, 1);
+    const hid_t ds = H5Dcreate2(file, name.c_str(), type, space, lcpl, H5P_DEFAULT, H5P_DEFAULT);
+    H5Pclose(lcpl);
+    if (ds < 0) {
+        H5Sclose(space);
+        fail(path, "cannot create dataset " + name);
+    }
+    herr_t st = 0;
+    if (rows * (cols ? cols : 1) > 0) st = H5Dwrite(ds, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, data);
+    H5Dclose(ds);
+    H5Sclose(space);
+    if (st < 0) fail(path, "cannot write dataset " + name);
+}
+
+// Reads a dataset of `cols` columns (0: one-dimensional) into a buffer sized by the caller.
+template <class F>
+void read_raw(hid_t file, const std::string& path, const std::string& name, hid_t type,
+              hsize_t cols, F&& resize) {
+    const hid_t ds = H5Dopen2(file, name.c_str(), H5P_DEFAULT);
+    if (ds < 0) fail(path, "no dataset " + name);
+    const hid_t space = H5Dget_space(ds);
+    const int rank = H5Sget_simple_extent_ndims(space);
+    hsize_t dims[2] = {0, 0};
+    H5Sget_simple_extent_dims(space, dims, nullptr);
+    H5Sclose(space);
+    if ((cols == 0 && rank != 1) || (cols > 0 && (rank != 2 || dims[1] != cols))) {
+        H5Dclose(ds);
+        fail(path, "dataset " + name + " has an unexpected shape");
+    }
+    void* buf = resize(std::size_t(dims[0]));
+    herr_t st = 0;
+    if (dims[0] > 0) st = H5Dread(ds, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf);
+    H5Dclose(ds);
+    if (st < 0) fail(path, "cannot read dataset " + name);
+}
+
+template <class T>
+void write_vec(hid_t f, const std::string& p, const std::string& n, const std::vector<T>& v) {
+    write_raw(f, p, n, native<T>(), v.data(), v.size(), 0);
+}
+template <class T>
+void read_vec(hid_t f, const std::string& p, const std::string& n, std::vector<T>& v) {
+    read_raw(f, p, n, native<T>(), 0, [&](std::size_t k) {
+        v.resize(k);
+        return static_cast<void*>(v.data());
+    });
+}
+
+} // namespace
+
+H5File::H5File(const std::string& path, Mode mode) : m_path(path) {
+    hid_t id = mode == Mode::Read ? H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT)
+                                  : H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+    if (id < 0) fail(path, mode == Mode::Read ? "cannot open (missing or not HDF5)" : "cannot create");
+    m_id = id;
+}
+
+H5File::~H5File() {
+    if (m_id >= 0) H5Fclose(hid_t(m_id));
+}
+
+void H5File::make_group(const std::string& name) {
+    if (exists(name)) return;
+    const hid_t lcpl = H5Pcreate(H5P_LINK_CREATE);
+    H5Pset_create_intermediate_group(lcpl, 1);
+    const hid_t g = H5Gcreate2(hid_t(m_id), name.c_str(), lcpl, H5P_DEFAULT, H5P_DEFAULT);
+    H5Pclose(lcpl);
+    if (g < 0) fail(m_path, "cannot create group " + name);
+    H5Gclose(g);
+}
+
+bool H5File::exists(const std::string& name) const {
+    // check every prefix: H5Lexists fails on a missing intermediate group
+    std::size_t pos = 0;
+    while (true) {
+        pos = name.find('/', pos + 1);
+        const std::string part = name.substr(0, pos);
+        if (!part.empty() && part != "/" && H5Lexists(hid_t(m_id), part.c_str(), H5P_DEFAULT) <= 0)
+            return false;
+        if (pos == std::string::npos) return true;
+    }
+}
+
+void H5File::write(const std::string& n, const std::vector<Vec3>& v) {
+    write_raw(hid_t(m_id), m_path, n, H5T_NATIVE_DOUBLE, v.empty() ? nullptr : v[0].data(), v.size(), 3);
+}
+void H5File::write(const std::string& n, const std::vector<double>& v) { write_vec(hid_t(m_id), m_path, n, v); }
+void H5File::write(const std::string& n, const std::vector<std::uint8_t>& v) { write_vec(hid_t(m_id), m_path, n, v); }
+void H5File::write(const std::string& n, const std::vector<std::uint32_t>& v) { write_vec(hid_t(m_id), m_path, n, v); }
+void H5File::write(const std::string& n, const std::vector<std::uint64_t>& v) { write_vec(hid_t(m_id), m_path, n, v); }
+void H5File::write(const std::string& n, const std::vector<std::int32_t>& v) { write_vec(hid_t(m_id), m_path, n, v); }
+
+void H5File::read(const std::string& n, std::vector<Vec3>& v) const {
+    read_raw(hid_t(m_id), m_path, n, H5T_NATIVE_DOUBLE, 3, [&](std::size_t k) {
+        v.resize(k);
+        return static_cast<void*>(v.empty() ? nullptr : v[0].data());
+    });
+}
+void H5File::read(const std::string& n, std::vector<double>& v) const { read_vec(hid_t(m_id), m_path, n, v); }
+void H5File::read(const std::string& n, std::vector<std::uint8_t>& v) const { read_vec(hid_t(m_id), m_path, n, v); }
+void H5File::read(const std::string& n, std::vector<std::uint32_t>& v) const { read_vec(hid_t(m_id), m_path, n, v); }
+void H5File::read(const std::string& n, std::vector<std::uint64_t>& v) const { read_vec(hid_t(m_id), m_path, n, v); }
+void H5File::read(const std::string& n, std::vector<std::int32_t>& v) const { read_vec(hid_t(m_id), m_path, n, v); }
+
+namespace {
+void put_attr(hid_t file, const std::string& path, const std::string& name, hid_t type,
+              const void* data) {
+    if (H5Aexists(file, name.c_str()) > 0) H5Adelete(file, name.c_str());
+    const hid_t space = H5Screate(H5S_SCALAR);
+    const hid_t a = H5Acreate2(file, name.c_str(), type, space, H5P_DEFAULT, H5P_DEFAULT);
+    H5Sclose(space);
+    if (a < 0) fail(path, "cannot create attribute " + name);
+    const herr_t st = H5Awrite(a, type, data);
+    H5Aclose(a);
+    if (st < 0) fail(path, "cannot write attribute " + name);
+}
+void get_attr(hid_t file, const std::string& path, const std::string& name, hid_t type, void* data) {
+    const hid_t a = H5Aopen(file, name.c_str(), H5P_DEFAULT);
+    if (a < 0) fail(path, "no attribute " + name);
+    const herr_t st = H5Aread(a, type, data);
+    H5Aclose(a);
+    if (st < 0) fail(path, "cannot read attribute " + name);
+}
+} // namespace
+
+void H5File::set_attr(const std::string& name, const std::string& value) {
+    const hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, value.size() + 1);
+    put_attr(hid_t(m_id), m_path, name, t, value.c_str());
+    H5Tclose(t);
+}
+void H5File::set_attr(const std::string& name, double value) {
+    put_attr(hid_t(m_id), m_path, name, H5T_NATIVE_DOUBLE, &value);
+}
+void H5File::set_attr(const std::string& name, std::uint64_t value) {
+    put_attr(hid_t(m_id), m_path, name, H5T_NATIVE_UINT64, &value);
+}
+std::string H5File::attr_string(const std::string& name) const {
+    const hid_t a = H5Aopen(hid_t(m_id), name.c_str(), H5P_DEFAULT);
+    if (a < 0) fail(m_path, "no attribute " + name);
+    const hid_t ft = H5Aget_type(a);
+    const std::size_t n = H5Tget_size(ft);
+    H5Tclose(ft);
+    std::string out(n, '\0');
+    const hid_t t = H5Tcopy(H5T_C_S1);
+    H5Tset_size(t, n);
+    const herr_t st = H5Aread(a, t, out.data());
+    H5Tclose(t);
+    H5Aclose(a);
+    if (st < 0) fail(m_path, "cannot read attribute " + name);
+    out.resize(out.find('\0') == std::string::npos ? n : out.find('\0'));
+    return out;
+}
+double H5File::attr_double(const std::string& name) const {
+    double v = 0;
+    get_attr(hid_t(m_id), m_path, name, H5T_NATIVE_DOUBLE, &v);
+    return v;
+}
+std::uint64_t H5File::attr_u64(const std::string& name) const {
+    std::uint64_t v = 0;
+    get_attr(hid_t(m_id), m_path, name, H5T_NATIVE_UINT64, &v);
+    return v;
+}
+bool H5File::has_attr(const std::string& name) const { return H5Aexists(hid_t(m_id), name.c_str()) > 0; }
+
+void H5File::flush() {
+    if (H5Fflush(hid_t(m_id), H5F_SCOPE_GLOBAL) < 0) fail(m_path, "flush failed");
+}
+
+}  // namespace rubble

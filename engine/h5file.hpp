@@ -1,0 +1,62 @@
+#pragma once
+/// A small RAII layer over the HDF5 C API for the engine's state files (packings,
+/// checkpoints, time series). Datasets are contiguous, little-endian native types;
+/// a vector of Vec3 is an N x 3 double dataset.
+
+#include "engine/state.hpp"
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+namespace rubble {
+
+/// An open HDF5 file. Errors throw std::runtime_error naming the file and the object.
+class H5File {
+public:
+    enum class Mode { Read, Create };
+    /// Opens (Read) or creates, truncating (Create), the file at path.
+    H5File(const std::string& path, Mode mode);
+    ~H5File();
+    H5File(const H5File&) = delete;
+    H5File& operator=(const H5File&) = delete;
+
+    /// Creates a group (and its parents) if missing.
+    void make_group(const std::string& name);
+    /// True when the object (dataset or group) exists.
+    bool exists(const std::string& name) const;
+
+    void write(const std::string& name, const std::vector<Vec3>& v);          ///< N x 3 doubles
+    void write(const std::string& name, const std::vector<double>& v);        ///< N doubles
+    void write(const std::string& name, const std::vector<std::uint8_t>& v);  ///< N uint8
+    void write(const std::string& name, const std::vector<std::uint32_t>& v); ///< N uint32
+    void write(const std::string& name, const std::vector<std::uint64_t>& v); ///< N uint64
+    void write(const std::string& name, const std::vector<std::int32_t>& v);  ///< N int32
+
+    void read(const std::string& name, std::vector<Vec3>& v) const;
+    void read(const std::string& name, std::vector<double>& v) const;
+    void read(const std::string& name, std::vector<std::uint8_t>& v) const;
+    void read(const std::string& name, std::vector<std::uint32_t>& v) const;
+    void read(const std::string& name, std::vector<std::uint64_t>& v) const;
+    void read(const std::string& name, std::vector<std::int32_t>& v) const;
+
+    /// Attributes on the root group.
+    void set_attr(const std::string& name, const std::string& value);
+    void set_attr(const std::string& name, double value);
+    void set_attr(const std::string& name, std::uint64_t value);
+    std::string attr_string(const std::string& name) const;
+    double attr_double(const std::string& name) const;
+    std::uint64_t attr_u64(const std::string& name) const;
+    bool has_attr(const std::string& name) const;
+
+    /// Flushes the file's buffers to the operating system.
+    void flush();
+    /// Path of the file.
+    const std::string& path() const { return m_path; }
+
+private:
+    long long m_id = -1;
+    std::string m_path;
+};
+
+}  // namespace rubble

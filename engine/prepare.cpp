@@ -1,0 +1,195 @@
+#include "engine/prepare.hpp"
+
+#include "engine/diagnostics.hpp"
+#include "engine/h5file.hpp"
+#include "engine/measure.hpp"
+
+#include <cmath>
+#include <stdexcept>
+
+namespace rubble {
+
+double filling_fraction(const State& s, double radius) {
+    Vec3 com = Vec3::Zero();
+    double mt = 0.0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        com += s.m[i] * s.x[i];
+        mt += s.m[i];
+    }
+    com /= mt;
+    double vol = 0.0;
+    for (std::size_t i = 0; i < s.size(); ++i)
+        if ((s.x[i] - com).norm() < radius) vol += 4.0 / 3.0 * M_PI * std::pow(s.r[i], 3);
+    return vol / (4.0 / 3.0 * M_PI * std::pow(radius, 3));
+}
+
+namespace {
+
+void centre(State& s, bool zero_velocities) {
+    Vec3 com = Vec3::Zero(), p = Vec3::Zero();
+    double mt = 0.0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        com += s.m[i] * s.x[i];
+        p += s.m[i] * s.v[i];
+        mt += s.m[i];
+    }
+    com /= mt;
+    p /= mt;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        s.x[i] -= com;
+        if (zero_velocities) {
+            s.v[i].setZero();
+            s.w[i].setZero();
+        } else {
+            s.v[i] -= p;
+        }
+    }
+}
+
+// Elastic pressure on the wall: sum of the wall's Hertz forces over its area. Serial,
+// so that the decision it drives is the same on any number of threads.
+double wall_pressure(const State& s, double rw, double k) {
+    double f = 0.0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        const double xi = s.x[i].norm() + s.r[i] - rw;
+        if (xi > 0.0) f += k * xi * std::sqrt(xi);
+    }
+    return f / (4.0 * M_PI * rw * rw);
+}
+
+double outer_radius(const State& s) {
+    double r = 0.0;
+    for (std::size_t i = 0; i < s.size(); ++i) r = std::max(r, s.x[i].norm() + s.r[i]);
+    return r;
+}
+
+} // namespace
+
+State prepare_packing(State cloud, const ContactParams& contact, double dt,
+                      std::unique_ptr<Gravity> gravity, const PreparationParams& p,
+                      PackingReport& report,
+                      const std::function<void(const std::string&, const Simulation&)>& progress) {
+    if (contact.cohesion() || contact.friction() || contact.rolling())
+        throw std::invalid_argument("prepare_packing: contacts must be frictionless and cohesionless");
+    double rmean = 0.0;
+    for (double r : cloud.r) rmean += r;
+    rmean /= double(cloud.size());
+    Simulation sim(std::move(cloud), contact, std::move(gravity), dt, 0.3 * rmean);
+    sim.gravity_every = p.gravity_every;
+    auto steps_for = [&](double t) {
+        const auto k = std::uint64_t(std::ceil(t / dt / p.gravity_every));
+        return k * std::uint64_t(p.gravity_every);
+    };
+    auto run = [&](const std::string& stage, std::uint64_t n, auto&& per_step) {
+        const std::uint64_t every = std::max<std::uint64_t>(1, n / 10);
+        for (std::uint64_t k = 0; k < n; ++k) {
+            per_step(k, n);
+            sim.step();
+            if (progress && (k + 1) % every == 0) progress(stage, sim);
+        }
+    };
+    // 2. collapse with drag.
+    sim.prep.drag = p.drag;
+    run("collapse", steps_for(p.collapse_time), [](std::uint64_t, std::uint64_t) {});
+    // 3. compaction: a rigid wall from the outer radius down to R, then held.
+    centre(sim.state, false);
+    sim.forces_valid = sim.gravity_valid = false;
+    sim.neighbors.builds = 0;
+    const double r0 = std::max(outer_radius(sim.state), p.radius);
+    sim.prep.wall_k = contact.k_n;
+    sim.prep.wall_gamma = contact.gamma_n;
+    const std::uint64_t nshrink = steps_for(p.compaction_time);
+    bool jammed = false;
+    double rw = r0;
+    run("compaction", nshrink, [&](std::uint64_t k, std::uint64_t n) {
+        if (!jammed && k % std::uint64_t(p.gravity_every) == 0 &&
+            wall_pressure(sim.state, rw, sim.prep.wall_k) > p.wall_pressure)
+            jammed = true;
+        if (!jammed) rw = r0 + (p.radius - r0) * double(k + 1) / double(n);
+        sim.prep.wall_radius = rw;
+    });
+    report.wall_radius = rw;
+    run("wall hold", steps_for(p.wall_hold_time), [](std::uint64_t, std::uint64_t) {});
+    // relaxation: wall and drag removed.
+    sim.prep.wall_radius = 0.0;
+    sim.prep.drag = 0.0;
+    sim.forces_valid = false;
+    run("relax", steps_for(p.relax_time), [](std::uint64_t, std::uint64_t) {});
+    // 4. centre of mass to the origin, momenta zeroed.
+    const Energies e = energies(sim);
+    report.kinetic_before_zero = e.kinetic_translation + e.kinetic_spin;
+    report.steps = sim.step_count;
+    State out = std::move(sim.state);
+    centre(out, true);
+    for (std::size_t i = 0; i < out.size(); ++i) {
+        out.f[i].setZero();
+        out.tau[i].setZero();
+    }
+    report.filling_fraction = filling_fraction(out, 0.8 * p.radius);
+    report.outer_radius = outer_radius(out);
+    double vg = 0.0;
+    for (double r : out.r) vg += 4.0 / 3.0 * M_PI * r * r * r;
+    report.filling_fraction_outer = vg / (4.0 / 3.0 * M_PI * std::pow(report.outer_radius, 3));
+    std::vector<std::uint8_t> all(out.size(), 1);
+    report.ellipticity = measure_body(out, all).eps;
+    report.max_overlap = sim.stats.max_overlap;
+    report.contacts = sim.stats.contacts;
+    return out;
+}
+
+void write_packing(const std::string& path, const State& s, const std::string& key,
+                   const std::string& description, const PackingReport& r) {
+    H5File f(path, H5File::Mode::Create);
+    f.write("x", s.x);
+    f.write("r", s.r);
+    f.write("m", s.m);
+    f.write("id", s.id);
+    f.set_attr("format", std::string("rubble-packing-1"));
+    f.set_attr("key", key);
+    f.set_attr("description", description);
+    f.set_attr("filling_fraction", r.filling_fraction);
+    f.set_attr("filling_fraction_outer", r.filling_fraction_outer);
+    f.set_attr("outer_radius", r.outer_radius);
+    f.set_attr("wall_radius", r.wall_radius);
+    f.set_attr("ellipticity", r.ellipticity);
+    f.set_attr("max_overlap", r.max_overlap);
+    f.set_attr("kinetic_before_zero", r.kinetic_before_zero);
+    f.set_attr("contacts", std::uint64_t(r.contacts));
+    f.set_attr("steps", r.steps);
+    f.flush();
+}
+
+State read_packing(const std::string& path, const std::string& key, PackingReport* r) {
+    H5File f(path, H5File::Mode::Read);
+    if (f.attr_string("key") != key)
+        throw std::runtime_error("packing " + path + ": key " + f.attr_string("key") +
+                                 " does not match the scene's packing key " + key);
+    State s;
+    f.read("x", s.x);
+    const std::size_t n = s.x.size();
+    f.read("r", s.r);
+    f.read("m", s.m);
+    f.read("id", s.id);
+    if (s.r.size() != n || s.m.size() != n || s.id.size() != n)
+        throw std::runtime_error("packing " + path + ": arrays of different lengths");
+    s.v.assign(n, Vec3::Zero());
+    s.w.assign(n, Vec3::Zero());
+    s.f.assign(n, Vec3::Zero());
+    s.tau.assign(n, Vec3::Zero());
+    s.region.assign(n, 0);
+    s.active.assign(n, 1);
+    if (r) {
+        r->filling_fraction = f.attr_double("filling_fraction");
+        r->filling_fraction_outer = f.attr_double("filling_fraction_outer");
+        r->outer_radius = f.attr_double("outer_radius");
+        r->wall_radius = f.attr_double("wall_radius");
+        r->ellipticity = f.attr_double("ellipticity");
+        r->max_overlap = f.attr_double("max_overlap");
+        r->kinetic_before_zero = f.attr_double("kinetic_before_zero");
+        r->contacts = std::size_t(f.attr_u64("contacts"));
+        r->steps = f.attr_u64("steps");
+    }
+    return s;
+}
+
+}  // namespace rubble

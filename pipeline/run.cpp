@@ -1,0 +1,305 @@
+#include "pipeline/run.hpp"
+
+#include "engine/analytic.hpp"
+#include "engine/diagnostics.hpp"
+#include "engine/grains.hpp"
+#include "engine/h5file.hpp"
+#include "engine/timestep.hpp"
+#include "engine/tree_gravity.hpp"
+#include "pipeline/files.hpp"
+#include "pipeline/setup.hpp"
+
+#include <rubble/version.hpp>
+
+#include <omp.h>
+
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <sstream>
+
+namespace rubble {
+
+namespace {
+
+ContactSettings contact_settings(const Scene& s) {
+    ContactSettings cs;
+    cs.overlap = s.contact.overlap;
+    cs.restitution = s.contact.restitution;
+    cs.mu = s.contact.mu;
+    cs.mu_r = s.contact.mu_r;
+    cs.eta_r = s.contact.eta_r;
+    cs.kt_ratio = s.contact.kt_ratio;
+    cs.steps_per_contact = s.time.steps_per_contact;
+    return cs;
+}
+
+std::string fmt_hms(double seconds) {
+    if (!std::isfinite(seconds) || seconds < 0) return "--:--:--";
+    const long t = long(seconds + 0.5);
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%02ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
+    return buf;
+}
+
+} // namespace
+
+std::unique_ptr<Gravity> make_gravity(const Scene& s) {
+    if (s.gravity.method == "tree") return std::make_unique<TreeGravity>(kG, s.gravity.theta);
+    return std::make_unique<DirectGravity>(kG);
+}
+
+std::string packing_key(const Scene& s) {
+    return text_hash(packing_json(s).dump() + "|model " + kModelVersion);
+}
+
+std::string run_id(const Scene& s) { return text_hash(to_json(s).dump() + "|model " + kModelVersion); }
+
+State obtain_packing(const Scene& s, const std::string& dir, PackingReport& report, bool quiet) {
+    const std::string key = packing_key(s);
+    const std::string path = dir + "/packing-" + key + ".h5";
+    if (std::filesystem::exists(path)) {
+        if (!quiet) std::printf("packing: cached %s\n", path.c_str());
+        return read_packing(path, key, &report);
+    }
+    make_dirs(dir);
+    GrainSpec gs;
+    gs.count = std::size_t(s.particles);
+    gs.size_ratio = s.grains.size_ratio;
+    gs.filling_fraction = s.grains.filling_fraction;
+    Rng rng(s.seed);
+    State cloud = random_cloud(gs, s.preparation.cloud_radius, rng);
+    ContactSettings cs = contact_settings(s);
+    cs.mu = cs.mu_r = 0.0; // MODEL 7.2: frictionless, cohesionless collapse
+    cs.sigma_yy = 0.0;
+    const ContactParams cp = calibrated_contact(cloud, cs);
+    const double dt = calibrated_time_step(cloud, cp, cs);
+    PreparationParams pp;
+    pp.collapse_time = s.preparation.collapse_time;
+    pp.drag = s.preparation.drag;
+    pp.compaction_time = s.preparation.compaction_time;
+    pp.relax_time = s.preparation.relax_time;
+    pp.gravity_every = s.preparation.gravity_every;
+    if (!quiet)
+        std::printf("packing: preparing N = %d, seed %llu (k_n %.4g, dt %.4g)\n", s.particles,
+                    static_cast<unsigned long long>(s.seed), cp.k_n, dt);
+    const auto t0 = std::chrono::steady_clock::now();
+    auto progress = [&](const std::string& stage, const Simulation& sim) {
+        if (quiet) return;
+        const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+        std::printf("  %-10s t %7.3f  contacts %6zu  max overlap %.3g  elapsed %s\n", stage.c_str(),
+                    sim.time, sim.stats.contacts, sim.stats.max_overlap, fmt_hms(el).c_str());
+        std::fflush(stdout);
+    };
+    State packed = prepare_packing(std::move(cloud), cp, dt, make_gravity(s), pp, report, progress);
+    const std::string tmp = path + ".tmp." + std::to_string(::getpid());
+    write_packing(tmp, packed, key, packing_json(s).dump(), report);
+    sync_path(tmp);
+    std::filesystem::rename(tmp, path);
+    if (!quiet)
+        std::printf("packing: filling fraction %.4f (centres within 0.8 R), wall stopped at %.4f, "
+                    "outer radius %.4f, ellipticity %.4g -> %s\n",
+                    report.filling_fraction, report.wall_radius, report.outer_radius,
+                    report.ellipticity, path.c_str());
+    return packed;
+}
+
+RunSetup setup_run(const Scene& s, State st) {
+    // MODEL 7.5: core by distance from the centre of mass (the packing is centred).
+    for (std::size_t i = 0; i < st.size(); ++i)
+        st.region[i] = std::uint8_t(st.x[i].norm() < s.core_radius ? Region::Core : Region::Shell);
+    ContactSettings cs = contact_settings(s);
+    ContactParams cp = calibrated_contact(st, cs);
+    const double th = s.contact.friction_angle, phi = s.grains.filling_fraction;
+    cp.sigma_yy = {contact_tensile_strength(s.cohesion.shell, th, phi),
+                   contact_tensile_strength(s.cohesion.interface, th, phi),
+                   contact_tensile_strength(s.cohesion.core, th, phi)};
+    double dt = calibrated_time_step(st, cp, cs);
+    int every = s.gravity.every > 0 ? s.gravity.every
+                                    : std::max(1, int(std::floor(s.gravity.interval / dt)));
+    RunSetup out;
+    out.spin.omega0 = s.spinup.omega0;
+    out.spin.d_omega = s.spinup.d_omega;
+    out.spin.max_spin = s.spinup.max_spin;
+    out.spin.samples = s.spinup.samples;
+    out.spin.holds_after_failure = s.stop.holds_after_failure;
+    out.spin.failure.deficit = s.failure.deficit;
+    out.spin.failure.mass_loss = s.failure.mass_loss;
+    out.spin.failure.d_omega = s.spinup.d_omega;
+    out.spin.removal_radius = s.escape.removal_radius;
+    out.spin.G = kG;
+    // A hold is a whole number of gravity blocks and of spin-sample intervals; dt is
+    // shortened so that it lasts exactly T_hold.
+    const std::uint64_t unit = 2 * std::uint64_t(s.spinup.samples) * std::uint64_t(every);
+    const std::uint64_t blocks = std::max<std::uint64_t>(
+        1, std::uint64_t(std::ceil(s.spinup.hold_time / dt / double(unit))));
+    out.spin.hold_steps = blocks * unit;
+    dt = s.spinup.hold_time / double(out.spin.hold_steps);
+    double rmean = 0.0;
+    for (double r : st.r) rmean += r;
+    rmean /= double(st.size());
+    out.sim = std::make_unique<Simulation>(std::move(st), cp, make_gravity(s), dt, 0.3 * rmean);
+    out.sim->gravity_every = every;
+    out.sim->guards.max_overlap = s.time.max_overlap;
+    out.sim->check_time_step();
+    return out;
+}
+
+namespace {
+
+std::string holds_csv(const std::vector<HoldRecord>& holds) {
+    std::ostringstream o;
+    o.precision(10);
+    o << "hold,time,imposed_spin,measured_spin,a1,a2,a3,eps,mass_fraction,fragments,kinetic,"
+         "elastic,gravitational,max_overlap,contacts\n";
+    for (const HoldRecord& h : holds)
+        o << h.hold << ',' << h.time << ',' << h.imposed_spin << ',' << h.measured_spin << ','
+          << h.a1 << ',' << h.a2 << ',' << h.a3 << ',' << h.eps << ',' << h.mass_fraction << ','
+          << h.fragments << ',' << h.kinetic << ',' << h.elastic << ',' << h.gravitational << ','
+          << h.max_overlap << ',' << h.contacts << '\n';
+    return o.str();
+}
+
+void write_holds_h5(const std::string& path, const std::vector<HoldRecord>& holds) {
+    const std::string tmp = path + ".tmp";
+    {
+        H5File f(tmp, H5File::Mode::Create);
+        auto col = [&](const char* name, auto get) {
+            std::vector<double> v;
+            for (const HoldRecord& h : holds) v.push_back(double(get(h)));
+            f.write(std::string("holds/") + name, v);
+        };
+        col("hold", [](const HoldRecord& h) { return h.hold; });
+        col("time", [](const HoldRecord& h) { return h.time; });
+        col("imposed_spin", [](const HoldRecord& h) { return h.imposed_spin; });
+        col("measured_spin", [](const HoldRecord& h) { return h.measured_spin; });
+        col("a1", [](const HoldRecord& h) { return h.a1; });
+        col("a2", [](const HoldRecord& h) { return h.a2; });
+        col("a3", [](const HoldRecord& h) { return h.a3; });
+        col("eps", [](const HoldRecord& h) { return h.eps; });
+        col("mass_fraction", [](const HoldRecord& h) { return h.mass_fraction; });
+        col("fragments", [](const HoldRecord& h) { return h.fragments; });
+        col("kinetic", [](const HoldRecord& h) { return h.kinetic; });
+        col("elastic", [](const HoldRecord& h) { return h.elastic; });
+        col("gravitational", [](const HoldRecord& h) { return h.gravitational; });
+        col("max_overlap", [](const HoldRecord& h) { return h.max_overlap; });
+        col("contacts", [](const HoldRecord& h) { return h.contacts; });
+        f.flush();
+    }
+    sync_path(tmp);
+    std::filesystem::rename(tmp, path);
+}
+
+} // namespace
+
+nlohmann::json run_scene(const Scene& s, const RunOptions& o) {
+    if (o.threads > 0) omp_set_num_threads(o.threads);
+    make_dirs(o.out_dir);
+    const std::string packings =
+        o.packings_dir.empty()
+            ? (std::filesystem::absolute(o.out_dir).parent_path() / "packings").string()
+            : o.packings_dir;
+    const auto t0 = std::chrono::steady_clock::now();
+    auto elapsed = [&] {
+        return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    };
+    PackingReport prep;
+    State packing = obtain_packing(s, packings, prep, o.quiet);
+    RunSetup run = setup_run(s, std::move(packing));
+    Simulation& sim = *run.sim;
+    SpinUpState st;
+    const double analytic = drucker_prager_spin(s.cohesion.shell, s.contact.friction_angle);
+    if (!o.quiet)
+        std::printf("run %s: N %d, R_b %.3g, cohesion shell %.3g interface %.3g core %.3g; "
+                    "dt %.4g, %llu steps per hold, gravity %s every %d steps\n",
+                    run_id(s).c_str(), s.particles, s.core_radius, s.cohesion.shell,
+                    s.cohesion.interface, s.cohesion.core, sim.dt,
+                    static_cast<unsigned long long>(run.spin.hold_steps), s.gravity.method.c_str(),
+                    sim.gravity_every);
+    const double t_run0 = elapsed();
+    std::string error;
+    try {
+        while (!st.finished) {
+            const std::size_t before = st.holds.size();
+            advance_spinup(sim, run.spin, st, run.spin.hold_steps);
+            if (st.holds.size() == before) continue;
+            write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
+            if (!o.quiet) {
+                const HoldRecord& h = st.holds.back();
+                const double per_hold = (elapsed() - t_run0) / double(st.holds.size());
+                const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);
+                const int left = cs.failed
+                                     ? std::max(0, cs.failure_hold + s.stop.holds_after_failure - h.hold)
+                                     : int(std::floor((s.spinup.max_spin - h.imposed_spin) / s.spinup.d_omega));
+                std::printf("hold %4d  spin %.5f (imposed %.5f)  eps %.4f  mass %.4f  frag %zu  "
+                            "elapsed %s  remaining %s%s\n",
+                            h.hold, h.measured_spin, h.imposed_spin, h.eps, h.mass_fraction,
+                            h.fragments, fmt_hms(elapsed()).c_str(),
+                            cs.failed ? "" : "<= ", fmt_hms(per_hold * left).c_str());
+                std::fflush(stdout);
+            }
+        }
+    } catch (const SimulationError& e) {
+        error = e.what();
+    }
+    write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
+    write_holds_h5(o.out_dir + "/holds.h5", st.holds);
+
+    const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);
+    const BodyCensus c = census(sim, st.initial_mass);
+    nlohmann::json r;
+    r["status"] = error.empty() ? "completed" : "error";
+    if (!error.empty()) r["error"] = error;
+    r["stop_reason"] = st.stop_reason;
+    r["failed"] = cs.failed;
+    r["failure_mode"] = cs.failure_mode;
+    r["critical_spin"] = cs.critical_spin;
+    r["critical_hold"] = cs.critical_hold;
+    r["eps_at_critical"] = cs.eps_at_critical;
+    r["failure_hold"] = cs.failure_hold;
+    r["final_mass_fraction"] = c.mass_fraction;
+    r["fragments"] = c.fragments;
+    r["fragment_clusters"] = c.clusters;
+    r["fragment_single_grains"] = c.single_grains;
+    std::vector<std::size_t> largest(c.fragment_sizes.begin(),
+                                     c.fragment_sizes.begin() +
+                                         std::ptrdiff_t(std::min<std::size_t>(10, c.fragment_sizes.size())));
+    r["largest_fragments"] = largest;
+    r["escaped"] = st.escaped;
+    r["holds"] = st.holds.size();
+    r["steps"] = sim.step_count;
+    r["wall_seconds"] = elapsed();
+    r["state_digest"] = hex_digest(state_digest(sim));
+    r["version"] = kVersion;
+    r["revision"] = kRevision;
+    r["model_version"] = kModelVersion;
+    r["run_id"] = run_id(s);
+    r["analytic_drucker_prager_spin"] = analytic;
+    r["engine"] = {{"k_n", sim.contact.k_n},
+                   {"gamma_n", sim.contact.gamma_n},
+                   {"dt", sim.dt},
+                   {"gravity_every", sim.gravity_every},
+                   {"hold_steps", run.spin.hold_steps},
+                   {"sigma_yy", sim.contact.sigma_yy},
+                   {"threads", omp_get_max_threads()}};
+    r["packing"] = {{"key", packing_key(s)},
+                    {"filling_fraction", prep.filling_fraction},
+                    {"filling_fraction_outer", prep.filling_fraction_outer},
+                    {"outer_radius", prep.outer_radius},
+                    {"wall_radius", prep.wall_radius},
+                    {"ellipticity", prep.ellipticity}};
+    r["scene"] = to_json(s);
+    write_file_atomic(o.out_dir + "/result.json", r.dump(2) + "\n");
+    if (!o.quiet)
+        std::printf("result: %s, critical spin %.5f at hold %d (eps %.4f), failure hold %d (%s), "
+                    "final mass fraction %.4f, %llu steps, %s, digest %s\n",
+                    r["status"].get<std::string>().c_str(), cs.critical_spin, cs.critical_hold,
+                    cs.eps_at_critical, cs.failure_hold, cs.failure_mode.c_str(), c.mass_fraction,
+                    static_cast<unsigned long long>(sim.step_count), fmt_hms(elapsed()).c_str(),
+                    r["state_digest"].get<std::string>().c_str());
+    if (!error.empty()) throw SimulationError(error + " (holds so far kept in " + o.out_dir + ")");
+    return r;
+}
+
+}  // namespace rubble

@@ -1,0 +1,52 @@
+#pragma once
+/// One run: scene -> packing (prepared once, cached) -> labels and strengths -> spin-up
+/// -> result.json and the per-hold time series.
+
+#include "engine/prepare.hpp"
+#include "engine/simulation.hpp"
+#include "engine/spinup.hpp"
+#include "pipeline/scene.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <memory>
+#include <string>
+
+namespace rubble {
+
+/// Version of the model: changes whenever the same scene would give different results.
+/// Part of every run identity and packing key.
+inline constexpr const char* kModelVersion = "1";
+
+/// Where a run writes and how it runs.
+struct RunOptions {
+    std::string out_dir;       ///< run directory (result.json, holds.csv, holds.h5)
+    std::string packings_dir;  ///< packing cache; empty = <out_dir>/../packings
+    int threads = 0;           ///< OpenMP threads; 0 = the default
+    bool quiet = false;        ///< no progress lines
+};
+
+/// Identity of the packing a scene needs: hash of its preparation parameters and the model version.
+std::string packing_key(const Scene& s);
+/// Identity of a run: hash of the canonical resolved scene and the model version.
+std::string run_id(const Scene& s);
+
+/// The packing of the scene, from the cache or prepared now (and then cached).
+State obtain_packing(const Scene& s, const std::string& packings_dir, PackingReport& report,
+                     bool quiet);
+
+/// A simulation set up for the spin-up of a scene, with its protocol settings.
+struct RunSetup {
+    std::unique_ptr<Simulation> sim;  ///< labelled, with the scene's contact law and gravity
+    SpinUpParams spin;                ///< protocol settings (hold_steps chosen here)
+};
+/// Builds the spin-up simulation from a prepared packing (MODEL 7.5, 3.4, 5).
+RunSetup setup_run(const Scene& s, State packing);
+
+/// Gravity of the scene (direct or tree).
+std::unique_ptr<Gravity> make_gravity(const Scene& s);
+
+/// Runs the scene to its end; writes the run directory; returns result.json's content.
+nlohmann::json run_scene(const Scene& s, const RunOptions& o);
+
+}  // namespace rubble
