@@ -16,6 +16,8 @@ struct Cohesion {
     double shell = 0.1;      ///< shell-shell
     double interface = 0.1;  ///< core-shell
     double core = 0.1;       ///< core-core
+
+    bool operator==(const Cohesion&) const = default; ///< every member equal
 };
 
 /// Spin-up protocol (MODEL.md section 8).
@@ -25,23 +27,31 @@ struct SpinupSpec {
     double hold_time = 1.95;   ///< T_hold [1/sqrt(pi rho G)]
     double max_spin = 2.0;     ///< stop when the imposed spin exceeds this
     int samples = 10;          ///< spin samples averaged over the second half of a hold
+
+    bool operator==(const SpinupSpec&) const = default; ///< every member equal
 };
 
 /// Stopping rule.
 struct StopSpec {
     int holds_after_failure = 3; ///< holds run after the first hold of failure
+
+    bool operator==(const StopSpec&) const = default; ///< every member equal
 };
 
 /// Failure detection (see engine/measure.hpp).
 struct FailureSpec {
     double deficit = 0.5;      ///< measured below imposed by more than deficit * d_omega
     double mass_loss = 0.002;  ///< or the main body lost more than this mass fraction
+
+    bool operator==(const FailureSpec&) const = default; ///< every member equal
 };
 
 /// Grain sizes (MODEL.md section 2).
 struct GrainsSpec {
     double size_ratio = 1.4;         ///< r_max / r_min
     double filling_fraction = 0.63;  ///< phi
+
+    bool operator==(const GrainsSpec&) const = default; ///< every member equal
 };
 
 /// Contact law (MODEL.md section 3).
@@ -53,6 +63,8 @@ struct ContactSpec {
     double eta_r = 0.3;              ///< rolling damping ratio
     double kt_ratio = 2.0 / 7.0;     ///< k_t over the tangent normal stiffness
     double friction_angle = 35.0;    ///< theta of sigma_t = sigma_c / tan(theta) [deg]
+
+    bool operator==(const ContactSpec&) const = default; ///< every member equal
 };
 
 /// Self-gravity (MODEL.md section 4).
@@ -61,17 +73,23 @@ struct GravitySpec {
     double theta = 0.5;              ///< tree opening angle
     int every = 0;                   ///< steps between evaluations; 0 = chosen from `interval`
     double interval = 0.01;          ///< target time between evaluations when every = 0
+
+    bool operator==(const GravitySpec&) const = default; ///< every member equal
 };
 
 /// Time stepping (MODEL.md section 5).
 struct TimeSpec {
     double steps_per_contact = 30.0; ///< Hertz duration of the smallest pair / dt
     double max_overlap = 0.05;       ///< stop when an overlap passes this fraction of a radius
+
+    bool operator==(const TimeSpec&) const = default; ///< every member equal
 };
 
 /// Escaping grains (MODEL.md section 6).
 struct EscapeSpec {
     double removal_radius = 3.0;     ///< unbound grains beyond this distance leave [R]
+
+    bool operator==(const EscapeSpec&) const = default; ///< every member equal
 };
 
 /// Aggregate preparation (MODEL.md section 7).
@@ -82,6 +100,8 @@ struct PreparationSpec {
     double compaction_time = 4.0;    ///< wall shrinks to R over this time
     double relax_time = 2.0;         ///< after the wall is removed
     int gravity_every = 10;          ///< gravity cadence during preparation
+
+    bool operator==(const PreparationSpec&) const = default; ///< every member equal
 };
 
 /// Every parameter of a run.
@@ -99,6 +119,8 @@ struct Scene {
     TimeSpec time;
     EscapeSpec escape;
     PreparationSpec preparation;
+
+    bool operator==(const Scene&) const = default; ///< every member equal
 };
 
 /// Parses and validates a scene; throws std::invalid_argument naming the key and value.
