@@ -152,7 +152,14 @@ void NeighborList::build(const State& s) {
     hist.assign(np, History{});
     assign_history(std::move(old));
 
+    index(n);
+    x_ref = s.x;
+    ++builds;
+}
+
+void NeighborList::index(std::size_t n) {
     // Gather index, in pair order for every slot.
+    const std::size_t np = pi.size();
     offset.assign(n + 1, 0);
     for (std::size_t p = 0; p < np; ++p) {
         ++offset[pi[p] + 1];
@@ -165,8 +172,24 @@ void NeighborList::build(const State& s) {
         entry[fill[pi[p]]++] = std::uint32_t(2 * p);
         entry[fill[pj[p]]++] = std::uint32_t(2 * p + 1);
     }
-    x_ref = s.x;
-    ++builds;
+}
+
+void NeighborList::assign(std::vector<std::uint32_t> pi_, std::vector<std::uint32_t> pj_,
+                          std::vector<std::uint64_t> key_, std::vector<History> hist_,
+                          std::vector<Vec3> x_ref_, std::uint64_t builds_, std::size_t n) {
+    const std::size_t np = pi_.size();
+    if (pj_.size() != np || key_.size() != np || hist_.size() != np || x_ref_.size() != n)
+        throw std::runtime_error("NeighborList::assign: arrays of inconsistent lengths");
+    for (std::size_t p = 0; p < np; ++p)
+        if (pi_[p] >= n || pj_[p] >= n)
+            throw std::runtime_error("NeighborList::assign: pair slot out of range");
+    pi = std::move(pi_);
+    pj = std::move(pj_);
+    key = std::move(key_);
+    hist = std::move(hist_);
+    x_ref = std::move(x_ref_);
+    builds = builds_;
+    index(n);
 }
 
 void NeighborList::assign_history(std::vector<ContactRecord> old) {

@@ -46,11 +46,17 @@ public:
     std::vector<ContactRecord> contacts() const;
     /// Replaces the history with the given records (after build(); unknown keys are an error).
     void restore(const std::vector<ContactRecord>& records);
+    /// Re-creates a list saved as (pi, pj, key, hist, x_ref, builds) for n slots: the gather
+    /// index is rebuilt exactly as build() makes it, so stepping continues bit for bit.
+    void assign(std::vector<std::uint32_t> pi_, std::vector<std::uint32_t> pj_,
+                std::vector<std::uint64_t> key_, std::vector<History> hist_,
+                std::vector<Vec3> x_ref_, std::uint64_t builds_, std::size_t n);
     /// Number of pairs in the list.
     std::size_t size() const { return pi.size(); }
 
 private:
     void assign_history(std::vector<ContactRecord> old);
+    void index(std::size_t n);
 };
 
 }  // namespace rubble

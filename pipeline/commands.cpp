@@ -94,10 +94,14 @@ void register_commands(CLI::App& app) {
                   "packing cache directory (default: <out>/../packings)");
     r->add_option("--threads", run_opts.threads, "OpenMP threads (0: default)");
     r->add_flag("--quiet", run_opts.quiet, "no progress lines");
-    actions()[r] = [] {
-        run_scene(load_scene(scene_path), run_opts);
-        return 0;
-    };
+    r->add_option("--checkpoint-minutes", run_opts.checkpoint_minutes,
+                  "wall minutes between checkpoints (0: off)")->capture_default_str();
+    r->add_option("--checkpoint-steps", run_opts.checkpoint_steps,
+                  "steps between checkpoints (0: off)")->capture_default_str();
+    r->add_option("--keep", run_opts.keep_checkpoints, "newest checkpoints kept")->capture_default_str();
+    r->add_option("--stop-at-step", run_opts.stop_at_step,
+                  "checkpoint and exit with status 75 at this step (testing)");
+    actions()[r] = [] { return run_scene(load_scene(scene_path), run_opts).exit_code; };
 
     static std::string prep_scene;
     static std::string prep_dir = "packings";

@@ -1,6 +1,7 @@
 #include "pipeline/run.hpp"
 
 #include "engine/analytic.hpp"
+#include "engine/checkpoint.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/grains.hpp"
 #include "engine/h5file.hpp"
@@ -14,6 +15,7 @@
 #include <omp.h>
 
 #include <chrono>
+#include <csignal>
 #include <cmath>
 #include <cstdio>
 #include <filesystem>
@@ -111,7 +113,8 @@ RunSetup setup_run(const Scene& s, State st) {
         st.region[i] = std::uint8_t(st.x[i].norm() < s.core_radius ? Region::Core : Region::Shell);
     ContactSettings cs = contact_settings(s);
     ContactParams cp = calibrated_contact(st, cs);
-    const double th = s.contact.friction_angle, phi = s.grains.filling_fraction;
+    // MODEL 3.4 fixes phi = 0.63 in this mapping, whatever the grains' filling fraction.
+    const double th = s.contact.friction_angle, phi = 0.63;
     cp.sigma_yy = {contact_tensile_strength(s.cohesion.shell, th, phi),
                    contact_tensile_strength(s.cohesion.interface, th, phi),
                    contact_tensile_strength(s.cohesion.core, th, phi)};
@@ -193,59 +196,37 @@ void write_holds_h5(const std::string& path, const std::vector<HoldRecord>& hold
 
 } // namespace
 
-nlohmann::json run_scene(const Scene& s, const RunOptions& o) {
-    if (o.threads > 0) omp_set_num_threads(o.threads);
-    make_dirs(o.out_dir);
-    const std::string packings =
-        o.packings_dir.empty()
-            ? (std::filesystem::absolute(o.out_dir).parent_path() / "packings").string()
-            : o.packings_dir;
-    const auto t0 = std::chrono::steady_clock::now();
-    auto elapsed = [&] {
-        return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    };
-    PackingReport prep;
-    State packing = obtain_packing(s, packings, prep, o.quiet);
-    RunSetup run = setup_run(s, std::move(packing));
-    Simulation& sim = *run.sim;
-    SpinUpState st;
-    const double analytic = drucker_prager_spin(s.cohesion.shell, s.contact.friction_angle);
-    if (!o.quiet)
-        std::printf("run %s: N %d, R_b %.3g, cohesion shell %.3g interface %.3g core %.3g; "
-                    "dt %.4g, %llu steps per hold, gravity %s every %d steps\n",
-                    run_id(s).c_str(), s.particles, s.core_radius, s.cohesion.shell,
-                    s.cohesion.interface, s.cohesion.core, sim.dt,
-                    static_cast<unsigned long long>(run.spin.hold_steps), s.gravity.method.c_str(),
-                    sim.gravity_every);
-    const double t_run0 = elapsed();
-    std::string error;
-    try {
-        while (!st.finished) {
-            const std::size_t before = st.holds.size();
-            advance_spinup(sim, run.spin, st, run.spin.hold_steps);
-            if (st.holds.size() == before) continue;
-            write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
-            if (!o.quiet) {
-                const HoldRecord& h = st.holds.back();
-                const double per_hold = (elapsed() - t_run0) / double(st.holds.size());
-                const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);
-                const int left = cs.failed
-                                     ? std::max(0, cs.failure_hold + s.stop.holds_after_failure - h.hold)
-                                     : int(std::floor((s.spinup.max_spin - h.imposed_spin) / s.spinup.d_omega));
-                std::printf("hold %4d  spin %.5f (imposed %.5f)  eps %.4f  mass %.4f  frag %zu  "
-                            "elapsed %s  remaining %s%s\n",
-                            h.hold, h.measured_spin, h.imposed_spin, h.eps, h.mass_fraction,
-                            h.fragments, fmt_hms(elapsed()).c_str(),
-                            cs.failed ? "" : "<= ", fmt_hms(per_hold * left).c_str());
-                std::fflush(stdout);
-            }
-        }
-    } catch (const SimulationError& e) {
-        error = e.what();
-    }
-    write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
-    write_holds_h5(o.out_dir + "/holds.h5", st.holds);
+namespace {
 
+volatile std::sig_atomic_t g_signal = 0;
+extern "C" void on_signal(int sig) { g_signal = sig; }
+
+/// Installs the stop handlers for the lifetime of a run and restores the old ones.
+class SignalGuard {
+public:
+    explicit SignalGuard(bool on) : m_on(on) {
+        g_signal = 0;
+        if (!m_on) return;
+        struct sigaction sa {};
+        sa.sa_handler = on_signal;
+        sigemptyset(&sa.sa_mask);
+        for (int k = 0; k < 3; ++k) sigaction(kSignals[k], &sa, &m_old[k]);
+    }
+    ~SignalGuard() {
+        if (m_on)
+            for (int k = 0; k < 3; ++k) sigaction(kSignals[k], &m_old[k], nullptr);
+    }
+
+private:
+    static constexpr int kSignals[3] = {SIGINT, SIGTERM, SIGUSR1};
+    bool m_on;
+    struct sigaction m_old[3];
+};
+
+nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpState& st,
+                           const PackingReport& prep, double wall, double ckpt_seconds,
+                           int ckpt_count, const std::string& error) {
+    const Simulation& sim = *run.sim;
     const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);
     const BodyCensus c = census(sim, st.initial_mass);
     nlohmann::json r;
@@ -262,27 +243,28 @@ nlohmann::json run_scene(const Scene& s, const RunOptions& o) {
     r["fragments"] = c.fragments;
     r["fragment_clusters"] = c.clusters;
     r["fragment_single_grains"] = c.single_grains;
-    std::vector<std::size_t> largest(c.fragment_sizes.begin(),
-                                     c.fragment_sizes.begin() +
-                                         std::ptrdiff_t(std::min<std::size_t>(10, c.fragment_sizes.size())));
-    r["largest_fragments"] = largest;
+    const std::size_t nl = std::min<std::size_t>(10, c.fragment_sizes.size());
+    r["largest_fragments"] =
+        std::vector<std::size_t>(c.fragment_sizes.begin(), c.fragment_sizes.begin() + std::ptrdiff_t(nl));
     r["escaped"] = st.escaped;
     r["holds"] = st.holds.size();
     r["steps"] = sim.step_count;
-    r["wall_seconds"] = elapsed();
+    r["wall_seconds"] = wall;
+    r["checkpoint_seconds"] = ckpt_seconds;
+    r["checkpoints_written"] = ckpt_count;
     r["state_digest"] = hex_digest(state_digest(sim));
     r["version"] = kVersion;
     r["revision"] = kRevision;
     r["model_version"] = kModelVersion;
     r["run_id"] = run_id(s);
-    r["analytic_drucker_prager_spin"] = analytic;
+    r["analytic_drucker_prager_spin"] =
+        drucker_prager_spin(s.cohesion.shell, s.contact.friction_angle);
     r["engine"] = {{"k_n", sim.contact.k_n},
                    {"gamma_n", sim.contact.gamma_n},
                    {"dt", sim.dt},
                    {"gravity_every", sim.gravity_every},
                    {"hold_steps", run.spin.hold_steps},
-                   {"sigma_yy", sim.contact.sigma_yy},
-                   {"threads", omp_get_max_threads()}};
+                   {"sigma_yy", sim.contact.sigma_yy}};
     r["packing"] = {{"key", packing_key(s)},
                     {"filling_fraction", prep.filling_fraction},
                     {"filling_fraction_outer", prep.filling_fraction_outer},
@@ -290,16 +272,166 @@ nlohmann::json run_scene(const Scene& s, const RunOptions& o) {
                     {"wall_radius", prep.wall_radius},
                     {"ellipticity", prep.ellipticity}};
     r["scene"] = to_json(s);
-    write_file_atomic(o.out_dir + "/result.json", r.dump(2) + "\n");
+    return r;
+}
+
+} // namespace
+
+RunOutcome run_scene(const Scene& s, const RunOptions& o) {
+    if (o.threads > 0) omp_set_num_threads(o.threads);
+    const std::string id = run_id(s);
+    const std::string scene_text = to_json(s).dump();
+    const std::string ckdir = o.out_dir + "/checkpoints";
+    const std::string result_path = o.out_dir + "/result.json";
+    // A directory of another scene is refused before anything is written to it.
+    auto refuse_other = [&](const std::string& other_scene, const std::string& where) {
+        if (other_scene != scene_text)
+            throw std::invalid_argument(
+                "run directory " + o.out_dir + " holds a run of a different scene (" + where +
+                "; its run_id " + text_hash(other_scene + "|model " + kModelVersion) +
+                ", this scene's " + id + "); use another --out");
+    };
+    if (std::filesystem::exists(result_path)) {
+        const nlohmann::json old = nlohmann::json::parse(read_file(result_path));
+        refuse_other(old.at("scene").dump(), "result.json");
+        if (old.value("status", "") == "completed") {
+            if (!o.quiet) std::printf("run %s: already complete in %s\n", id.c_str(), o.out_dir.c_str());
+            return {old, 0};
+        }
+    }
+    const auto ckpts = list_checkpoints(ckdir);
+    if (!ckpts.empty()) {
+        // the scene must match even if the newest file is damaged: check any readable one
+        for (const auto& path : ckpts) {
+            try {
+                H5File f(path, H5File::Mode::Read);
+                refuse_other(f.attr_string("scene"), "checkpoint " + path);
+                break;
+            } catch (const std::runtime_error&) {
+            }
+        }
+    }
+    make_dirs(o.out_dir);
+    make_dirs(ckdir);
+    const std::string packings =
+        o.packings_dir.empty()
+            ? (std::filesystem::absolute(o.out_dir).parent_path() / "packings").string()
+            : o.packings_dir;
+    const auto t0 = std::chrono::steady_clock::now();
+    auto elapsed = [&] {
+        return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    };
+    PackingReport prep;
+    const State packing = obtain_packing(s, packings, prep, o.quiet);
+    RunSetup run = setup_run(s, packing);
+    SpinUpState st;
+    CheckpointMeta meta{scene_text, id, kVersion, kModelVersion, 0.0};
+    for (const auto& path : ckpts) {
+        try {
+            load_checkpoint(path, *run.sim, st, meta);
+            if (!o.quiet)
+                std::printf("run %s: resuming from %s (step %llu, hold %d)\n", id.c_str(),
+                            path.c_str(), static_cast<unsigned long long>(run.sim->step_count),
+                            st.hold);
+            break;
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "rubble: checkpoint %s is unusable (%s); trying the previous one\n",
+                         path.c_str(), e.what());
+            run = setup_run(s, packing);
+            st = SpinUpState{};
+            meta = CheckpointMeta{scene_text, id, kVersion, kModelVersion, 0.0};
+        }
+    }
+    const double wall_before = meta.wall_seconds;
+    Simulation& sim = *run.sim;
+    if (!o.quiet)
+        std::printf("run %s: N %d, R_b %.3g, cohesion shell %.3g interface %.3g core %.3g; "
+                    "dt %.4g, %llu steps per hold, gravity %s every %d steps, %d threads\n",
+                    id.c_str(), s.particles, s.core_radius, s.cohesion.shell, s.cohesion.interface,
+                    s.cohesion.core, sim.dt, static_cast<unsigned long long>(run.spin.hold_steps),
+                    s.gravity.method.c_str(), sim.gravity_every, omp_get_max_threads());
+    write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
+
+    double ckpt_seconds = 0.0;
+    int ckpt_count = 0;
+    double last_ckpt = elapsed();
+    auto checkpoint = [&] {
+        const double c0 = elapsed();
+        meta.wall_seconds = wall_before + c0;
+        save_checkpoint(ckdir + "/" + checkpoint_name(sim.step_count), sim, st, meta);
+        const auto all = list_checkpoints(ckdir);
+        for (std::size_t k = std::size_t(std::max(1, o.keep_checkpoints)); k < all.size(); ++k)
+            std::filesystem::remove(all[k]);
+        last_ckpt = elapsed();
+        ckpt_seconds += last_ckpt - c0;
+        ++ckpt_count;
+    };
+
+    SignalGuard guard(o.handle_signals);
+    const double t_run0 = elapsed();
+    const std::size_t holds0 = st.holds.size();
+    std::string error;
+    try {
+        while (!st.finished) {
+            std::uint64_t chunk = std::min<std::uint64_t>(200, run.spin.hold_steps - st.hold_step);
+            if (o.stop_at_step > sim.step_count)
+                chunk = std::min(chunk, o.stop_at_step - sim.step_count);
+            const std::size_t before = st.holds.size();
+            advance_spinup(sim, run.spin, st, chunk);
+            const bool hold_end = st.holds.size() != before;
+            if (hold_end) {
+                write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
+                if (!st.finished) checkpoint();
+                if (!o.quiet) {
+                    const HoldRecord& h = st.holds.back();
+                    const double per_hold =
+                        (elapsed() - t_run0) / double(std::max<std::size_t>(1, st.holds.size() - holds0));
+                    const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);
+                    const int left =
+                        cs.failed ? std::max(0, cs.failure_hold + s.stop.holds_after_failure - h.hold)
+                                  : int(std::floor((s.spinup.max_spin - h.imposed_spin) / s.spinup.d_omega));
+                    std::printf("hold %4d  spin %.5f (imposed %.5f)  eps %.4f  mass %.4f  frag %zu  "
+                                "elapsed %s  remaining %s%s\n",
+                                h.hold, h.measured_spin, h.imposed_spin, h.eps, h.mass_fraction,
+                                h.fragments, fmt_hms(wall_before + elapsed()).c_str(),
+                                cs.failed ? "" : "<= ", fmt_hms(per_hold * left).c_str());
+                    std::fflush(stdout);
+                }
+            }
+            if (st.finished) break;
+            const bool timed = o.checkpoint_minutes > 0 && elapsed() - last_ckpt > 60.0 * o.checkpoint_minutes;
+            const bool by_steps = o.checkpoint_steps > 0 && sim.step_count % o.checkpoint_steps == 0;
+            if (!hold_end && (timed || by_steps)) checkpoint();
+            const bool stop = g_signal != 0 || (o.stop_at_step > 0 && sim.step_count >= o.stop_at_step);
+            if (stop) {
+                if (!hold_end) checkpoint();
+                if (!o.quiet)
+                    std::printf("run %s: %s at step %llu; checkpointed, resume with the same command\n",
+                                id.c_str(), g_signal ? "signal" : "stop requested",
+                                static_cast<unsigned long long>(sim.step_count));
+                return {nlohmann::json(), kExitCheckpointed};
+            }
+        }
+    } catch (const SimulationError& e) {
+        error = e.what();
+    }
+    write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
+    write_holds_h5(o.out_dir + "/holds.h5", st.holds);
+    const nlohmann::json r =
+        make_result(s, run, st, prep, wall_before + elapsed(), ckpt_seconds, ckpt_count, error);
+    write_file_atomic(result_path, r.dump(2) + "\n");
     if (!o.quiet)
         std::printf("result: %s, critical spin %.5f at hold %d (eps %.4f), failure hold %d (%s), "
                     "final mass fraction %.4f, %llu steps, %s, digest %s\n",
-                    r["status"].get<std::string>().c_str(), cs.critical_spin, cs.critical_hold,
-                    cs.eps_at_critical, cs.failure_hold, cs.failure_mode.c_str(), c.mass_fraction,
-                    static_cast<unsigned long long>(sim.step_count), fmt_hms(elapsed()).c_str(),
+                    r["status"].get<std::string>().c_str(), r["critical_spin"].get<double>(),
+                    r["critical_hold"].get<int>(), r["eps_at_critical"].get<double>(),
+                    r["failure_hold"].get<int>(), r["failure_mode"].get<std::string>().c_str(),
+                    r["final_mass_fraction"].get<double>(),
+                    static_cast<unsigned long long>(sim.step_count),
+                    fmt_hms(wall_before + elapsed()).c_str(),
                     r["state_digest"].get<std::string>().c_str());
     if (!error.empty()) throw SimulationError(error + " (holds so far kept in " + o.out_dir + ")");
-    return r;
+    return {r, 0};
 }
 
 }  // namespace rubble

@@ -24,6 +24,20 @@ struct RunOptions {
     std::string packings_dir;  ///< packing cache; empty = <out_dir>/../packings
     int threads = 0;           ///< OpenMP threads; 0 = the default
     bool quiet = false;        ///< no progress lines
+    double checkpoint_minutes = 3.0;     ///< wall time between checkpoints (0: off)
+    std::uint64_t checkpoint_steps = 0;  ///< steps between checkpoints (0: off)
+    int keep_checkpoints = 3;            ///< newest checkpoints kept
+    std::uint64_t stop_at_step = 0;      ///< checkpoint and stop at this step (0: never), for tests
+    bool handle_signals = true;          ///< SIGINT, SIGTERM, SIGUSR1: checkpoint and stop
+};
+
+/// Exit status of a run that checkpointed and stopped before its end (resumable).
+inline constexpr int kExitCheckpointed = 75;
+
+/// How a call of run_scene ended.
+struct RunOutcome {
+    nlohmann::json result;     ///< result.json's content (empty when not finished)
+    int exit_code = 0;         ///< 0 finished, kExitCheckpointed stopped and resumable
 };
 
 /// Identity of the packing a scene needs: hash of its preparation parameters and the model version.
@@ -46,7 +60,10 @@ RunSetup setup_run(const Scene& s, State packing);
 /// Gravity of the scene (direct or tree).
 std::unique_ptr<Gravity> make_gravity(const Scene& s);
 
-/// Runs the scene to its end; writes the run directory; returns result.json's content.
-nlohmann::json run_scene(const Scene& s, const RunOptions& o);
+/// Runs the scene to its end, or until a signal or stop_at_step, checkpointing as it goes;
+/// resumes from the newest valid checkpoint of the run directory. A run directory of a
+/// different scene is refused. Throws SimulationError if the engine stops the run
+/// (result.json then records the error and the holds so far).
+RunOutcome run_scene(const Scene& s, const RunOptions& o);
 
 }  // namespace rubble

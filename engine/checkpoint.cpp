@@ -1,0 +1,300 @@
+#include "engine/checkpoint.hpp"
+
+#include "engine/diagnostics.hpp"
+#include "engine/h5file.hpp"
+
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <stdexcept>
+#include <type_traits>
+
+namespace rubble {
+
+namespace {
+
+constexpr const char* kFormat = "rubble-checkpoint-1";
+
+/// The one list of checkpoint fields. Every visitor sees the same names in the same order.
+/// Composite arrays (contact history, hold records) are visited column by column.
+template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp) {
+    State& s = sim.state;
+    v("state/x", s.x);
+    v("state/v", s.v);
+    v("state/w", s.w);
+    v("state/f", s.f);
+    v("state/tau", s.tau);
+    v("state/r", s.r);
+    v("state/m", s.m);
+    v("state/region", s.region);
+    v("state/active", s.active);
+    v("state/id", s.id);
+
+    v("sim/step_count", sim.step_count);
+    v("sim/time", sim.time);
+    v("sim/dt", sim.dt);
+    v("sim/gravity_every", sim.gravity_every);
+    v("sim/forces_valid", sim.forces_valid);
+    v("sim/gravity_valid", sim.gravity_valid);
+    v("sim/f_grav", sim.f_grav);
+    v("sim/stats/contacts", sim.stats.contacts);
+    v("sim/stats/max_overlap", sim.stats.max_overlap);
+    v("sim/stats/max_i", sim.stats.max_i);
+    v("sim/stats/max_j", sim.stats.max_j);
+    v("sim/guards/max_overlap", sim.guards.max_overlap);
+    v("sim/guards/check_every", sim.guards.check_every);
+    v("sim/prep/wall_radius", sim.prep.wall_radius);
+    v("sim/prep/wall_k", sim.prep.wall_k);
+    v("sim/prep/wall_gamma", sim.prep.wall_gamma);
+    v("sim/prep/drag", sim.prep.drag);
+
+    ContactParams& c = sim.contact;
+    v("contact/k_n", c.k_n);
+    v("contact/gamma_n", c.gamma_n);
+    v("contact/kt_ratio", c.kt_ratio);
+    v("contact/mu", c.mu);
+    v("contact/mu_r", c.mu_r);
+    v("contact/eta_r", c.eta_r);
+    v("contact/sigma_yy", c.sigma_yy);
+    v("contact/clamp_normal", c.clamp_normal);
+
+    NeighborList& nl = sim.neighbors;
+    v("neighbors/skin", nl.skin);
+    v("neighbors/pi", nl.pi);
+    v("neighbors/pj", nl.pj);
+    v("neighbors/key", nl.key);
+    v.columns("neighbors/hist", nl.hist, &History::s, &History::M, &History::n, &History::age);
+    v("neighbors/x_ref", nl.x_ref);
+    v("neighbors/builds", nl.builds);
+
+    v("spinup/started", sp.started);
+    v("spinup/hold", sp.hold);
+    v("spinup/hold_step", sp.hold_step);
+    v("spinup/spin_sum", sp.spin_sum);
+    v("spinup/spin_samples", sp.spin_samples);
+    v("spinup/sample_body", sp.sample_body);
+    v("spinup/initial_mass", sp.initial_mass);
+    v("spinup/escaped", sp.escaped);
+    v("spinup/finished", sp.finished);
+    v("spinup/stop_reason", sp.stop_reason);
+    v.columns("spinup/holds", sp.holds, &HoldRecord::hold, &HoldRecord::time,
+              &HoldRecord::imposed_spin, &HoldRecord::measured_spin, &HoldRecord::a1,
+              &HoldRecord::a2, &HoldRecord::a3, &HoldRecord::eps, &HoldRecord::mass_fraction,
+              &HoldRecord::fragments, &HoldRecord::kinetic, &HoldRecord::elastic,
+              &HoldRecord::gravitational, &HoldRecord::max_overlap, &HoldRecord::contacts);
+}
+
+// Column names of composite arrays, for the file layout.
+const char* const kHistColumns[] = {"s", "M", "n", "age"};
+const char* const kHoldColumns[] = {"hold",    "time",          "imposed_spin", "measured_spin",
+                                    "a1",      "a2",            "a3",           "eps",
+                                    "mass_fraction", "fragments", "kinetic",    "elastic",
+                                    "gravitational", "max_overlap", "contacts"};
+template <class T> const char* const* column_names() {
+    if constexpr (std::is_same_v<T, History>) return kHistColumns;
+    else return kHoldColumns;
+}
+
+/// Visits composite arrays as one column per member, through the visitor's own operator().
+template <class Self> struct ColumnSupport {
+    template <class T, class... M>
+    void columns(const std::string& base, std::vector<T>& rows, M T::*... members) {
+        Self& self = static_cast<Self&>(*this);
+        const char* const* names = column_names<T>();
+        std::size_t k = 0;
+        auto one = [&](auto member) {
+            using F = std::remove_reference_t<decltype(std::declval<T&>().*member)>;
+            std::vector<F> col;
+            col.reserve(rows.size());
+            for (const T& r : rows) col.push_back(r.*member);
+            self(base + "/" + names[k++], col);
+            if constexpr (Self::kLoads) {
+                rows.resize(col.size());
+                for (std::size_t i = 0; i < col.size(); ++i) rows[i].*member = col[i];
+            }
+        };
+        (one(members), ...);
+    }
+};
+
+/// Collects (name, bytes) of every field: the checksum and the comparison use it.
+struct Dump : ColumnSupport<Dump> {
+    static constexpr bool kLoads = false;
+    std::vector<std::pair<std::string, std::string>> fields;
+    template <class T> void operator()(const std::string& name, const std::vector<T>& v) {
+        static_assert(std::is_trivially_copyable_v<T> || std::is_same_v<T, Vec3>);
+        fields.emplace_back(name, std::string(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T)));
+    }
+    void operator()(const std::string& name, const std::string& v) { fields.emplace_back(name, v); }
+    template <class T> void operator()(const std::string& name, const T& v) {
+        static_assert(std::is_trivially_copyable_v<T> || std::is_same_v<T, Vec3>);
+        fields.emplace_back(name, std::string(reinterpret_cast<const char*>(&v), sizeof(T)));
+    }
+};
+
+/// Names of the fields, for the layout docs and the tests.
+struct Names : ColumnSupport<Names> {
+    static constexpr bool kLoads = false;
+    std::vector<std::string> names;
+    template <class T> void operator()(const std::string& name, const T&) { names.push_back(name); }
+};
+
+std::uint64_t checksum(Simulation& sim, SpinUpState& sp) {
+    Dump d;
+    checkpoint_fields(d, sim, sp);
+    Hasher h;
+    for (const auto& [name, bytes] : d.fields) {
+        h.add(name.data(), name.size());
+        const std::uint64_t n = bytes.size();
+        h.add(&n, sizeof n);
+        h.add(bytes.data(), bytes.size());
+    }
+    return h.value();
+}
+
+// Scalars are stored as one-element datasets so the whole state is in datasets that
+// h5py users can read uniformly; strings as root attributes.
+struct Save : ColumnSupport<Save> {
+    static constexpr bool kLoads = false;
+    H5File& f;
+    explicit Save(H5File& file) : f(file) {}
+    void operator()(const std::string& n, const std::vector<Vec3>& v) { f.write(n, v); }
+    void operator()(const std::string& n, const std::vector<double>& v) { f.write(n, v); }
+    void operator()(const std::string& n, const std::vector<std::uint8_t>& v) { f.write(n, v); }
+    void operator()(const std::string& n, const std::vector<std::uint32_t>& v) { f.write(n, v); }
+    void operator()(const std::string& n, const std::vector<std::uint64_t>& v) { f.write(n, v); }
+    void operator()(const std::string& n, const std::vector<int>& v) { f.write(n, v); }
+    void operator()(const std::string& n, const std::string& v) { f.set_attr(n, v); }
+    void operator()(const std::string& n, const std::array<double, 3>& v) {
+        f.write(n, std::vector<double>(v.begin(), v.end()));
+    }
+    void operator()(const std::string& n, double v) { f.write(n, std::vector<double>{v}); }
+    void operator()(const std::string& n, bool v) { f.write(n, std::vector<std::uint8_t>{v}); }
+    void operator()(const std::string& n, int v) { f.write(n, std::vector<int>{v}); }
+    void operator()(const std::string& n, std::uint32_t v) { f.write(n, std::vector<std::uint32_t>{v}); }
+    void operator()(const std::string& n, std::uint64_t v) { f.write(n, std::vector<std::uint64_t>{v}); }
+};
+
+struct Load : ColumnSupport<Load> {
+    static constexpr bool kLoads = true;
+    const H5File& f;
+    explicit Load(const H5File& file) : f(file) {}
+    template <class T> void operator()(const std::string& n, std::vector<T>& v) { f.read(n, v); }
+    void operator()(const std::string& n, std::string& v) { v = f.attr_string(n); }
+    void operator()(const std::string& n, std::array<double, 3>& v) {
+        std::vector<double> t;
+        f.read(n, t);
+        if (t.size() != 3) throw std::runtime_error(f.path() + ": " + n + " must hold 3 values");
+        std::copy(t.begin(), t.end(), v.begin());
+    }
+    template <class T> void scalar(const std::string& n, T& v) {
+        std::vector<std::conditional_t<std::is_same_v<T, bool>, std::uint8_t, T>> t;
+        f.read(n, t);
+        if (t.size() != 1) throw std::runtime_error(f.path() + ": " + n + " must hold 1 value");
+        v = T(t[0]);
+    }
+    void operator()(const std::string& n, double& v) { scalar(n, v); }
+    void operator()(const std::string& n, bool& v) { scalar(n, v); }
+    void operator()(const std::string& n, int& v) { scalar(n, v); }
+    void operator()(const std::string& n, std::uint32_t& v) { scalar(n, v); }
+    void operator()(const std::string& n, std::uint64_t& v) { scalar(n, v); }
+};
+
+void fsync_file(const std::string& path) {
+    const int fd = ::open(path.c_str(), O_RDONLY);
+    if (fd < 0) return;
+    ::fsync(fd);
+    ::close(fd);
+}
+
+} // namespace
+
+std::string checkpoint_name(std::uint64_t step) {
+    char buf[40];
+    std::snprintf(buf, sizeof buf, "ckpt-%012llu.h5", static_cast<unsigned long long>(step));
+    return buf;
+}
+
+std::vector<std::string> list_checkpoints(const std::string& dir) {
+    std::vector<std::string> out;
+    if (!std::filesystem::is_directory(dir)) return out;
+    for (const auto& e : std::filesystem::directory_iterator(dir)) {
+        const std::string name = e.path().filename().string();
+        if (name.rfind("ckpt-", 0) == 0 && name.size() > 8 && name.substr(name.size() - 3) == ".h5")
+            out.push_back(e.path().string());
+    }
+    std::sort(out.begin(), out.end(), std::greater<>());
+    return out;
+}
+
+void save_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin,
+                     CheckpointMeta& meta) {
+    const std::string tmp = path + ".tmp";
+    {
+        H5File f(tmp, H5File::Mode::Create);
+        Save sv(f);
+        checkpoint_fields(sv, sim, spin);
+        f.set_attr("format", std::string(kFormat));
+        f.set_attr("scene", meta.scene);
+        f.set_attr("run_id", meta.run_id);
+        f.set_attr("version", meta.version);
+        f.set_attr("model_version", meta.model_version);
+        f.set_attr("wall_seconds", meta.wall_seconds);
+        f.set_attr("checksum", checksum(sim, spin));
+        f.flush();
+    }
+    fsync_file(tmp);
+    std::filesystem::rename(tmp, path);
+    fsync_file(std::filesystem::path(path).parent_path().string());
+}
+
+void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin,
+                     CheckpointMeta& meta) {
+    H5File f(path, H5File::Mode::Read);
+    if (!f.has_attr("format") || f.attr_string("format") != kFormat)
+        throw std::runtime_error("checkpoint " + path + ": not a " + kFormat + " file");
+    if (!f.has_attr("checksum"))
+        throw std::runtime_error("checkpoint " + path + ": no checksum (incomplete write)");
+    Load ld(f);
+    checkpoint_fields(ld, sim, spin);
+    const std::uint64_t want = f.attr_u64("checksum");
+    const std::uint64_t got = checksum(sim, spin);
+    if (want != got)
+        throw std::runtime_error("checkpoint " + path + ": checksum mismatch (stored " +
+                                 hex_digest(want) + ", computed " + hex_digest(got) + ")");
+    meta.scene = f.attr_string("scene");
+    meta.run_id = f.attr_string("run_id");
+    meta.version = f.attr_string("version");
+    meta.model_version = f.attr_string("model_version");
+    meta.wall_seconds = f.attr_double("wall_seconds");
+    // The gather index is derived: rebuild it exactly as a build makes it.
+    NeighborList& nl = sim.neighbors;
+    nl.assign(std::move(nl.pi), std::move(nl.pj), std::move(nl.key), std::move(nl.hist),
+              std::move(nl.x_ref), nl.builds, sim.state.size());
+}
+
+std::vector<std::string> compare_checkpoint_fields(Simulation& a, SpinUpState& sa, Simulation& b,
+                                                   SpinUpState& sb) {
+    Dump da, db;
+    checkpoint_fields(da, a, sa);
+    checkpoint_fields(db, b, sb);
+    std::vector<std::string> diff;
+    for (std::size_t k = 0; k < da.fields.size(); ++k)
+        if (da.fields[k].second != db.fields[k].second) diff.push_back(da.fields[k].first);
+    return diff;
+}
+
+std::vector<std::string> checkpoint_field_names() {
+    State s;
+    Simulation sim(s, ContactParams{}, nullptr, 1.0, 0.0);
+    SpinUpState sp;
+    Names n;
+    checkpoint_fields(n, sim, sp);
+    return n.names;
+}
+
+}  // namespace rubble
