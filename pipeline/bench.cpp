@@ -85,6 +85,7 @@ void register_bench_commands(CLI::App& app,
     st->add_option("--repeat", so.repeat, "calls per timing block")->capture_default_str();
     st->add_option("--threads", so.threads, "thread counts to time")->capture_default_str();
     bind(st, [] { return bench_step(so); });
+    register_gravity_bench(b, bind);
 }
 
 } // namespace rubble

@@ -11,4 +11,8 @@ namespace rubble {
 void register_bench_commands(CLI::App& app,
                              const std::function<void(const CLI::App*, std::function<int()>)>& bind);
 
+/// Adds `bench gravity` (pipeline/bench_gravity.cpp): tree against direct gravity.
+void register_gravity_bench(CLI::App* bench,
+                            const std::function<void(const CLI::App*, std::function<int()>)>& bind);
+
 }  // namespace rubble

@@ -1,0 +1,207 @@
+// `rubble bench gravity`: tree gravity against direct summation, time and force error,
+// both measured in the same run on the same states.
+#include "pipeline/bench.hpp"
+
+#include "engine/gravity.hpp"
+#include "engine/grains.hpp"
+#include "engine/random.hpp"
+#include "engine/tree_gravity.hpp"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <vector>
+
+namespace rubble {
+
+namespace {
+
+struct GravityBenchOptions {
+    std::vector<std::size_t> particles{3000, 30000, 100000};
+    std::vector<double> theta{0.3, 0.4, 0.5, 0.6, 0.7, 0.8};
+    std::vector<int> threads;
+    std::uint64_t seed = 1;
+    int leaf = TreeGravity::kDefaultLeafSize;
+    int group = TreeGravity::kDefaultGroupSize;
+    std::size_t direct_max = 30000;    ///< above this N, direct runs on a subsample of targets
+    std::size_t direct_targets = 2000; ///< targets of the subsample
+    double budget = 1.0;               ///< seconds of timed calls per measurement (at least 3)
+};
+
+/// n points uniform in the unit ball (rejection from the cube), equal masses summing to
+/// the mass of the unit ball at density 1.
+State uniform_ball(std::size_t n, std::uint64_t seed) {
+    Rng rng(seed);
+    State s;
+    const double m = 4.0 / 3.0 * 3.14159265358979323846 / double(n);
+    while (s.size() < n) {
+        const Vec3 p(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+        if (p.squaredNorm() <= 1.0) s.add(p, 0.0, m, std::uint32_t(s.size()));
+    }
+    return s;
+}
+
+/// Median wall time of calls of f: one warm-up call, then as many as fit `budget` seconds
+/// (at least 3, at most 200).
+template <class F> double median_call(double budget, F&& f) {
+    auto t0 = std::chrono::steady_clock::now();
+    f();
+    const double first = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    const int n = std::clamp(int(budget / std::max(first, 1e-9)), 3, 200);
+    std::vector<double> t(std::size_t(n), 0.0);
+    for (auto& v : t) {
+        t0 = std::chrono::steady_clock::now();
+        f();
+        v = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    }
+    std::sort(t.begin(), t.end());
+    return t[t.size() / 2];
+}
+
+/// Pull of partners [b0, b1) on (xa, ya, za, ma), as DirectGravity sums it.
+void partner_sum(const double* __restrict px, const double* __restrict py,
+                 const double* __restrict pz, const double* __restrict pm, std::size_t b0,
+                 std::size_t b1, double xa, double ya, double za, double ma, double g, double f[3]) {
+    double sx = 0.0, sy = 0.0, sz = 0.0;
+#pragma omp simd reduction(+ : sx, sy, sz)
+    for (std::size_t b = b0; b < b1; ++b) {
+        const double dx = px[b] - xa, dy = py[b] - ya, dz = pz[b] - za;
+        const double d2 = dx * dx + dy * dy + dz * dz;
+        const double c = g * (ma * pm[b]) / (d2 * std::sqrt(d2));
+        sx += c * dx;
+        sy += c * dy;
+        sz += c * dz;
+    }
+    f[0] += sx;
+    f[1] += sy;
+    f[2] += sz;
+}
+
+/// Direct forces on the listed targets only, by the arithmetic of DirectGravity.
+void direct_on_targets(const State& s, double g, const std::vector<std::size_t>& targets,
+                       std::vector<Vec3>& out) {
+    const std::size_t n = s.size();
+    std::vector<double> px(n), py(n), pz(n), pm(n);
+    for (std::size_t k = 0; k < n; ++k) {
+        px[k] = s.x[k].x();
+        py[k] = s.x[k].y();
+        pz[k] = s.x[k].z();
+        pm[k] = s.m[k];
+    }
+    out.assign(targets.size(), Vec3::Zero());
+#pragma omp parallel for schedule(static)
+    for (std::size_t t = 0; t < targets.size(); ++t) {
+        const std::size_t a = targets[t];
+        const double xa = px[a], ya = py[a], za = pz[a], ma = pm[a];
+        double f[3] = {0, 0, 0};
+        partner_sum(px.data(), py.data(), pz.data(), pm.data(), 0, a, xa, ya, za, ma, g, f);
+        partner_sum(px.data(), py.data(), pz.data(), pm.data(), a + 1, n, xa, ya, za, ma, g, f);
+        out[t] = Vec3(f[0], f[1], f[2]);
+    }
+}
+
+int bench_gravity(const GravityBenchOptions& o) {
+    std::vector<int> threads = o.threads;
+    if (threads.empty()) threads.push_back(omp_get_max_threads());
+    std::printf("bench gravity: uniform random ball (seed %llu), equal masses; tree = Barnes-Hut "
+                "octree, monopole + quadrupole, leaf %d, target group %d; error = |F_tree - "
+                "F_direct| / |F_direct| per particle (rms and max); times are medians of "
+                "forces() calls, tree times include the tree build\n",
+                static_cast<unsigned long long>(o.seed), o.leaf, o.group);
+    std::printf("%7s %3s %5s %12s %11s %8s %10s %10s %7s %7s\n", "N", "thr", "theta",
+                "direct_ms", "tree_ms", "speedup", "rms_err", "max_err", "nodes/p", "parts/p");
+    const int saved = omp_get_max_threads();
+    for (std::size_t n : o.particles) {
+        const State s = uniform_ball(n, o.seed);
+        const bool full = n <= o.direct_max;
+        // Reference forces (all, or on a subsample of targets evenly spread over slots).
+        std::vector<std::size_t> targets;
+        if (full) {
+            for (std::size_t i = 0; i < n; ++i) targets.push_back(i);
+        } else {
+            const std::size_t m = std::min(n, o.direct_targets);
+            for (std::size_t k = 0; k < m; ++k) targets.push_back(k * n / m);
+        }
+        std::vector<Vec3> ref;
+        for (int t : threads) {
+            omp_set_num_threads(t);
+            double td = 0.0;
+            if (full) {
+                DirectGravity direct(kG);
+                std::vector<Vec3> fd;
+                td = median_call(o.budget, [&] { direct.forces(s, fd); });
+                ref = fd;
+                if (n > o.direct_targets) {
+                    // Check of the extrapolation used above direct_max.
+                    std::vector<std::size_t> sub;
+                    for (std::size_t k = 0; k < o.direct_targets; ++k)
+                        sub.push_back(k * n / o.direct_targets);
+                    std::vector<Vec3> fs;
+                    const double te =
+                        median_call(o.budget, [&] { direct_on_targets(s, kG, sub, fs); }) *
+                        double(n) / double(sub.size());
+                    std::printf("        (N=%zu, %d threads: direct on %zu targets extrapolated: "
+                                "%.3f ms; full direct: %.3f ms)\n",
+                                n, t, sub.size(), 1e3 * te, 1e3 * td);
+                }
+            } else {
+                std::vector<Vec3> fd;
+                td = median_call(o.budget, [&] { direct_on_targets(s, kG, targets, fd); }) *
+                     double(n) / double(targets.size());
+                ref = fd;
+            }
+            for (double theta : o.theta) {
+                TreeGravity tree(kG, theta, o.leaf, o.group);
+                std::vector<Vec3> ft;
+                const double tt = median_call(o.budget, [&] { tree.forces(s, ft); });
+                double rms = 0.0, mx = 0.0;
+                for (std::size_t k = 0; k < targets.size(); ++k) {
+                    const double e = (ft[targets[k]] - ref[k]).norm() / ref[k].norm();
+                    rms += e * e;
+                    mx = std::max(mx, e);
+                }
+                rms = std::sqrt(rms / double(targets.size()));
+                std::printf("%7zu %3d %5.2f %12.3f%s %10.3f %8.1f %10.2e %10.2e %7.0f %7.0f\n", n, t,
+                            theta, 1e3 * td, full ? " " : "*", 1e3 * tt, td / tt, rms, mx,
+                            tree.stats().node_terms, tree.stats().particle_terms);
+                std::fflush(stdout);
+            }
+        }
+        if (!full)
+            std::printf("* N=%zu: direct measured on %zu targets (every %zu-th slot) against all "
+                        "%zu sources, time extrapolated x%.0f; errors over those targets\n",
+                        n, targets.size(), n / targets.size(), n,
+                        double(n) / double(targets.size()));
+    }
+    omp_set_num_threads(saved);
+    std::printf("speedup = direct_ms / tree_ms; nodes/p and parts/p: multipole and direct terms "
+                "per particle\n");
+    return 0;
+}
+
+} // namespace
+
+void register_gravity_bench(CLI::App* bench,
+                            const std::function<void(const CLI::App*, std::function<int()>)>& bind) {
+    static GravityBenchOptions o;
+    auto* g = bench->add_subcommand("gravity", "tree gravity against direct: time and force error");
+    g->add_option("--particles", o.particles, "numbers of grains")->capture_default_str();
+    g->add_option("--theta", o.theta, "opening angles of the tree")->capture_default_str();
+    g->add_option("--threads", o.threads, "thread counts to time (default: all)");
+    g->add_option("--seed", o.seed, "seed of the random balls")->capture_default_str();
+    g->add_option("--leaf", o.leaf, "largest leaf of the tree")->capture_default_str();
+    g->add_option("--group", o.group, "largest target group of the tree")->capture_default_str();
+    g->add_option("--direct-max", o.direct_max,
+                  "largest N with a full direct evaluation; above it, a subsample of targets")
+        ->capture_default_str();
+    g->add_option("--direct-targets", o.direct_targets, "targets of the direct subsample")
+        ->capture_default_str();
+    g->add_option("--budget", o.budget, "seconds of timed calls per measurement (>= 3 calls)")
+        ->capture_default_str();
+    bind(g, [] { return bench_gravity(o); });
+}
+
+} // namespace rubble

@@ -1,0 +1,224 @@
+// Tree gravity against direct summation (MODEL.md section 4).
+#include "engine/grains.hpp"
+#include "engine/gravity.hpp"
+#include "engine/random.hpp"
+#include "engine/tree_gravity.hpp"
+
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <vector>
+
+namespace rubble {
+namespace {
+
+/// n points uniform in the unit ball, masses uniform in [0.5, 1.5] / n.
+State uniform_sphere(std::size_t n, std::uint64_t seed) {
+    Rng rng(seed);
+    State s;
+    while (s.size() < n) {
+        const Vec3 p(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+        if (p.squaredNorm() > 1.0) continue;
+        s.add(p, 0.01, rng.uniform(0.5, 1.5) / double(n), std::uint32_t(s.size()));
+    }
+    return s;
+}
+
+struct Errors {
+    double rms = 0, max = 0;
+};
+
+Errors relative_errors(const State& s, const std::vector<Vec3>& ref, const std::vector<Vec3>& f) {
+    Errors e;
+    std::size_t n = 0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        if (!s.active[i]) continue;
+        const double r = (f[i] - ref[i]).norm() / ref[i].norm();
+        e.rms += r * r;
+        e.max = std::max(e.max, r);
+        ++n;
+    }
+    e.rms = std::sqrt(e.rms / double(n));
+    return e;
+}
+
+Errors tree_errors(const State& s, double theta, const std::vector<Vec3>& ref) {
+    TreeGravity tree(kG, theta);
+    std::vector<Vec3> f;
+    tree.forces(s, f);
+    return relative_errors(s, ref, f);
+}
+
+class TreeGravityTest : public ::testing::Test {
+protected:
+    static void SetUpTestSuite() {
+        sphere_ = new State(uniform_sphere(3000, 7));
+        direct_ = new std::vector<Vec3>();
+        DirectGravity(kG).forces(*sphere_, *direct_);
+    }
+    static void TearDownTestSuite() {
+        delete sphere_;
+        delete direct_;
+    }
+    static State* sphere_;
+    static std::vector<Vec3>* direct_;
+};
+State* TreeGravityTest::sphere_ = nullptr;
+std::vector<Vec3>* TreeGravityTest::direct_ = nullptr;
+
+TEST_F(TreeGravityTest, DefaultThetaIsAccurate) {
+    const Errors e = tree_errors(*sphere_, TreeGravity::kDefaultTheta, *direct_);
+    RecordProperty("rms", std::to_string(e.rms));
+    RecordProperty("max", std::to_string(e.max));
+    // The target is 1e-3; the default theta gives about 4e-4, and 5e-4 guards that margin.
+    EXPECT_LT(e.rms, 5e-4) << "rms relative force error at the default theta";
+    EXPECT_LT(e.max, 1e-2) << "largest relative force error at the default theta";
+}
+
+TEST_F(TreeGravityTest, ErrorDecreasesWithTheta) {
+    double last_rms = 1e300, first_max = 0, last_max = 0;
+    for (double theta : {1.0, 0.8, 0.6, 0.4, 0.25}) {
+        const Errors e = tree_errors(*sphere_, theta, *direct_);
+        EXPECT_LT(e.rms, 0.8 * last_rms) << "theta " << theta;
+        last_rms = e.rms;
+        if (first_max == 0) first_max = e.max;
+        last_max = e.max;
+    }
+    EXPECT_LT(last_rms, 1e-4);
+    EXPECT_LT(last_max, 0.1 * first_max);
+}
+
+TEST_F(TreeGravityTest, SameBitsOnAnyNumberOfThreads) {
+    const int saved = omp_get_max_threads();
+    std::vector<Vec3> f1;
+    TreeGravity t1(kG, TreeGravity::kDefaultTheta);
+    omp_set_num_threads(1);
+    t1.forces(*sphere_, f1);
+    const double e1 = t1.potential(*sphere_);
+    for (int threads : {2, 3}) {
+        omp_set_num_threads(threads);
+        TreeGravity t2(kG, TreeGravity::kDefaultTheta);
+        std::vector<Vec3> f2;
+        t2.forces(*sphere_, f2);
+        t2.forces(*sphere_, f2); // reused buffers give the same bits too
+        const double e2 = t2.potential(*sphere_);
+        ASSERT_EQ(f1.size(), f2.size());
+        EXPECT_EQ(0, std::memcmp(f1.data(), f2.data(), f1.size() * sizeof(Vec3)))
+            << threads << " threads";
+        EXPECT_EQ(0, std::memcmp(&e1, &e2, sizeof(double))) << threads << " threads";
+    }
+    omp_set_num_threads(saved);
+}
+
+TEST_F(TreeGravityTest, MomentumIsNearlyConserved) {
+    TreeGravity tree(kG, TreeGravity::kDefaultTheta);
+    std::vector<Vec3> f;
+    tree.forces(*sphere_, f);
+    Vec3 sum = Vec3::Zero();
+    double mag = 0;
+    for (const Vec3& v : f) {
+        sum += v;
+        mag += v.norm();
+    }
+    EXPECT_LT(sum.norm() / mag, 1e-4);
+}
+
+TEST_F(TreeGravityTest, PotentialMatchesDirect) {
+    const double ref = DirectGravity(kG).potential(*sphere_);
+    for (double theta : {TreeGravity::kDefaultTheta, 0.25}) {
+        const double e = TreeGravity(kG, theta).potential(*sphere_);
+        EXPECT_LT(std::abs(e - ref), 5e-5 * std::abs(ref)) << "theta " << theta;
+    }
+}
+
+TEST(TreeGravity, InactiveParticlesAreIgnored) {
+    // The full state with some slots inactive, some of them placed on top of active
+    // grains and far outside the ball, against the state of the active grains only.
+    const State base = uniform_sphere(2000, 11);
+    State full = base;
+    State compact;
+    for (std::size_t i = 0; i < base.size(); ++i) {
+        if (i % 7 == 3) {
+            full.active[i] = 0;
+            if (i % 2) full.x[i] = base.x[i - 1];        // coincides with an active grain
+            else full.x[i] = Vec3(50.0, -30.0, 1e3);      // would stretch the tree
+            full.m[i] = 1e6;                              // would dominate if counted
+        } else {
+            compact.add(base.x[i], base.r[i], base.m[i], base.id[i]);
+        }
+    }
+    TreeGravity tree(kG, TreeGravity::kDefaultTheta);
+    std::vector<Vec3> ff, fc;
+    tree.forces(full, ff);
+    tree.forces(compact, fc);
+    std::size_t k = 0;
+    for (std::size_t i = 0; i < full.size(); ++i) {
+        if (!full.active[i]) {
+            EXPECT_EQ(ff[i], Vec3::Zero()) << "slot " << i;
+            continue;
+        }
+        // Same active set in the same relative order: the same tree, the same bits.
+        EXPECT_EQ(ff[i], fc[k]) << "slot " << i;
+        ++k;
+    }
+    EXPECT_EQ(k, compact.size());
+    EXPECT_EQ(tree.potential(full), tree.potential(compact));
+    // and close to the direct sum over the active grains
+    std::vector<Vec3> fd;
+    DirectGravity(kG).forces(full, fd);
+    EXPECT_LT(relative_errors(full, fd, ff).rms, 1e-3);
+}
+
+TEST(TreeGravity, SmallSystemsAreExactDirectSums) {
+    // Fewer particles than a leaf: one leaf, a direct sum, no self term.
+    const State s = uniform_sphere(10, 3);
+    std::vector<Vec3> ft, fd;
+    TreeGravity(kG, TreeGravity::kDefaultTheta).forces(s, ft);
+    DirectGravity(kG).forces(s, fd);
+    for (std::size_t i = 0; i < s.size(); ++i)
+        EXPECT_LT((ft[i] - fd[i]).norm(), 1e-13 * fd[i].norm()) << i;
+    EXPECT_NEAR(TreeGravity(kG, 0.5).potential(s), DirectGravity(kG).potential(s),
+                1e-13 * std::abs(DirectGravity(kG).potential(s)));
+}
+
+TEST(TreeGravity, DegenerateInputs) {
+    TreeGravity tree(kG, TreeGravity::kDefaultTheta);
+    std::vector<Vec3> f;
+    State empty;
+    tree.forces(empty, f);
+    EXPECT_TRUE(f.empty());
+    EXPECT_EQ(tree.potential(empty), 0.0);
+    State one;
+    one.add(Vec3(0.3, 0.1, 0.2), 0.1, 1.0, 0);
+    one.add(Vec3(0.0, 0.0, 0.0), 0.1, 1.0, 1);
+    one.active[1] = 0;
+    tree.forces(one, f);
+    ASSERT_EQ(f.size(), 2u);
+    EXPECT_EQ(f[0], Vec3::Zero());
+    EXPECT_EQ(f[1], Vec3::Zero());
+    EXPECT_THROW(TreeGravity(kG, 0.0), std::invalid_argument);
+    EXPECT_THROW(TreeGravity(kG, 1.5), std::invalid_argument);
+}
+
+TEST(TreeGravity, ClusteredDistributionIsAccurate) {
+    // A dense clump and a sparse halo (very different leaf sizes and a deep tree).
+    Rng rng(5);
+    State s;
+    for (std::uint32_t i = 0; i < 3000; ++i) {
+        const double r = i < 2000 ? 0.05 : 1.0;
+        Vec3 p;
+        do p = Vec3(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+        while (p.squaredNorm() > 1.0);
+        s.add(r * p + Vec3(0.5, 0, 0) * double(i % 2), 0.001, 1.0 / 3000, i);
+    }
+    std::vector<Vec3> fd;
+    DirectGravity(kG).forces(s, fd);
+    const Errors e = tree_errors(s, TreeGravity::kDefaultTheta, fd);
+    EXPECT_LT(e.rms, 1e-3);
+}
+
+} // namespace
+} // namespace rubble
