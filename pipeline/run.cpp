@@ -82,6 +82,7 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
     pp.drag = s.preparation.drag;
     pp.compaction_time = s.preparation.compaction_time;
     pp.relax_time = s.preparation.relax_time;
+    pp.wall_pressure = s.preparation.wall_pressure;
     pp.gravity_every = s.preparation.gravity_every;
     if (!quiet)
         std::printf("packing: preparing N = %d, seed %llu (k_n %.4g, dt %.4g)\n", s.particles,

@@ -150,6 +150,8 @@ constexpr Key kKeys[] = {
      "drag rate during collapse and compaction [sqrt(pi rho G)]", kPacking},
     {RUBBLE_KEY(preparation.compaction_time), above(0),
      "the wall shrinks to R over this time [1/sqrt(pi rho G)]", kPacking},
+    {RUBBLE_KEY(preparation.wall_pressure), above(0),
+     "the wall stops shrinking once its pressure exceeds this [pi rho^2 G R^2]", kPacking},
     {RUBBLE_KEY(preparation.relax_time), above(0),
      "relaxation after the wall is removed [1/sqrt(pi rho G)]", kPacking},
     {RUBBLE_KEY(preparation.gravity_every), at_least(1),
