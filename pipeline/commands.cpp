@@ -6,6 +6,7 @@
 #include "pipeline/run.hpp"
 #include "pipeline/scene.hpp"
 #include "pipeline/setup.hpp"
+#include "pipeline/sweep.hpp"
 
 #include <omp.h>
 
@@ -13,6 +14,7 @@
 #include <cstdio>
 #include <functional>
 #include <map>
+#include <set>
 #include <string>
 
 namespace rubble {
@@ -136,6 +138,28 @@ void register_commands(CLI::App& app) {
         const Scene s = load_scene(resolve_path);
         std::printf("%s\nrun_id %s\npacking_key %s\n", to_json(s).dump(2).c_str(),
                     run_id(s).c_str(), packing_key(s).c_str());
+        return 0;
+    };
+
+    auto* sw = app.add_subcommand("sweep", "parameter sweeps (docs/sweep.md)");
+    sw->require_subcommand(1);
+    static std::vector<std::string> plan_specs;
+    auto* plan = sw->add_subcommand("plan", "print the expanded runs of sweep specs; runs nothing");
+    plan->add_option("spec", plan_specs, "sweep spec files")->required();
+    actions()[plan] = [] {
+        std::set<std::string> distinct;
+        for (const auto& path : plan_specs) {
+            const SweepPlan p = load_sweep(path);
+            std::printf("sweep %s: %zu runs\n", p.name.c_str(), p.runs.size());
+            for (const auto& r : p.runs) {
+                std::printf("  %s  N %d  core_radius %-5g shell %-6g interface %-6g core %-6g  %s\n",
+                            r.run_id.c_str(), r.scene.particles, r.scene.core_radius,
+                            r.scene.cohesion.shell, r.scene.cohesion.interface, r.scene.cohesion.core,
+                            point_text(r.point).c_str());
+                distinct.insert(r.run_id);
+            }
+        }
+        if (plan_specs.size() > 1) std::printf("distinct runs: %zu\n", distinct.size());
         return 0;
     };
 

@@ -1,0 +1,36 @@
+#pragma once
+/// Sweep specs (docs/sweep.md): a base scene, crossed `grid` axes, paired `zip` axes and
+/// `extra` single points, expanded into fully resolved runs with their identities.
+
+#include "pipeline/scene.hpp"
+
+#include <nlohmann/json.hpp>
+
+#include <string>
+#include <vector>
+
+namespace rubble {
+
+/// One run of a sweep.
+struct PlannedScene {
+    std::string run_id;           ///< hash of the resolved scene and the model version
+    Scene scene;                  ///< resolved parameters
+    nlohmann::json point;         ///< the axis values that made this run (dotted keys)
+};
+
+/// An expanded sweep.
+struct SweepPlan {
+    std::string name;                  ///< sweep name
+    nlohmann::json spec;               ///< the spec as given (canonical)
+    std::vector<PlannedScene> runs;    ///< in expansion order, duplicates removed
+};
+
+/// Expands a spec; throws std::invalid_argument naming the problem (and the run point,
+/// for a scene that fails validation) before anything is written anywhere.
+SweepPlan expand_sweep(const nlohmann::json& spec);
+/// Reads and expands a spec file; errors name the file.
+SweepPlan load_sweep(const std::string& path);
+/// The point as "core_radius=0.5 cohesion.core=0.01".
+std::string point_text(const nlohmann::json& point);
+
+}  // namespace rubble
