@@ -13,6 +13,9 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <ctime>
+#include <fstream>
+#include <string>
 #include <vector>
 
 namespace rubble {
@@ -28,8 +31,17 @@ struct GravityBenchOptions {
     int group = TreeGravity::kDefaultGroupSize;
     std::size_t direct_max = 30000;    ///< above this N, direct runs on a subsample of targets
     std::size_t direct_targets = 2000; ///< targets of the subsample
-    double budget = 1.0;               ///< seconds of timed calls per measurement (at least 3)
+    double budget = 3.0;               ///< seconds of timed calls per measurement
+    int rounds = 3;                    ///< interleaved rounds of direct and tree calls
 };
+
+/// The first line of /proc/loadavg (other work on the machine skews wall times).
+std::string load_average() {
+    std::ifstream f("/proc/loadavg");
+    std::string line;
+    std::getline(f, line);
+    return line.empty() ? "unknown" : line;
+}
 
 /// n points uniform in the unit ball (rejection from the cube), equal masses summing to
 /// the mass of the unit ball at density 1.
@@ -44,22 +56,27 @@ State uniform_ball(std::size_t n, std::uint64_t seed) {
     return s;
 }
 
-/// Median wall time of calls of f: one warm-up call, then as many as fit `budget` seconds
-/// (at least 3, at most 200).
-template <class F> double median_call(double budget, F&& f) {
-    auto t0 = std::chrono::steady_clock::now();
-    f();
-    const double first = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const int n = std::clamp(int(budget / std::max(first, 1e-9)), 3, 200);
-    std::vector<double> t(std::size_t(n), 0.0);
-    for (auto& v : t) {
-        t0 = std::chrono::steady_clock::now();
-        f();
-        v = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+/// Wall and process CPU (all threads) seconds of calls, sampled in rounds.
+struct Samples {
+    std::vector<double> wall, cpu;
+    /// Calls f until `budget` seconds have passed (at least once, at most `cap` calls).
+    template <class F> void take(double budget, int cap, F&& f) {
+        const auto start = std::chrono::steady_clock::now();
+        for (int k = 0; k < cap; ++k) {
+            const auto t0 = std::chrono::steady_clock::now();
+            const std::clock_t c0 = std::clock();
+            f();
+            cpu.push_back(double(std::clock() - c0) / CLOCKS_PER_SEC);
+            const auto t1 = std::chrono::steady_clock::now();
+            wall.push_back(std::chrono::duration<double>(t1 - t0).count());
+            if (std::chrono::duration<double>(t1 - start).count() >= budget) break;
+        }
     }
-    std::sort(t.begin(), t.end());
-    return t[t.size() / 2];
-}
+    static double median(std::vector<double> v) {
+        std::sort(v.begin(), v.end());
+        return v.empty() ? 0.0 : v[v.size() / 2];
+    }
+};
 
 /// Pull of partners [b0, b1) on (xa, ya, za, ma), as DirectGravity sums it.
 void partner_sum(const double* __restrict px, const double* __restrict py,
@@ -106,13 +123,18 @@ void direct_on_targets(const State& s, double g, const std::vector<std::size_t>&
 int bench_gravity(const GravityBenchOptions& o) {
     std::vector<int> threads = o.threads;
     if (threads.empty()) threads.push_back(omp_get_max_threads());
+    const int rounds = std::max(1, o.rounds);
     std::printf("bench gravity: uniform random ball (seed %llu), equal masses; tree = Barnes-Hut "
                 "octree, monopole + quadrupole, leaf %d, target group %d; error = |F_tree - "
-                "F_direct| / |F_direct| per particle (rms and max); times are medians of "
-                "forces() calls, tree times include the tree build\n",
-                static_cast<unsigned long long>(o.seed), o.leaf, o.group);
-    std::printf("%7s %3s %5s %12s %11s %8s %10s %10s %7s %7s\n", "N", "thr", "theta",
-                "direct_ms", "tree_ms", "speedup", "rms_err", "max_err", "nodes/p", "parts/p");
+                "F_direct| / |F_direct| per particle (rms and max). Times: medians of forces() "
+                "calls (tree times include the build), direct and tree calls interleaved in %d "
+                "rounds so both see the same machine load; speedup = direct / tree in wall "
+                "time, cpu_x = the same in process CPU time (all threads)\n",
+                static_cast<unsigned long long>(o.seed), o.leaf, o.group, rounds);
+    std::printf("load average at start: %s\n", load_average().c_str());
+    std::printf("%7s %3s %5s %12s %10s %8s %7s %10s %10s %7s %7s\n", "N", "thr", "theta",
+                "direct_ms", "tree_ms", "speedup", "cpu_x", "rms_err", "max_err", "nodes/p",
+                "parts/p");
     const int saved = omp_get_max_threads();
     for (std::size_t n : o.particles) {
         const State s = uniform_ball(n, o.seed);
@@ -125,60 +147,72 @@ int bench_gravity(const GravityBenchOptions& o) {
             const std::size_t m = std::min(n, o.direct_targets);
             for (std::size_t k = 0; k < m; ++k) targets.push_back(k * n / m);
         }
-        std::vector<Vec3> ref;
+        const double extrapolate = double(n) / double(targets.size());
         for (int t : threads) {
             omp_set_num_threads(t);
-            double td = 0.0;
-            if (full) {
-                DirectGravity direct(kG);
-                std::vector<Vec3> fd;
-                td = median_call(o.budget, [&] { direct.forces(s, fd); });
-                ref = fd;
-                if (n > o.direct_targets) {
-                    // Check of the extrapolation used above direct_max.
-                    std::vector<std::size_t> sub;
-                    for (std::size_t k = 0; k < o.direct_targets; ++k)
-                        sub.push_back(k * n / o.direct_targets);
-                    std::vector<Vec3> fs;
-                    const double te =
-                        median_call(o.budget, [&] { direct_on_targets(s, kG, sub, fs); }) *
-                        double(n) / double(sub.size());
-                    std::printf("        (N=%zu, %d threads: direct on %zu targets extrapolated: "
-                                "%.3f ms; full direct: %.3f ms)\n",
-                                n, t, sub.size(), 1e3 * te, 1e3 * td);
-                }
-            } else {
-                std::vector<Vec3> fd;
-                td = median_call(o.budget, [&] { direct_on_targets(s, kG, targets, fd); }) *
-                     double(n) / double(targets.size());
-                ref = fd;
+            DirectGravity direct(kG);
+            std::vector<Vec3> ref;
+            auto direct_call = [&] {
+                if (full) direct.forces(s, ref);
+                else direct_on_targets(s, kG, targets, ref);
+            };
+            std::vector<TreeGravity> trees;
+            std::vector<std::vector<Vec3>> ft(o.theta.size());
+            for (double theta : o.theta) trees.emplace_back(kG, theta, o.leaf, o.group);
+            // Warm-up calls (buffers, caches), which also give the forces compared.
+            direct_call();
+            for (std::size_t k = 0; k < trees.size(); ++k) trees[k].forces(s, ft[k]);
+            Samples ds;
+            std::vector<Samples> ts(trees.size());
+            const double slice = o.budget / rounds;
+            for (int r = 0; r < rounds; ++r) {
+                ds.take(slice, 1000, direct_call);
+                for (std::size_t k = 0; k < trees.size(); ++k)
+                    ts[k].take(slice, 1000, [&] { trees[k].forces(s, ft[k]); });
             }
-            for (double theta : o.theta) {
-                TreeGravity tree(kG, theta, o.leaf, o.group);
-                std::vector<Vec3> ft;
-                const double tt = median_call(o.budget, [&] { tree.forces(s, ft); });
+            const double dw = Samples::median(ds.wall) * (full ? 1.0 : extrapolate);
+            const double dc = Samples::median(ds.cpu) * (full ? 1.0 : extrapolate);
+            for (std::size_t k = 0; k < trees.size(); ++k) {
                 double rms = 0.0, mx = 0.0;
-                for (std::size_t k = 0; k < targets.size(); ++k) {
-                    const double e = (ft[targets[k]] - ref[k]).norm() / ref[k].norm();
+                for (std::size_t j = 0; j < targets.size(); ++j) {
+                    const double e = (ft[k][targets[j]] - ref[j]).norm() / ref[j].norm();
                     rms += e * e;
                     mx = std::max(mx, e);
                 }
                 rms = std::sqrt(rms / double(targets.size()));
-                std::printf("%7zu %3d %5.2f %12.3f%s %10.3f %8.1f %10.2e %10.2e %7.0f %7.0f\n", n, t,
-                            theta, 1e3 * td, full ? " " : "*", 1e3 * tt, td / tt, rms, mx,
-                            tree.stats().node_terms, tree.stats().particle_terms);
-                std::fflush(stdout);
+                const double tw = Samples::median(ts[k].wall), tc = Samples::median(ts[k].cpu);
+                std::printf("%7zu %3d %5.2f %11.3f%s %10.3f %8.1f %7.1f %10.2e %10.2e %7.0f %7.0f\n",
+                            n, t, o.theta[k], 1e3 * dw, full ? " " : "*", 1e3 * tw, dw / tw,
+                            tc > 0 ? dc / tc : 0.0, rms, mx, trees[k].stats().node_terms,
+                            trees[k].stats().particle_terms);
             }
+            if (full && n > o.direct_targets) {
+                // Check of the extrapolation used above direct_max.
+                std::vector<std::size_t> sub;
+                for (std::size_t k = 0; k < o.direct_targets; ++k)
+                    sub.push_back(k * n / o.direct_targets);
+                std::vector<Vec3> fs;
+                Samples ss;
+                for (int r = 0; r < rounds; ++r) {
+                    ss.take(0.0, 1, [&] { direct_on_targets(s, kG, sub, fs); });
+                    ds.take(0.0, 1, direct_call);
+                }
+                std::printf("        (check of the extrapolation, N=%zu, %d threads: direct on %zu "
+                            "targets x%.0f = %.3f ms; full direct %.3f ms)\n",
+                            n, t, sub.size(), double(n) / double(sub.size()),
+                            1e3 * Samples::median(ss.wall) * double(n) / double(sub.size()),
+                            1e3 * Samples::median(ds.wall));
+            }
+            std::fflush(stdout);
         }
         if (!full)
             std::printf("* N=%zu: direct measured on %zu targets (every %zu-th slot) against all "
                         "%zu sources, time extrapolated x%.0f; errors over those targets\n",
-                        n, targets.size(), n / targets.size(), n,
-                        double(n) / double(targets.size()));
+                        n, targets.size(), n / targets.size(), n, extrapolate);
     }
     omp_set_num_threads(saved);
-    std::printf("speedup = direct_ms / tree_ms; nodes/p and parts/p: multipole and direct terms "
-                "per particle\n");
+    std::printf("load average at end: %s\n", load_average().c_str());
+    std::printf("nodes/p and parts/p: multipole and direct terms per particle\n");
     return 0;
 }
 
@@ -199,7 +233,10 @@ void register_gravity_bench(CLI::App* bench,
         ->capture_default_str();
     g->add_option("--direct-targets", o.direct_targets, "targets of the direct subsample")
         ->capture_default_str();
-    g->add_option("--budget", o.budget, "seconds of timed calls per measurement (>= 3 calls)")
+    g->add_option("--budget", o.budget,
+                  "seconds of timed calls per measurement (at least one call per round)")
+        ->capture_default_str();
+    g->add_option("--rounds", o.rounds, "interleaved rounds of direct and tree calls")
         ->capture_default_str();
     bind(g, [] { return bench_gravity(o); });
 }
