@@ -16,7 +16,9 @@ build: configure
 	@cmake --build $(BUILD) -j $(JOBS)
 
 demo: build
-	@./$(BUILD)/rubble demo
+	@mkdir -p out/demo
+	@./$(BUILD)/rubble sweep run sweeps/demo.json --db out/demo/results.db --jobs 2
+	@./$(BUILD)/rubble query --db out/demo/results.db --sweep demo
 
 test: build
 	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900

@@ -7,12 +7,16 @@
 #include "pipeline/scene.hpp"
 #include "pipeline/setup.hpp"
 #include "pipeline/sweep.hpp"
+#include "pipeline/runner.hpp"
+#include "pipeline/table.hpp"
+#include "db/database.hpp"
 
 #include <omp.h>
 
 #include <chrono>
 #include <cstdio>
 #include <functional>
+#include <filesystem>
 #include <map>
 #include <set>
 #include <string>
@@ -160,6 +164,68 @@ void register_commands(CLI::App& app) {
             }
         }
         if (plan_specs.size() > 1) std::printf("distinct runs: %zu\n", distinct.size());
+        return 0;
+    };
+
+    static RunnerOptions ro;
+    auto* srun = sw->add_subcommand("run", "run every unfinished run of a sweep; resumable");
+    srun->add_option("spec", ro.spec_path, "sweep spec file")->required();
+    srun->add_option("--db", ro.db_path, "results database (SQLite)")->required();
+    srun->add_option("--jobs", ro.jobs, "worker processes at once")->capture_default_str();
+    srun->add_option("--runs-dir", ro.runs_dir, "run directories (default: <db dir>/runs)");
+    srun->add_option("--threads", ro.threads, "threads per worker (0: cores / jobs)");
+    srun->add_option("--lease", ro.lease_seconds, "lease of a claimed run [s]")->capture_default_str();
+    srun->add_option("--max-attempts", ro.max_attempts, "tries of a failing run")->capture_default_str();
+    srun->add_flag("--quiet", ro.quiet, "no progress lines");
+    actions()[srun] = [] {
+        ro.rubble_binary = std::filesystem::canonical("/proc/self/exe").string();
+        return run_sweep(ro);
+    };
+
+    static std::string status_db, status_sweep;
+    auto* sst = sw->add_subcommand("status", "where the sweeps of a database stand");
+    sst->add_option("--db", status_db, "results database")->required();
+    sst->add_option("--sweep", status_sweep, "one sweep (default: all)");
+    actions()[sst] = [] {
+        Database db(status_db);
+        std::vector<std::string> names = status_sweep.empty() ? db.sweeps() : std::vector<std::string>{status_sweep};
+        for (const auto& n : names) {
+            const SweepStatus s = db.sweep_status(n);
+            std::printf("sweep %s: %zu runs: done %d, running %d, failed %d, pending %d\n", n.c_str(),
+                        s.runs.size(), s.done, s.running, s.failed, s.pending);
+            for (const auto& r : s.runs) {
+                std::printf("  %s  %-8s attempts %d%s%s\n", r.run_id.c_str(), r.status.c_str(), r.attempts,
+                            r.lease_holder.empty() ? "" : ("  lease " + r.lease_holder).c_str(),
+                            r.error.empty() ? "" : ("  error: " + r.error.substr(0, r.error.find('\n'))).c_str());
+            }
+        }
+        if (names.empty()) std::printf("no sweeps in %s\n", status_db.c_str());
+        return 0;
+    };
+
+    static std::string q_db, q_sweep, q_sql, q_format = "table";
+    auto* q = app.add_subcommand("query", "query the results database (default: critical spins)");
+    q->add_option("--db", q_db, "results database")->required();
+    q->add_option("--sweep", q_sweep, "sweep whose critical-spin table to print");
+    q->add_option("--sql", q_sql, "a read-only SQL statement instead");
+    q->add_option("--format", q_format, "table, csv or json")->capture_default_str();
+    actions()[q] = [] {
+        Database db(q_db);
+        QueryResult res;
+        if (!q_sql.empty()) {
+            res = db.query(q_sql);
+        } else {
+            std::string sweep = q_sweep;
+            if (sweep.empty()) {
+                const auto all = db.sweeps();
+                if (all.size() != 1)
+                    throw std::invalid_argument("--sweep: the database holds " + std::to_string(all.size()) +
+                                                " sweeps; name one");
+                sweep = all.front();
+            }
+            res = db.critical_spins(sweep);
+        }
+        std::printf("%s", format_result(res, q_format).c_str());
         return 0;
     };
 

@@ -15,6 +15,9 @@
 #include <omp.h>
 
 #include <chrono>
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
 #include <csignal>
 #include <cmath>
 #include <cstdio>
@@ -61,6 +64,16 @@ std::string run_id(const Scene& s) { return text_hash(to_json(s).dump() + "|mode
 State obtain_packing(const Scene& s, const std::string& dir, PackingReport& report, bool quiet) {
     const std::string key = packing_key(s);
     const std::string path = dir + "/packing-" + key + ".h5";
+    make_dirs(dir);
+    // Workers of a sweep that need the same packing prepare it once: the others wait on
+    // the lock, then read the cached file.
+    const int lock_fd = ::open((path + ".lock").c_str(), O_RDWR | O_CREAT, 0644);
+    if (lock_fd < 0 || ::flock(lock_fd, LOCK_EX) != 0)
+        throw std::runtime_error("cannot lock " + path + ".lock");
+    struct LockGuard {
+        int fd;
+        ~LockGuard() { ::close(fd); }
+    } lock_guard{lock_fd};
     if (std::filesystem::exists(path)) {
         if (!quiet) std::printf("packing: cached %s\n", path.c_str());
         return read_packing(path, key, &report);
@@ -313,6 +326,15 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
         }
     }
     make_dirs(o.out_dir);
+    // One process per run directory: a second one waits here until the first has gone
+    // (e.g. a worker orphaned by a killed runner, finishing its last checkpoint).
+    const int lock_fd = ::open((o.out_dir + "/.lock").c_str(), O_RDWR | O_CREAT, 0644);
+    if (lock_fd < 0 || ::flock(lock_fd, LOCK_EX) != 0)
+        throw std::runtime_error("cannot lock run directory " + o.out_dir);
+    struct LockGuard {
+        int fd;
+        ~LockGuard() { ::close(fd); }
+    } lock_guard{lock_fd};
     make_dirs(ckdir);
     const std::string packings =
         o.packings_dir.empty()

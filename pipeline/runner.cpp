@@ -1,0 +1,304 @@
+#include "pipeline/runner.hpp"
+
+#include "db/database.hpp"
+#include "pipeline/files.hpp"
+#include "pipeline/sweep.hpp"
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/prctl.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <cerrno>
+#include <chrono>
+#include <cstdlib>
+#include <cmath>
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <thread>
+#include <vector>
+
+namespace rubble {
+
+namespace {
+
+volatile std::sig_atomic_t g_stop = 0;
+extern "C" void on_runner_signal(int sig) { g_stop = sig; }
+
+struct Worker {
+    pid_t pid = -1;
+    std::string id;      ///< lease holder name
+    Claim claim;
+    std::chrono::steady_clock::time_point started, last_beat;
+};
+
+std::string host_name() {
+    char buf[256] = {0};
+    ::gethostname(buf, sizeof buf - 1);
+    return buf;
+}
+
+std::string tail_of(const std::string& path, std::size_t lines) {
+    std::ifstream in(path);
+    std::vector<std::string> all;
+    std::string l;
+    while (std::getline(in, l)) all.push_back(l);
+    std::string out;
+    for (std::size_t k = all.size() > lines ? all.size() - lines : 0; k < all.size(); ++k)
+        out += all[k] + "\n";
+    return out;
+}
+
+std::vector<HoldRow> read_holds_csv(const std::string& path) {
+    std::vector<HoldRow> rows;
+    std::ifstream in(path);
+    std::string line;
+    std::getline(in, line); // header
+    while (std::getline(in, line)) {
+        if (line.empty()) continue;
+        std::stringstream ss(line);
+        std::string c;
+        std::vector<double> v;
+        while (std::getline(ss, c, ',')) v.push_back(std::stod(c));
+        if (v.size() != 15) throw std::runtime_error(path + ": a row without 15 columns: " + line);
+        HoldRow h;
+        h.hold = int(v[0]);
+        h.time = v[1];
+        h.imposed_spin = v[2];
+        h.measured_spin = v[3];
+        h.a1 = v[4];
+        h.a2 = v[5];
+        h.a3 = v[6];
+        h.eps = v[7];
+        h.mass_fraction = v[8];
+        h.fragments = std::int64_t(v[9]);
+        h.kinetic = v[10];
+        h.elastic = v[11];
+        h.gravitational = v[12];
+        h.max_overlap = v[13];
+        h.contacts = std::int64_t(v[14]);
+        rows.push_back(h);
+    }
+    return rows;
+}
+
+std::string fmt_hms(double s) {
+    if (!std::isfinite(s) || s < 0) return "--:--:--";
+    const long t = long(s + 0.5);
+    char b[32];
+    std::snprintf(b, sizeof b, "%02ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
+    return b;
+}
+
+pid_t start_worker(const RunnerOptions& o, const Claim& c, int threads, const std::string& packings) {
+    const std::string scene_path = c.run_dir + "/scene.json";
+    make_dirs(c.run_dir);
+    write_file_atomic(scene_path, nlohmann::json::parse(c.scene_json).dump(2) + "\n");
+    const std::string log = c.run_dir + "/run.log";
+    const pid_t parent = ::getpid();
+    const pid_t pid = ::fork();
+    if (pid < 0) throw std::runtime_error("fork failed");
+    if (pid == 0) {
+        // If the runner dies, the worker checkpoints and stops (SIGTERM) rather than
+        // running on unsupervised beside the runner's successor.
+        ::prctl(PR_SET_PDEATHSIG, SIGTERM);
+        if (::getppid() != parent) ::_exit(75);
+        ::signal(SIGINT, SIG_IGN); // the runner forwards SIGTERM itself
+        const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_APPEND, 0644);
+        if (fd >= 0) {
+            ::dup2(fd, 1);
+            ::dup2(fd, 2);
+            ::close(fd);
+        }
+        const std::string th = std::to_string(threads);
+        std::vector<std::string> args{o.rubble_binary, "run", scene_path, "--out", c.run_dir,
+                                      "--packings", packings, "--threads", th};
+        std::vector<char*> argv;
+        for (auto& a : args) argv.push_back(a.data());
+        argv.push_back(nullptr);
+        ::execv(o.rubble_binary.c_str(), argv.data());
+        std::perror("execv");
+        ::_exit(127);
+    }
+    return pid;
+}
+
+/// Leases held by workers of this host whose runner process is gone are released at once
+/// instead of waiting for them to expire (holder names are host:pid:slot).
+void release_dead_local(Database& db, const std::string& sweep) {
+    const std::string host = host_name();
+    for (const RunStatus& r : db.sweep_status(sweep).runs) {
+        if (r.status != "running" || r.lease_holder.rfind(host + ":", 0) != 0) continue;
+        const std::string rest = r.lease_holder.substr(host.size() + 1);
+        const pid_t pid = pid_t(std::atol(rest.substr(0, rest.find(':')).c_str()));
+        if (pid > 0 && ::kill(pid, 0) != 0 && errno == ESRCH) db.release_run(r.run_id, r.lease_holder);
+    }
+}
+
+} // namespace
+
+int run_sweep(const RunnerOptions& o) {
+    const SweepPlan plan = load_sweep(o.spec_path); // validated before anything is written
+    const std::string runs_dir =
+        o.runs_dir.empty()
+            ? (std::filesystem::absolute(o.db_path).parent_path() / "runs").string()
+            : std::filesystem::absolute(o.runs_dir).string();
+    const std::string packings = runs_dir + "/packings";
+    Database db(o.db_path);
+    std::vector<PlannedRun> planned;
+    for (const auto& r : plan.runs) {
+        PlannedRun p;
+        p.run_id = r.run_id;
+        p.scene_json = to_json(r.scene).dump();
+        p.run_dir = runs_dir + "/" + r.run_id;
+        p.core_radius = r.scene.core_radius;
+        p.shell_cohesion = r.scene.cohesion.shell;
+        p.interface_cohesion = r.scene.cohesion.interface;
+        p.core_cohesion = r.scene.cohesion.core;
+        p.particles = r.scene.particles;
+        planned.push_back(p);
+    }
+    db.add_sweep(plan.name, plan.spec.dump(), planned);
+    make_dirs(packings);
+
+    SweepStatus st = db.sweep_status(plan.name);
+    if (st.done == int(st.runs.size())) {
+        if (!o.quiet)
+            std::printf("sweep %s: all %zu runs done; nothing to do\n", plan.name.c_str(), st.runs.size());
+        return 0;
+    }
+    const int jobs = std::max(1, o.jobs);
+    const int cores = int(std::max(1u, std::thread::hardware_concurrency()));
+    const int threads = o.threads > 0 ? o.threads : std::max(1, cores / jobs);
+    const std::string me = host_name() + ":" + std::to_string(::getpid());
+
+    struct sigaction sa {};
+    sa.sa_handler = on_runner_signal;
+    sigemptyset(&sa.sa_mask);
+    struct sigaction old_int, old_term;
+    sigaction(SIGINT, &sa, &old_int);
+    sigaction(SIGTERM, &sa, &old_term);
+    g_stop = 0;
+
+    const auto t0 = std::chrono::steady_clock::now();
+    auto since = [](auto t) {
+        return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+    };
+    std::vector<Worker> workers;
+    std::vector<double> durations;
+    int failures = 0, slot = 0;
+    auto progress = [&] {
+        if (o.quiet) return;
+        const SweepStatus s = db.sweep_status(plan.name);
+        double mean = 0.0;
+        for (double d : durations) mean += d;
+        const int left = s.pending + s.running + 0;
+        std::string eta = "--:--:--";
+        if (!durations.empty()) {
+            mean /= double(durations.size());
+            eta = fmt_hms(mean * std::ceil(double(left) / jobs));
+        }
+        std::printf("sweep %s: done %d, running %d, failed %d, pending %d; elapsed %s, "
+                    "estimated to finish %s\n",
+                    plan.name.c_str(), s.done, s.running, s.failed, s.pending,
+                    fmt_hms(since(t0)).c_str(), eta.c_str());
+        std::fflush(stdout);
+    };
+    progress();
+    while (true) {
+        // fill free slots
+        if (!g_stop && int(workers.size()) < jobs) release_dead_local(db, plan.name);
+        while (!g_stop && int(workers.size()) < jobs) {
+            Worker w;
+            w.id = me + ":" + std::to_string(slot++);
+            auto c = db.claim_run(plan.name, w.id, o.lease_seconds, o.max_attempts);
+            if (!c) break;
+            w.claim = *c;
+            if (!o.quiet)
+                std::printf("start %s (attempt %d) in %s\n", c->run_id.c_str(), c->attempts,
+                            c->run_dir.c_str());
+            w.pid = start_worker(o, w.claim, threads, packings);
+            w.started = w.last_beat = std::chrono::steady_clock::now();
+            workers.push_back(w);
+        }
+        if (workers.empty()) {
+            // Nothing claimable: done, or runs held by other runners (or by a dead one
+            // whose lease has not expired yet): wait for them.
+            if (g_stop || db.sweep_status(plan.name).running == 0) break;
+            std::this_thread::sleep_for(std::chrono::milliseconds(500));
+            continue;
+        }
+        if (g_stop) // forward once: workers checkpoint and exit 75
+            for (auto& w : workers) ::kill(w.pid, SIGTERM);
+        // reap
+        bool changed = false;
+        for (std::size_t k = 0; k < workers.size();) {
+            Worker& w = workers[k];
+            int status = 0;
+            const pid_t r = ::waitpid(w.pid, &status, g_stop ? 0 : WNOHANG);
+            if (r == 0) {
+                if (since(w.last_beat) > o.lease_seconds / 6.0) {
+                    if (!db.heartbeat(w.claim.run_id, w.id, o.lease_seconds)) {
+                        std::fprintf(stderr, "rubble: lost the lease of %s; stopping its worker\n",
+                                     w.claim.run_id.c_str());
+                        ::kill(w.pid, SIGTERM);
+                    }
+                    w.last_beat = std::chrono::steady_clock::now();
+                }
+                ++k;
+                continue;
+            }
+            const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+            const std::string log = w.claim.run_dir + "/run.log";
+            if (code == 0) {
+                try {
+                    const auto result =
+                        nlohmann::json::parse(read_file(w.claim.run_dir + "/result.json"));
+                    db.finish_run(w.claim.run_id, w.id, result,
+                                  read_holds_csv(w.claim.run_dir + "/holds.csv"));
+                    durations.push_back(since(w.started));
+                    if (!o.quiet)
+                        std::printf("done  %s: critical spin %.5f (hold %d), %s\n",
+                                    w.claim.run_id.c_str(), result.value("critical_spin", 0.0),
+                                    result.value("critical_hold", -1), fmt_hms(since(w.started)).c_str());
+                } catch (const std::exception& e) {
+                    db.fail_run(w.claim.run_id, w.id, std::string("collecting the result: ") + e.what());
+                    ++failures;
+                }
+            } else if (code == 75) {
+                db.release_run(w.claim.run_id, w.id);
+                if (!o.quiet) std::printf("stop  %s: checkpointed\n", w.claim.run_id.c_str());
+            } else {
+                db.fail_run(w.claim.run_id, w.id,
+                            "worker exited with status " + std::to_string(code) + "; end of " + log +
+                                ":\n" + tail_of(log, 15));
+                ++failures;
+                if (!o.quiet)
+                    std::printf("fail  %s: exit %d (see %s)\n", w.claim.run_id.c_str(), code, log.c_str());
+            }
+            workers.erase(workers.begin() + std::ptrdiff_t(k));
+            changed = true;
+        }
+        if (changed) progress();
+        if (!changed && !workers.empty()) std::this_thread::sleep_for(std::chrono::milliseconds(200));
+    }
+    sigaction(SIGINT, &old_int, nullptr);
+    sigaction(SIGTERM, &old_term, nullptr);
+    st = db.sweep_status(plan.name);
+    if (g_stop) {
+        if (!o.quiet)
+            std::printf("sweep %s: stopped by a signal; runs checkpointed; run the same command to "
+                        "resume\n", plan.name.c_str());
+        return 75;
+    }
+    if (!o.quiet)
+        std::printf("sweep %s: %d of %zu runs done, %d failed, %d pending, %d running elsewhere\n",
+                    plan.name.c_str(), st.done, st.runs.size(), st.failed, st.pending, st.running);
+    return st.failed > 0 ? 1 : 0;
+}
+
+}  // namespace rubble

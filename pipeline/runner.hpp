@@ -1,0 +1,26 @@
+#pragma once
+/// The local sweep runner: runs of a sweep claimed from the database under leases and
+/// executed, each in its own `rubble run` worker process, a few at a time.
+
+#include <string>
+
+namespace rubble {
+
+/// Settings of `rubble sweep run`.
+struct RunnerOptions {
+    std::string spec_path;        ///< sweep spec file
+    std::string db_path;          ///< results database
+    std::string runs_dir;         ///< run directories; empty = <db dir>/runs
+    int jobs = 1;                 ///< worker processes at once
+    int threads = 0;              ///< OpenMP threads per worker; 0 = cores / jobs
+    double lease_seconds = 60.0;  ///< lease of a claimed run; heartbeats every lease / 6
+    int max_attempts = 3;         ///< a run that fails this often stays failed
+    std::string rubble_binary;    ///< the executable to start workers with
+    bool quiet = false;           ///< no progress lines
+};
+
+/// Runs every unfinished run of the sweep; returns the exit status (0 all done,
+/// 75 stopped by a signal with the runs checkpointed, 1 some runs failed).
+int run_sweep(const RunnerOptions& o);
+
+}  // namespace rubble
