@@ -56,11 +56,17 @@ target_link_libraries(rubble_engine PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_include_directories(rubble_engine PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
 target_link_libraries(rubble_engine PRIVATE ${HDF5_C_LIBRARIES} ${HDF5_LIBRARIES})
 
+# --- db: the results database; the only code that speaks SQL (and includes sqlite3.h).
+file(GLOB RUBBLE_DB_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/db/*.cpp)
+add_library(rubble_db STATIC ${RUBBLE_DB_SOURCES})
+target_include_directories(rubble_db PUBLIC ${CMAKE_SOURCE_DIR})
+target_link_libraries(rubble_db PUBLIC nlohmann_json::nlohmann_json PRIVATE SQLite::SQLite3)
+
 # --- pipeline: the only place that ties engine, scenes, files and the command line together.
 file(GLOB RUBBLE_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline/*.cpp)
 list(FILTER RUBBLE_PIPELINE_SOURCES EXCLUDE REGEX ".*/main\\.cpp$")
 add_library(rubble_pipeline STATIC ${RUBBLE_PIPELINE_SOURCES})
-target_link_libraries(rubble_pipeline PUBLIC rubble_engine nlohmann_json::nlohmann_json CLI11::CLI11)
+target_link_libraries(rubble_pipeline PUBLIC rubble_engine rubble_db nlohmann_json::nlohmann_json CLI11::CLI11)
 
 add_executable(rubble pipeline/main.cpp)
 target_link_libraries(rubble PRIVATE rubble_pipeline)

@@ -1,0 +1,924 @@
+#include "db/database.hpp"
+
+#include <sqlite3.h>
+
+#include <algorithm>
+#include <cctype>
+#include <chrono>
+#include <cmath>
+#include <limits>
+#include <set>
+#include <thread>
+#include <utility>
+
+namespace rubble {
+
+namespace {
+
+constexpr int kBusyTimeoutMs = 30000; ///< how long a statement waits for another writer
+
+// Version 1: everything. A later version is one more entry of the list below, whose SQL
+// changes a version-1 database into a version-2 one (ALTER TABLE ..., CREATE ..., and
+// DROP VIEW / CREATE VIEW for a view that changes); db/README.md then documents it.
+const char* const kSchemaV1 = R"sql(
+CREATE TABLE sweeps (
+    name    TEXT PRIMARY KEY,
+    spec    TEXT NOT NULL,
+    created REAL NOT NULL,
+    updated REAL NOT NULL
+);
+CREATE TABLE runs (
+    run_id             TEXT PRIMARY KEY,
+    scene              TEXT NOT NULL,
+    run_dir            TEXT NOT NULL,
+    core_radius        REAL NOT NULL,
+    shell_cohesion     REAL NOT NULL,
+    interface_cohesion REAL NOT NULL,
+    core_cohesion      REAL NOT NULL,
+    particles          INTEGER NOT NULL,
+    status             TEXT NOT NULL DEFAULT 'pending'
+                       CHECK (status IN ('pending', 'running', 'done', 'failed')),
+    attempts           INTEGER NOT NULL DEFAULT 0,
+    lease_holder       TEXT,
+    lease_expiry       REAL,
+    error              TEXT,
+    created            REAL NOT NULL,
+    started            REAL,
+    finished           REAL,
+    finished_by        TEXT
+);
+CREATE INDEX runs_by_status ON runs (status);
+CREATE TABLE sweep_runs (
+    sweep    TEXT NOT NULL REFERENCES sweeps (name) ON DELETE CASCADE,
+    run_id   TEXT NOT NULL REFERENCES runs (run_id),
+    position INTEGER NOT NULL,
+    PRIMARY KEY (sweep, run_id),
+    UNIQUE (sweep, position)
+);
+CREATE INDEX sweep_runs_by_run ON sweep_runs (run_id);
+CREATE TABLE results (
+    run_id              TEXT PRIMARY KEY REFERENCES runs (run_id),
+    status              TEXT,
+    stop_reason         TEXT,
+    failed              INTEGER,
+    failure_mode        TEXT,
+    critical_spin       REAL,
+    critical_hold       INTEGER,
+    eps_at_critical     REAL,
+    failure_hold        INTEGER,
+    final_mass_fraction REAL,
+    fragments           INTEGER,
+    escaped             INTEGER,
+    steps               INTEGER,
+    wall_seconds        REAL,
+    state_digest        TEXT,
+    version             TEXT,
+    model_version       TEXT,
+    result              TEXT NOT NULL,
+    recorded            REAL NOT NULL
+);
+CREATE TABLE holds (
+    run_id        TEXT NOT NULL REFERENCES runs (run_id),
+    hold          INTEGER NOT NULL,
+    time          REAL,
+    imposed_spin  REAL,
+    measured_spin REAL,
+    a1            REAL,
+    a2            REAL,
+    a3            REAL,
+    eps           REAL,
+    mass_fraction REAL,
+    fragments     INTEGER,
+    kinetic       REAL,
+    elastic       REAL,
+    gravitational REAL,
+    max_overlap   REAL,
+    contacts      INTEGER,
+    PRIMARY KEY (run_id, hold)
+) WITHOUT ROWID;
+CREATE TABLE jobs (
+    id        INTEGER PRIMARY KEY,
+    sweep     TEXT NOT NULL REFERENCES sweeps (name) ON DELETE CASCADE,
+    scheduler TEXT NOT NULL,
+    job_id    TEXT NOT NULL,
+    submitted REAL NOT NULL,
+    UNIQUE (scheduler, job_id)
+);
+CREATE VIEW critical_spins AS
+SELECT l.sweep               AS sweep,
+       r.run_id              AS run_id,
+       r.core_radius         AS core_radius,
+       r.shell_cohesion      AS shell_cohesion,
+       r.interface_cohesion  AS interface_cohesion,
+       r.core_cohesion       AS core_cohesion,
+       r.particles           AS particles,
+       s.critical_spin       AS critical_spin,
+       s.eps_at_critical     AS eps_at_critical,
+       s.failure_hold        AS failure_hold,
+       s.failure_mode        AS failure_mode,
+       s.final_mass_fraction AS final_mass_fraction,
+       r.status              AS status,
+       s.state_digest        AS state_digest
+FROM sweep_runs AS l
+JOIN runs AS r ON r.run_id = l.run_id
+LEFT JOIN results AS s ON s.run_id = r.run_id;
+)sql";
+
+/// Seconds since the Unix epoch, from the system clock.
+double system_now() {
+    using namespace std::chrono;
+    return duration<double>(system_clock::now().time_since_epoch()).count();
+}
+
+/// The canonical text of a JSON document (sorted keys, no spaces); `what` names it in errors.
+std::string canonical_json(const std::string& text, const std::string& what) {
+    try {
+        return nlohmann::json::parse(text).dump();
+    } catch (const nlohmann::json::exception& e) {
+        throw DatabaseError(what + ": not valid JSON: " + e.what());
+    }
+}
+
+std::string upper_word(const std::string& s, std::size_t& i) {
+    std::string w;
+    while (i < s.size() && std::isalpha(static_cast<unsigned char>(s[i])))
+        w += static_cast<char>(std::toupper(static_cast<unsigned char>(s[i++])));
+    return w;
+}
+
+/// Index of the first character of s at or after i that is neither blank, ';' nor comment.
+std::size_t skip_blank(const std::string& s, std::size_t i, bool semicolons) {
+    while (i < s.size()) {
+        const char c = s[i];
+        if (std::isspace(static_cast<unsigned char>(c)) || (semicolons && c == ';')) {
+            ++i;
+        } else if (s.compare(i, 2, "--") == 0) {
+            const std::size_t e = s.find('\n', i);
+            i = e == std::string::npos ? s.size() : e + 1;
+        } else if (s.compare(i, 2, "/*") == 0) {
+            const std::size_t e = s.find("*/", i + 2);
+            i = e == std::string::npos ? s.size() : e + 2;
+        } else {
+            break;
+        }
+    }
+    return i;
+}
+
+} // namespace
+
+const std::vector<Migration>& schema_migrations() {
+    static const std::vector<Migration> steps = {
+        {1, "create sweeps, runs, sweep_runs, results, holds, jobs and the critical_spins view",
+         kSchemaV1},
+    };
+    return steps;
+}
+
+// --- connection, statements, transactions ---------------------------------------------
+
+/// The connections of a Database and its lease clock.
+
+struct detail::DatabaseImpl {
+    std::string path;
+    sqlite3* db = nullptr;
+    mutable sqlite3* ro = nullptr; ///< read-only connection for query(), opened when first needed
+    std::function<double()> now = system_now;
+
+    DatabaseImpl() = default;
+    DatabaseImpl(const DatabaseImpl&) = delete;
+    DatabaseImpl& operator=(const DatabaseImpl&) = delete;
+    ~DatabaseImpl() {
+        if (ro)
+            sqlite3_close_v2(ro);
+        if (db)
+            sqlite3_close_v2(db);
+    }
+
+    /// Throws a DatabaseError naming the file, what was being done and SQLite's message.
+    [[noreturn]] void fail(sqlite3* c, const std::string& what) const {
+        std::string msg = "database " + path + ": " + what;
+        if (c) {
+            msg += ": ";
+            msg += sqlite3_errmsg(c);
+            msg += " (sqlite code " + std::to_string(sqlite3_extended_errcode(c)) + ")";
+        }
+        throw DatabaseError(msg);
+    }
+
+    /// Runs statements that return nothing.
+    void exec(const std::string& sql, const std::string& what) const {
+        char* err = nullptr;
+        if (sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &err) != SQLITE_OK) {
+            const std::string m = err ? err : sqlite3_errmsg(db);
+            sqlite3_free(err);
+            throw DatabaseError("database " + path + ": " + what + ": " + m);
+        }
+    }
+};
+
+using Impl = detail::DatabaseImpl;
+
+namespace {
+
+/// A prepared statement; errors name the file and what the statement was doing.
+class Stmt {
+public:
+    Stmt(const Impl& d, sqlite3* c, const char* sql, std::string what)
+        : m_d(d), m_c(c), m_what(std::move(what)) {
+        if (sqlite3_prepare_v2(m_c, sql, -1, &m_st, nullptr) != SQLITE_OK)
+            m_d.fail(m_c, m_what + " (preparing)");
+    }
+    Stmt(const Impl& d, const char* sql, std::string what) : Stmt(d, d.db, sql, std::move(what)) {}
+    ~Stmt() { sqlite3_finalize(m_st); }
+    Stmt(const Stmt&) = delete;
+    Stmt& operator=(const Stmt&) = delete;
+
+    Stmt& bind(int i, const std::string& v) {
+        check(sqlite3_bind_text(m_st, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT));
+        return *this;
+    }
+    Stmt& bind(int i, const char* v) { return bind(i, std::string(v)); }
+    Stmt& bind(int i, double v) {
+        check(std::isfinite(v) ? sqlite3_bind_double(m_st, i, v) : sqlite3_bind_null(m_st, i));
+        return *this;
+    }
+    Stmt& bind(int i, std::int64_t v) {
+        check(sqlite3_bind_int64(m_st, i, v));
+        return *this;
+    }
+    Stmt& bind(int i, int v) { return bind(i, static_cast<std::int64_t>(v)); }
+    Stmt& bind_null(int i) {
+        check(sqlite3_bind_null(m_st, i));
+        return *this;
+    }
+    /// A JSON value as the closest SQL value (objects and arrays as JSON text).
+    Stmt& bind(int i, const nlohmann::json& v) {
+        switch (v.type()) {
+        case nlohmann::json::value_t::null:
+        case nlohmann::json::value_t::discarded:
+            return bind_null(i);
+        case nlohmann::json::value_t::boolean:
+            return bind(i, std::int64_t(v.get<bool>() ? 1 : 0));
+        case nlohmann::json::value_t::number_integer:
+            return bind(i, v.get<std::int64_t>());
+        case nlohmann::json::value_t::number_unsigned: {
+            const auto u = v.get<std::uint64_t>();
+            if (u <= static_cast<std::uint64_t>(std::numeric_limits<std::int64_t>::max()))
+                return bind(i, static_cast<std::int64_t>(u));
+            return bind(i, static_cast<double>(u));
+        }
+        case nlohmann::json::value_t::number_float:
+            return bind(i, v.get<double>());
+        case nlohmann::json::value_t::string:
+            return bind(i, v.get<std::string>());
+        default:
+            return bind(i, v.dump());
+        }
+    }
+
+    /// Next row: true if there is one.
+    bool step() {
+        const int rc = sqlite3_step(m_st);
+        if (rc == SQLITE_ROW)
+            return true;
+        if (rc == SQLITE_DONE)
+            return false;
+        m_d.fail(m_c, m_what);
+    }
+    /// Runs a statement that returns no rows.
+    void run() {
+        while (step()) {
+        }
+    }
+    /// Rows changed by the last run().
+    int changes() const { return sqlite3_changes(m_c); }
+
+    bool is_null(int c) const { return sqlite3_column_type(m_st, c) == SQLITE_NULL; }
+    std::int64_t int64(int c) const { return sqlite3_column_int64(m_st, c); }
+    int integer(int c) const { return sqlite3_column_int(m_st, c); }
+    double real(int c) const { return sqlite3_column_double(m_st, c); }
+    std::string text(int c) const {
+        const auto* p = sqlite3_column_text(m_st, c);
+        return p ? std::string(reinterpret_cast<const char*>(p),
+                               static_cast<std::size_t>(sqlite3_column_bytes(m_st, c)))
+                 : std::string();
+    }
+    /// A column as JSON: null, integer, double or string (a blob as "x'<hex>'").
+    nlohmann::json value(int c) const {
+        switch (sqlite3_column_type(m_st, c)) {
+        case SQLITE_NULL:
+            return nullptr;
+        case SQLITE_INTEGER:
+            return int64(c);
+        case SQLITE_FLOAT:
+            return real(c);
+        case SQLITE_BLOB: {
+            const auto* p = static_cast<const unsigned char*>(sqlite3_column_blob(m_st, c));
+            const int n = sqlite3_column_bytes(m_st, c);
+            static const char* hex = "0123456789ABCDEF";
+            std::string s = "x'";
+            for (int k = 0; k < n; ++k) {
+                s += hex[p[k] >> 4];
+                s += hex[p[k] & 15];
+            }
+            return s + "'";
+        }
+        default:
+            return text(c);
+        }
+    }
+    /// Every remaining row, with the column names.
+    QueryResult table() {
+        QueryResult q;
+        const int n = sqlite3_column_count(m_st);
+        for (int c = 0; c < n; ++c)
+            q.columns.emplace_back(sqlite3_column_name(m_st, c));
+        while (step()) {
+            auto& row = q.rows.emplace_back();
+            for (int c = 0; c < n; ++c)
+                row.push_back(value(c));
+        }
+        return q;
+    }
+    sqlite3_stmt* handle() const { return m_st; }
+
+private:
+    void check(int rc) const {
+        if (rc != SQLITE_OK)
+            m_d.fail(m_c, m_what + " (binding)");
+    }
+    const Impl& m_d;
+    sqlite3* m_c;
+    std::string m_what;
+    sqlite3_stmt* m_st = nullptr;
+};
+
+/// BEGIN IMMEDIATE ... COMMIT, rolled back if not committed. IMMEDIATE takes the write lock
+/// at the start (waiting up to the busy timeout), so a read followed by a write in the same
+/// transaction never sees another writer in between: that is what makes claims atomic.
+class Transaction {
+public:
+    Transaction(const Impl& d, std::string what) : m_d(d), m_what(std::move(what)) {
+        m_d.exec("BEGIN IMMEDIATE", m_what + " (beginning the transaction)");
+    }
+    ~Transaction() {
+        if (!m_done)
+            sqlite3_exec(m_d.db, "ROLLBACK", nullptr, nullptr, nullptr);
+    }
+    Transaction(const Transaction&) = delete;
+    Transaction& operator=(const Transaction&) = delete;
+    void commit() {
+        m_d.exec("COMMIT", m_what + " (committing)");
+        m_done = true;
+    }
+
+private:
+    const Impl& m_d;
+    std::string m_what;
+    bool m_done = false;
+};
+
+int read_user_version(const Impl& d) {
+    Stmt s(d, "PRAGMA user_version", "reading the schema version");
+    return s.step() ? s.integer(0) : 0;
+}
+
+/// Brings the schema to the last version of `steps`, one transaction per step. The version
+/// is read again inside each transaction, so two processes opening a new file at once
+/// apply every step exactly once.
+void migrate(const Impl& d, const std::vector<Migration>& steps) {
+    if (steps.empty())
+        throw std::invalid_argument("database: empty list of schema steps");
+    for (std::size_t k = 0; k < steps.size(); ++k)
+        if (steps[k].version != static_cast<int>(k) + 1)
+            throw std::invalid_argument("database: schema step " + std::to_string(k) +
+                                        " has version " + std::to_string(steps[k].version) +
+                                        ", expected " + std::to_string(k + 1));
+    const int latest = steps.back().version;
+    auto newer = [&](int v) {
+        return DatabaseError("database " + d.path + ": schema version " + std::to_string(v) +
+                             " is newer than this rubble knows (" + std::to_string(latest) +
+                             "); use a newer rubble");
+    };
+    int v = read_user_version(d);
+    if (v > latest)
+        throw newer(v);
+    while (v < latest) {
+        Transaction tx(d, "upgrading the schema");
+        v = read_user_version(d);
+        if (v > latest)
+            throw newer(v);
+        if (v == latest)
+            break;
+        const Migration& m = steps[static_cast<std::size_t>(v)];
+        d.exec(m.sql, "upgrading the schema to version " + std::to_string(m.version) + " (" +
+                          m.description + ")");
+        d.exec("PRAGMA user_version = " + std::to_string(m.version),
+               "setting the schema version to " + std::to_string(m.version));
+        tx.commit();
+        v = m.version;
+    }
+}
+
+bool in_memory(const std::string& path) {
+    return path.empty() || path == ":memory:";
+}
+
+} // namespace
+
+// --- opening ---------------------------------------------------------------------------
+
+Database::Database(const std::string& path) : Database(path, schema_migrations()) {}
+
+Database::Database(const std::string& path, const std::vector<Migration>& migrations)
+    : m_impl(std::make_unique<detail::DatabaseImpl>()) {
+    Impl& d = *m_impl;
+    d.path = path;
+    if (sqlite3_open_v2(path.c_str(), &d.db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr) !=
+        SQLITE_OK)
+        d.fail(d.db, "opening");
+    sqlite3_extended_result_codes(d.db, 1);
+    sqlite3_busy_timeout(d.db, kBusyTimeoutMs);
+    // WAL: readers never block the writer and the writer never blocks readers. Switching a
+    // new file to WAL needs a moment of exclusive access; another process doing the same at
+    // that instant can make it report busy, so it is retried within the busy timeout.
+    if (!in_memory(path)) {
+        const auto give_up =
+            std::chrono::steady_clock::now() + std::chrono::milliseconds(kBusyTimeoutMs);
+        for (;;) {
+            sqlite3_stmt* st = nullptr;
+            int rc = sqlite3_prepare_v2(d.db, "PRAGMA journal_mode = WAL", -1, &st, nullptr);
+            std::string mode;
+            if (rc == SQLITE_OK) {
+                rc = sqlite3_step(st);
+                if (rc == SQLITE_ROW) {
+                    const auto* p = sqlite3_column_text(st, 0);
+                    mode = p ? reinterpret_cast<const char*>(p) : "";
+                    rc = SQLITE_OK;
+                }
+            }
+            sqlite3_finalize(st);
+            if (rc == SQLITE_OK && mode == "wal")
+                break;
+            const bool busy = (rc & 0xff) == SQLITE_BUSY || (rc & 0xff) == SQLITE_LOCKED;
+            if ((rc == SQLITE_OK || busy) && std::chrono::steady_clock::now() < give_up) {
+                std::this_thread::sleep_for(std::chrono::milliseconds(20));
+                continue;
+            }
+            if (rc == SQLITE_OK)
+                throw DatabaseError("database " + path + ": setting WAL mode: journal mode is '" +
+                                    mode + "'");
+            d.fail(d.db, "setting WAL mode");
+        }
+    }
+    // In WAL mode NORMAL never corrupts the file; a power cut may undo the last commits
+    // (a claim or a result), which the leases and the run directories recover.
+    d.exec("PRAGMA synchronous = NORMAL", "setting synchronous mode");
+    d.exec("PRAGMA foreign_keys = ON", "enabling foreign keys");
+    migrate(d, migrations);
+}
+
+Database::~Database() = default;
+Database::Database(Database&&) noexcept = default;
+Database& Database::operator=(Database&&) noexcept = default;
+
+const std::string& Database::path() const {
+    return m_impl->path;
+}
+
+int Database::schema_version() const {
+    return read_user_version(*m_impl);
+}
+
+std::string Database::journal_mode() const {
+    Stmt s(*m_impl, "PRAGMA journal_mode", "reading the journal mode");
+    return s.step() ? s.text(0) : std::string();
+}
+
+void Database::set_clock(std::function<double()> now) {
+    if (!now)
+        throw std::invalid_argument("Database::set_clock: empty clock");
+    m_impl->now = std::move(now);
+}
+
+// --- sweeps ------------------------------------------------------------------------------
+
+void Database::add_sweep(const std::string& name, const std::string& spec_json,
+                         const std::vector<PlannedRun>& runs, bool replace) {
+    const Impl& d = *m_impl;
+    if (name.empty())
+        throw std::invalid_argument("add_sweep: empty sweep name");
+    const std::string spec = canonical_json(spec_json, "sweep '" + name + "': spec");
+    // The runs in sweep order, each once (a point listed twice is one run).
+    std::vector<const PlannedRun*> planned;
+    std::set<std::string> seen;
+    for (const PlannedRun& r : runs) {
+        if (r.run_id.empty())
+            throw std::invalid_argument("sweep '" + name + "': a run without run_id");
+        if (seen.insert(r.run_id).second)
+            planned.push_back(&r);
+    }
+    const std::string what = "adding sweep '" + name + "'";
+    Transaction tx(d, what);
+    const double now = d.now();
+
+    std::optional<std::string> old_spec;
+    {
+        Stmt s(d, "SELECT spec FROM sweeps WHERE name = ?1", what + ": reading the sweep");
+        s.bind(1, name);
+        if (s.step())
+            old_spec = s.text(0);
+    }
+    if (old_spec) {
+        std::vector<std::string> old_runs;
+        Stmt s(d, "SELECT run_id FROM sweep_runs WHERE sweep = ?1 ORDER BY position",
+               what + ": reading its runs");
+        s.bind(1, name);
+        while (s.step())
+            old_runs.push_back(s.text(0));
+        bool same_runs = old_runs.size() == planned.size();
+        for (std::size_t k = 0; same_runs && k < planned.size(); ++k)
+            same_runs = old_runs[k] == planned[k]->run_id;
+        if (*old_spec == spec && same_runs)
+            return; // known: nothing to do (rolled back)
+        if (!replace)
+            throw DatabaseError(
+                "database " + d.path + ": sweep '" + name + "' is already recorded with " +
+                (*old_spec != spec
+                     ? std::string("a different spec")
+                     : "the same spec but different runs (" + std::to_string(old_runs.size()) +
+                           " recorded, " + std::to_string(planned.size()) +
+                           " now; model version changed?)") +
+                "; give it another name or replace it");
+        Stmt u(d, "UPDATE sweeps SET spec = ?2, updated = ?3 WHERE name = ?1",
+               what + ": replacing its spec");
+        u.bind(1, name).bind(2, spec).bind(3, now).run();
+        Stmt del(d, "DELETE FROM sweep_runs WHERE sweep = ?1", what + ": unlinking its runs");
+        del.bind(1, name).run();
+    } else {
+        Stmt ins(d, "INSERT INTO sweeps (name, spec, created, updated) VALUES (?1, ?2, ?3, ?3)",
+                 what);
+        ins.bind(1, name).bind(2, spec).bind(3, now).run();
+    }
+
+    Stmt find(d, "SELECT scene FROM runs WHERE run_id = ?1", what + ": looking up a run");
+    Stmt ins(d,
+             "INSERT INTO runs (run_id, scene, run_dir, core_radius, shell_cohesion, "
+             "interface_cohesion, core_cohesion, particles, status, attempts, created) "
+             "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, 'pending', 0, ?9)",
+             what + ": inserting a run");
+    Stmt link(d, "INSERT INTO sweep_runs (sweep, run_id, position) VALUES (?1, ?2, ?3)",
+              what + ": linking a run");
+    int position = 0;
+    for (const PlannedRun* r : planned) {
+        const std::string scene = canonical_json(r->scene_json, "run " + r->run_id + ": scene");
+        sqlite3_reset(find.handle());
+        find.bind(1, r->run_id);
+        const bool known = find.step();
+        const std::string known_scene = known ? find.text(0) : std::string();
+        sqlite3_reset(find.handle());
+        if (known) {
+            // Known (another sweep, or an earlier version of this one): one run. Its run
+            // directory stays the one it was first given (its checkpoints are there).
+            if (known_scene != scene)
+                throw DatabaseError("database " + d.path + ": sweep '" + name + "': run " +
+                                    r->run_id +
+                                    " is recorded with a different scene (same run_id)");
+        } else {
+            sqlite3_reset(ins.handle());
+            ins.bind(1, r->run_id)
+                .bind(2, scene)
+                .bind(3, r->run_dir)
+                .bind(4, r->core_radius)
+                .bind(5, r->shell_cohesion)
+                .bind(6, r->interface_cohesion)
+                .bind(7, r->core_cohesion)
+                .bind(8, r->particles)
+                .bind(9, now)
+                .run();
+        }
+        sqlite3_reset(link.handle());
+        link.bind(1, name).bind(2, r->run_id).bind(3, position++).run();
+    }
+    tx.commit();
+}
+
+std::vector<std::string> Database::sweeps() const {
+    Stmt s(*m_impl, "SELECT name FROM sweeps ORDER BY name", "listing the sweeps");
+    std::vector<std::string> out;
+    while (s.step())
+        out.push_back(s.text(0));
+    return out;
+}
+
+std::optional<std::string> Database::sweep_spec(const std::string& name) const {
+    Stmt s(*m_impl, "SELECT spec FROM sweeps WHERE name = ?1",
+           "reading the spec of sweep '" + name + "'");
+    s.bind(1, name);
+    if (!s.step())
+        return std::nullopt;
+    return s.text(0);
+}
+
+// --- claims and leases ---------------------------------------------------------------------
+
+std::optional<Claim> Database::claim_run(const std::string& sweep, const std::string& worker,
+                                         double lease_seconds, int max_attempts) {
+    const Impl& d = *m_impl;
+    if (worker.empty())
+        throw std::invalid_argument("claim_run: empty worker name");
+    if (!(lease_seconds > 0.0))
+        throw std::invalid_argument("claim_run: lease_seconds must be > 0, got " +
+                                    std::to_string(lease_seconds));
+    if (max_attempts < 1)
+        throw std::invalid_argument("claim_run: max_attempts must be >= 1, got " +
+                                    std::to_string(max_attempts));
+    const std::string what = "claiming a run of sweep '" + sweep + "' for " + worker;
+    Transaction tx(d, what);
+    const double now = d.now();
+    {
+        Stmt s(d, "SELECT 1 FROM sweeps WHERE name = ?1", what);
+        s.bind(1, sweep);
+        if (!s.step())
+            throw DatabaseError("database " + d.path + ": " + what + ": no sweep named '" + sweep +
+                                "'");
+    }
+    // A run whose workers died max_attempts times is not handed out again.
+    {
+        Stmt s(d,
+               "UPDATE runs SET status = 'failed', "
+               "error = 'lease of worker ' || lease_holder || ' expired on attempt ' || "
+               "attempts || ' of ' || ?3 || ' (the worker died or hung)', "
+               "lease_holder = NULL, lease_expiry = NULL "
+               "WHERE status = 'running' AND lease_expiry <= ?2 AND attempts >= ?3 "
+               "AND run_id IN (SELECT run_id FROM sweep_runs WHERE sweep = ?1)",
+               what + ": failing runs whose leases expired too often");
+        s.bind(1, sweep).bind(2, now).bind(3, max_attempts).run();
+    }
+    std::optional<Claim> c;
+    {
+        Stmt s(d,
+               "SELECT r.run_id, r.scene, r.run_dir, r.attempts FROM sweep_runs AS l "
+               "JOIN runs AS r ON r.run_id = l.run_id WHERE l.sweep = ?1 AND ("
+               "(r.status = 'running' AND r.lease_expiry <= ?2) OR r.status = 'pending' OR "
+               "(r.status = 'failed' AND r.attempts < ?3)) "
+               "ORDER BY CASE r.status WHEN 'running' THEN 0 WHEN 'pending' THEN 1 ELSE 2 END, "
+               "l.position LIMIT 1",
+               what + ": choosing a run");
+        s.bind(1, sweep).bind(2, now).bind(3, max_attempts);
+        if (s.step())
+            c = Claim{s.text(0), s.text(1), s.text(2), s.integer(3) + 1};
+    }
+    if (c) {
+        Stmt u(d,
+               "UPDATE runs SET status = 'running', lease_holder = ?2, lease_expiry = ?3, "
+               "attempts = attempts + 1, started = ?4 WHERE run_id = ?1",
+               what + ": taking the lease of run " + c->run_id);
+        u.bind(1, c->run_id).bind(2, worker).bind(3, now + lease_seconds).bind(4, now).run();
+    }
+    tx.commit();
+    return c;
+}
+
+bool Database::heartbeat(const std::string& run_id, const std::string& worker,
+                         double lease_seconds) {
+    const Impl& d = *m_impl;
+    if (!(lease_seconds > 0.0))
+        throw std::invalid_argument("heartbeat: lease_seconds must be > 0, got " +
+                                    std::to_string(lease_seconds));
+    const std::string what = "extending the lease of run " + run_id + " for " + worker;
+    Transaction tx(d, what);
+    Stmt s(d,
+           "UPDATE runs SET lease_expiry = ?3 "
+           "WHERE run_id = ?1 AND status = 'running' AND lease_holder = ?2",
+           what);
+    s.bind(1, run_id).bind(2, worker).bind(3, d.now() + lease_seconds).run();
+    const bool held = s.changes() == 1;
+    tx.commit();
+    return held;
+}
+
+void Database::finish_run(const std::string& run_id, const std::string& worker,
+                          const nlohmann::json& result, const std::vector<HoldRow>& holds) {
+    const Impl& d = *m_impl;
+    const std::string what = "recording the result of run " + run_id;
+    if (!result.is_object())
+        throw DatabaseError("database " + d.path + ": " + what + ": result is not a JSON object");
+    if (result.contains("run_id") && result["run_id"] != run_id)
+        throw DatabaseError("database " + d.path + ": " + what + ": the result is of run " +
+                            result["run_id"].dump());
+    Transaction tx(d, what);
+    const double now = d.now();
+    {
+        Stmt s(d, "SELECT 1 FROM runs WHERE run_id = ?1", what);
+        s.bind(1, run_id);
+        if (!s.step())
+            throw DatabaseError("database " + d.path + ": " + what + ": no such run");
+    }
+    // result.json's fields, each in its column (absent: NULL); the whole text in `result`.
+    static const char* const kFields[] = {
+        "status",        "stop_reason",     "failed",       "failure_mode",        "critical_spin",
+        "critical_hold", "eps_at_critical", "failure_hold", "final_mass_fraction", "fragments",
+        "escaped",       "steps",           "wall_seconds", "state_digest",        "version",
+        "model_version"};
+    constexpr int kNumFields = sizeof(kFields) / sizeof(kFields[0]);
+    std::string cols = "run_id", params = "?1";
+    for (int k = 0; k < kNumFields; ++k) {
+        cols += std::string(", ") + kFields[k];
+        params += ", ?" + std::to_string(k + 2);
+    }
+    cols += ", result, recorded";
+    params += ", ?" + std::to_string(kNumFields + 2) + ", ?" + std::to_string(kNumFields + 3);
+    const std::string sql = "INSERT OR REPLACE INTO results (" + cols + ") VALUES (" + params + ")";
+    {
+        Stmt s(d, sql.c_str(), what + ": results row");
+        s.bind(1, run_id);
+        for (int k = 0; k < kNumFields; ++k) {
+            const auto it = result.find(kFields[k]);
+            if (it == result.end())
+                s.bind_null(k + 2);
+            else
+                s.bind(k + 2, *it);
+        }
+        s.bind(kNumFields + 2, result.dump()).bind(kNumFields + 3, now).run();
+    }
+    {
+        Stmt s(d, "DELETE FROM holds WHERE run_id = ?1", what + ": clearing old holds");
+        s.bind(1, run_id).run();
+    }
+    {
+        Stmt s(d,
+               "INSERT INTO holds (run_id, hold, time, imposed_spin, measured_spin, a1, a2, a3, "
+               "eps, mass_fraction, fragments, kinetic, elastic, gravitational, max_overlap, "
+               "contacts) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, "
+               "?15, ?16)",
+               what + ": holds");
+        for (const HoldRow& h : holds) {
+            sqlite3_reset(s.handle());
+            s.bind(1, run_id)
+                .bind(2, h.hold)
+                .bind(3, h.time)
+                .bind(4, h.imposed_spin)
+                .bind(5, h.measured_spin)
+                .bind(6, h.a1)
+                .bind(7, h.a2)
+                .bind(8, h.a3)
+                .bind(9, h.eps)
+                .bind(10, h.mass_fraction)
+                .bind(11, h.fragments)
+                .bind(12, h.kinetic)
+                .bind(13, h.elastic)
+                .bind(14, h.gravitational)
+                .bind(15, h.max_overlap)
+                .bind(16, h.contacts)
+                .run();
+        }
+    }
+    {
+        Stmt s(d,
+               "UPDATE runs SET status = 'done', lease_holder = NULL, lease_expiry = NULL, "
+               "error = NULL, finished = ?2, finished_by = ?3 WHERE run_id = ?1",
+               what + ": marking it done");
+        s.bind(1, run_id).bind(2, now).bind(3, worker).run();
+    }
+    tx.commit();
+}
+
+bool Database::fail_run(const std::string& run_id, const std::string& worker,
+                        const std::string& error_text) {
+    const Impl& d = *m_impl;
+    const std::string what = "recording the failure of run " + run_id + " by " + worker;
+    Transaction tx(d, what);
+    Stmt s(d,
+           "UPDATE runs SET status = 'failed', error = ?3, lease_holder = NULL, "
+           "lease_expiry = NULL, finished = ?4, finished_by = ?2 "
+           "WHERE run_id = ?1 AND status = 'running' AND lease_holder = ?2",
+           what);
+    s.bind(1, run_id).bind(2, worker).bind(3, error_text).bind(4, d.now()).run();
+    const bool held = s.changes() == 1;
+    tx.commit();
+    return held;
+}
+
+bool Database::release_run(const std::string& run_id, const std::string& worker) {
+    const Impl& d = *m_impl;
+    const std::string what = "releasing run " + run_id + " by " + worker;
+    Transaction tx(d, what);
+    Stmt s(d,
+           "UPDATE runs SET status = 'pending', attempts = max(attempts - 1, 0), "
+           "lease_holder = NULL, lease_expiry = NULL "
+           "WHERE run_id = ?1 AND status = 'running' AND lease_holder = ?2",
+           what);
+    s.bind(1, run_id).bind(2, worker).run();
+    const bool held = s.changes() == 1;
+    tx.commit();
+    return held;
+}
+
+// --- queries -------------------------------------------------------------------------------
+
+SweepStatus Database::sweep_status(const std::string& name) const {
+    const Impl& d = *m_impl;
+    const std::string what = "reading the status of sweep '" + name + "'";
+    if (!sweep_spec(name))
+        throw DatabaseError("database " + d.path + ": " + what + ": no sweep named '" + name + "'");
+    SweepStatus st;
+    st.sweep = name;
+    Stmt s(d,
+           "SELECT r.run_id, r.status, r.attempts, r.error, r.lease_holder, r.lease_expiry, "
+           "r.run_dir FROM sweep_runs AS l JOIN runs AS r ON r.run_id = l.run_id "
+           "WHERE l.sweep = ?1 ORDER BY l.position",
+           what);
+    s.bind(1, name);
+    while (s.step()) {
+        RunStatus r{s.text(0), s.text(1), s.integer(2),
+                    s.text(3), s.text(4), s.is_null(5) ? 0.0 : s.real(5),
+                    s.text(6)};
+        if (r.status == "pending")
+            ++st.pending;
+        else if (r.status == "running")
+            ++st.running;
+        else if (r.status == "done")
+            ++st.done;
+        else
+            ++st.failed;
+        st.runs.push_back(std::move(r));
+    }
+    return st;
+}
+
+bool Database::has_result(const std::string& run_id) const {
+    Stmt s(*m_impl, "SELECT 1 FROM results WHERE run_id = ?1",
+           "looking up the result of run " + run_id);
+    s.bind(1, run_id);
+    return s.step();
+}
+
+QueryResult Database::critical_spins(const std::string& sweep) const {
+    Stmt s(*m_impl,
+           "SELECT * FROM critical_spins WHERE sweep = ?1 ORDER BY core_radius, core_cohesion, "
+           "interface_cohesion, shell_cohesion, run_id",
+           "reading the critical spins of sweep '" + sweep + "'");
+    s.bind(1, sweep);
+    return s.table();
+}
+
+QueryResult Database::query(const std::string& sql) const {
+    const Impl& d = *m_impl;
+    auto refuse = [&](const std::string& why) -> DatabaseError {
+        return DatabaseError("database " + d.path + ": query refused: " + why + ": " + sql);
+    };
+    std::size_t i = skip_blank(sql, 0, false);
+    const std::string first = upper_word(sql, i);
+    static const std::set<std::string> kReading = {"SELECT", "WITH", "VALUES", "EXPLAIN", "PRAGMA"};
+    if (!kReading.count(first))
+        throw refuse("only SELECT, WITH, VALUES, EXPLAIN and PRAGMA statements are allowed");
+    sqlite3* c = d.db;
+    if (!in_memory(d.path)) {
+        // A read-only connection: even a statement SQLite thinks reads (PRAGMA query_only,
+        // PRAGMA optimize) cannot change the file through it.
+        if (!d.ro) {
+            if (sqlite3_open_v2(d.path.c_str(), &d.ro, SQLITE_OPEN_READONLY, nullptr) !=
+                SQLITE_OK) {
+                sqlite3* bad = d.ro;
+                d.ro = nullptr;
+                std::string m = bad ? sqlite3_errmsg(bad) : "out of memory";
+                sqlite3_close_v2(bad);
+                throw DatabaseError("database " + d.path + ": opening read-only: " + m);
+            }
+            sqlite3_busy_timeout(d.ro, kBusyTimeoutMs);
+        }
+        c = d.ro;
+    }
+    sqlite3_stmt* raw = nullptr;
+    const char* tail = nullptr;
+    if (sqlite3_prepare_v2(c, sql.c_str(), static_cast<int>(sql.size()), &raw, &tail) !=
+        SQLITE_OK) {
+        sqlite3_finalize(raw);
+        d.fail(c, "preparing the query: " + sql);
+    }
+    sqlite3_finalize(raw);
+    if (tail && skip_blank(sql, static_cast<std::size_t>(tail - sql.c_str()), true) < sql.size())
+        throw refuse("one statement only");
+    Stmt s(d, c, sql.c_str(), "running the query: " + sql);
+    if (!sqlite3_stmt_readonly(s.handle()))
+        throw refuse("the statement would write");
+    return s.table();
+}
+
+void Database::record_job(const std::string& sweep, const std::string& scheduler,
+                          const std::string& job_id) {
+    const Impl& d = *m_impl;
+    const std::string what =
+        "recording " + scheduler + " job " + job_id + " of sweep '" + sweep + "'";
+    Transaction tx(d, what);
+    Stmt s(d,
+           "INSERT OR IGNORE INTO jobs (sweep, scheduler, job_id, submitted) "
+           "VALUES (?1, ?2, ?3, ?4)",
+           what);
+    s.bind(1, sweep).bind(2, scheduler).bind(3, job_id).bind(4, d.now()).run();
+    tx.commit();
+}
+
+} // namespace rubble
