@@ -1,6 +1,7 @@
 #include "pipeline/bench.hpp"
 
 #include "engine/diagnostics.hpp"
+#include "pipeline/run.hpp"
 #include "pipeline/setup.hpp"
 
 #include <omp.h>
@@ -15,10 +16,12 @@ namespace rubble {
 namespace {
 
 struct StepBenchOptions {
-    std::size_t particles = 3000;
+    std::string scene = "scenes/homogeneous_0.1.json";
+    std::string packings = "packings";
+    std::size_t ball = 0;
     std::uint64_t seed = 1;
-    int settle = 3000;
-    int repeat = 500;
+    int settle = 200;
+    int repeat = 200;
     std::vector<int> threads{1, 2};
 };
 
@@ -39,35 +42,53 @@ template <class F> double time_per_call(int repeat, F&& f) {
 }
 
 int bench_step(const StepBenchOptions& o) {
-    ContactSettings cs;
-    cs.sigma_yy = 0.1; // every term of the contact law on
-    auto sim = make_ball(o.particles, o.seed, cs, true);
-    std::printf("bench step: dense self-gravitating ball of %zu grains (FCC start, settled %d "
-                "steps), contacts with Hertz + dashpot + cohesion + friction + rolling, direct "
-                "gravity\n",
-                o.particles, o.settle);
+    std::unique_ptr<Simulation> sim;
+    if (o.ball > 0) {
+        ContactSettings cs;
+        cs.sigma_yy = 0.1;
+        sim = make_ball(o.ball, o.seed, cs, true);
+        std::printf("bench step: dense self-gravitating lattice ball of %zu grains, every contact "
+                    "term, direct gravity every step\n", o.ball);
+    } else {
+        const Scene sc = load_scene(o.scene);
+        PackingReport rep;
+        RunSetup run = setup_run(sc, obtain_packing(sc, o.packings, rep, true));
+        sim = std::move(run.sim);
+        std::printf("bench step: prepared aggregate of %d grains (%s), contact terms: cohesion %s, "
+                    "friction %s, rolling %s; gravity %s every %d steps\n",
+                    sc.particles, o.scene.c_str(), sim->contact.cohesion() ? "on" : "off",
+                    sim->contact.friction() ? "on" : "off", sim->contact.rolling() ? "on" : "off",
+                    sim->gravity->name().c_str(), sim->gravity_every);
+        // spin it near the study's failure range so contacts are loaded as in a run
+        std::vector<std::uint8_t> all(sim->state.size(), 1);
+        spin_up(sim->state, all, Vec3::Zero(), 0.8);
+    }
     sim->advance(std::uint64_t(o.settle));
-    std::printf("contacts %zu (%.2f per grain), max overlap %.3g, neighbour pairs %zu\n",
-                sim->stats.contacts, 2.0 * double(sim->stats.contacts) / double(o.particles),
-                sim->stats.max_overlap, sim->neighbors.size());
-    std::printf("%8s %14s %14s %14s %10s\n", "threads", "contacts_ms", "gravity_ms", "step_ms",
-                "speedup");
+    const std::size_t n = sim->state.size();
+    std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu, max overlap %.3g, dt %.4g\n",
+                sim->stats.contacts, 2.0 * double(sim->stats.contacts) / double(n),
+                sim->neighbors.size(), sim->stats.max_overlap, sim->dt);
+    std::printf("%8s %12s %12s %12s %14s %12s %10s\n", "threads", "contacts_ms", "gravity_ms",
+                "grav/step_ms", "neighbours_ms", "step_ms", "speedup");
     double ref = 0.0;
     for (int t : o.threads) {
         omp_set_num_threads(t);
         Simulation& s = *sim;
-        const int rep_c = o.repeat;
-        const double tc = time_per_call(rep_c, [&] { s.compute_forces(); });
+        const double tc = time_per_call(o.repeat, [&] { s.compute_forces(); });
         std::vector<Vec3> fg;
         const int rep_g = std::max(1, o.repeat / 20);
         const double tg = time_per_call(rep_g, [&] { s.gravity->forces(s.state, fg); });
-        const int rep_s = std::max(1, o.repeat / 20);
-        const double ts = time_per_call(rep_s, [&] { s.step(); });
+        const double tn = time_per_call(std::max(1, o.repeat / 20), [&] { s.neighbors.build(s.state); });
+        s.forces_valid = false;
+        const double ts = time_per_call(o.repeat, [&] { s.step(); });
         if (ref == 0.0) ref = ts;
-        std::printf("%8d %14.4f %14.4f %14.4f %10.2f\n", t, 1e3 * tc, 1e3 * tg, 1e3 * ts,
-                    ref / ts);
+        std::printf("%8d %12.4f %12.4f %12.4f %14.4f %12.4f %10.2f\n", t, 1e3 * tc, 1e3 * tg,
+                    1e3 * tg / s.gravity_every, 1e3 * tn, 1e3 * ts, ref / ts);
     }
-    std::printf("reference: the first thread count's whole step; speedup = reference / step\n");
+    std::printf("contacts_ms: one contact force evaluation; gravity_ms: one gravity evaluation "
+                "(grav/step_ms: amortised over the cadence); neighbours_ms: one list build; "
+                "step_ms: one whole step as a run takes it (rebuilds and gravity included as "
+                "they fall); speedup: the first thread count's step over this one's\n");
     return 0;
 }
 
@@ -79,7 +100,9 @@ void register_bench_commands(CLI::App& app,
     b->require_subcommand(1);
     static StepBenchOptions so;
     auto* st = b->add_subcommand("step", "time one step of a dense self-gravitating ball");
-    st->add_option("--particles", so.particles, "number of grains")->capture_default_str();
+    st->add_option("--scene", so.scene, "scene whose prepared aggregate is stepped")->capture_default_str();
+    st->add_option("--packings", so.packings, "packing cache")->capture_default_str();
+    st->add_option("--ball", so.ball, "instead: a lattice ball of this many grains, direct gravity every step");
     st->add_option("--seed", so.seed, "seed")->capture_default_str();
     st->add_option("--settle", so.settle, "steps before timing")->capture_default_str();
     st->add_option("--repeat", so.repeat, "calls per timing block")->capture_default_str();
