@@ -125,6 +125,21 @@ State prepare_packing(State cloud, const ContactParams& contact, double dt,
         out.f[i].setZero();
         out.tau[i].setZero();
     }
+    // Normalized units need a body of radius R and bulk density rho = M / (4/3 pi R^3): the
+    // packing, whose grains jam looser at the wall, ends a little larger than R. Lengths
+    // (positions and radii) are scaled so that the body's dynamical radius, that of the
+    // uniform sphere with the same mean moment of inertia, is R; masses are kept.
+    {
+        std::vector<std::uint8_t> every(out.size(), 1);
+        const BodyMeasure b = measure_body(out, every);
+        const double Imean = (b.moments[0] + b.moments[1] + b.moments[2]) / 3.0;
+        report.dynamical_radius = std::sqrt(2.5 * Imean / b.mass);
+        const double lambda = p.radius / report.dynamical_radius;
+        for (std::size_t i = 0; i < out.size(); ++i) {
+            out.x[i] *= lambda;
+            out.r[i] *= lambda;
+        }
+    }
     report.filling_fraction = filling_fraction(out, 0.8 * p.radius);
     report.outer_radius = outer_radius(out);
     double vg = 0.0;
@@ -151,6 +166,7 @@ void write_packing(const std::string& path, const State& s, const std::string& k
     f.set_attr("filling_fraction_outer", r.filling_fraction_outer);
     f.set_attr("outer_radius", r.outer_radius);
     f.set_attr("wall_radius", r.wall_radius);
+    f.set_attr("dynamical_radius", r.dynamical_radius);
     f.set_attr("ellipticity", r.ellipticity);
     f.set_attr("max_overlap", r.max_overlap);
     f.set_attr("kinetic_before_zero", r.kinetic_before_zero);
@@ -183,6 +199,7 @@ State read_packing(const std::string& path, const std::string& key, PackingRepor
         r->filling_fraction_outer = f.attr_double("filling_fraction_outer");
         r->outer_radius = f.attr_double("outer_radius");
         r->wall_radius = f.attr_double("wall_radius");
+        r->dynamical_radius = f.attr_double("dynamical_radius");
         r->ellipticity = f.attr_double("ellipticity");
         r->max_overlap = f.attr_double("max_overlap");
         r->kinetic_before_zero = f.attr_double("kinetic_before_zero");

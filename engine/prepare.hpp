@@ -25,15 +25,17 @@ struct PreparationParams {
     /// polydisperse frictionless grains jam near phi = 0.64 in the bulk but looser at a
     /// wall, so a wall forced all the way to R (where sum r^3 = 0.63 R^3) would crush them.
     double wall_pressure = 0.05;
-    int gravity_every = 10;         ///< gravity cadence during preparation
+    int gravity_every = 50;         ///< gravity cadence during preparation
 };
 
 /// What the preparation measured.
 struct PackingReport {
     double filling_fraction;        ///< grain volume of centres within 0.8 R over that sphere's volume
     double filling_fraction_outer;  ///< total grain volume over the sphere of the outer radius
+                                    ///< (after scaling; total over the R sphere is 0.63 / (R_dyn/R)^3)
     double outer_radius;            ///< max |x_i| + r_i after relaxation [R]
     double wall_radius;             ///< radius where the wall stopped [R]
+    double dynamical_radius;        ///< sqrt(5 I_mean / 2M) before lengths were scaled to R [R]
     double ellipticity;             ///< DEEVE ellipticity of the whole packing
     double max_overlap;             ///< largest overlap over the smaller radius
     double kinetic_before_zero;     ///< kinetic energy just before the momenta were zeroed

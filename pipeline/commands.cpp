@@ -121,10 +121,12 @@ void register_commands(CLI::App& app) {
         PackingReport rep;
         const Scene sc = load_scene(prep_scene);
         State s = obtain_packing(sc, prep_dir, rep, false);
-        std::printf("packing %s: N %zu, filling fraction %.4f (centres within 0.8 R), outer "
-                    "radius %.4f (filling %.4f), ellipticity %.5f, max overlap %.4g\n",
-                    packing_key(sc).c_str(), s.size(), rep.filling_fraction, rep.outer_radius,
-                    rep.filling_fraction_outer, rep.ellipticity, rep.max_overlap);
+        std::printf("packing %s: N %zu, filling fraction %.4f (centres within 0.8 R), wall "
+                    "stopped at %.4f, dynamical radius %.4f (scaled to 1), outer radius %.4f "
+                    "(filling %.4f), ellipticity %.5f, max overlap %.4g\n",
+                    packing_key(sc).c_str(), s.size(), rep.filling_fraction, rep.wall_radius,
+                    rep.dynamical_radius, rep.outer_radius, rep.filling_fraction_outer,
+                    rep.ellipticity, rep.max_overlap);
         return 0;
     };
 

@@ -115,9 +115,9 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
     std::filesystem::rename(tmp, path);
     if (!quiet)
         std::printf("packing: filling fraction %.4f (centres within 0.8 R), wall stopped at %.4f, "
-                    "outer radius %.4f, ellipticity %.4g -> %s\n",
-                    report.filling_fraction, report.wall_radius, report.outer_radius,
-                    report.ellipticity, path.c_str());
+                    "dynamical radius %.4f scaled to 1, outer radius %.4f, ellipticity %.4g -> %s\n",
+                    report.filling_fraction, report.wall_radius, report.dynamical_radius,
+                    report.outer_radius, report.ellipticity, path.c_str());
     return packed;
 }
 
@@ -284,6 +284,7 @@ nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpStat
                     {"filling_fraction_outer", prep.filling_fraction_outer},
                     {"outer_radius", prep.outer_radius},
                     {"wall_radius", prep.wall_radius},
+                    {"dynamical_radius_before_scaling", prep.dynamical_radius},
                     {"ellipticity", prep.ellipticity}};
     r["scene"] = to_json(s);
     return r;

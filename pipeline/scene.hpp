@@ -100,7 +100,7 @@ struct PreparationSpec {
     double compaction_time = 4.0;    ///< wall shrinks to R over this time
     double wall_pressure = 0.05;     ///< the wall stops once its pressure exceeds this
     double relax_time = 2.0;         ///< after the wall is removed
-    int gravity_every = 10;          ///< gravity cadence during preparation
+    int gravity_every = 50;          ///< gravity cadence during preparation
 
     bool operator==(const PreparationSpec&) const = default; ///< every member equal
 };
