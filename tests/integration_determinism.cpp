@@ -1,0 +1,162 @@
+// The determinism contract (ARCHITECTURE.md): the same run gives the same bits on any
+// number of threads, and particle order is not part of the physics.
+
+#include "engine/diagnostics.hpp"
+#include "engine/grains.hpp"
+#include "engine/random.hpp"
+#include "engine/timestep.hpp"
+#include "pipeline/setup.hpp"
+
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <cstring>
+#include <numeric>
+
+using namespace rubble;
+
+namespace {
+
+struct Threads {
+    int saved = omp_get_max_threads();
+    explicit Threads(int n) { omp_set_num_threads(n); }
+    ~Threads() { omp_set_num_threads(saved); }
+};
+
+/// Random velocities, a slow rotation and random spins, so that contacts slide, roll,
+/// open and close.
+void stir(Simulation& sim, std::uint64_t seed) {
+    const double vesc = escape_speed(kG, packing_scales(sim.state).total_mass, 1.0);
+    Rng rng(seed);
+    State& s = sim.state;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        const double dv = 0.05 * vesc;
+        s.v[i] = Vec3(rng.uniform(-dv, dv), rng.uniform(-dv, dv), rng.uniform(-dv, dv)) +
+                 0.2 * Vec3(-s.x[i].y(), s.x[i].x(), 0.0);
+        s.w[i] = Vec3(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+    }
+}
+
+/// A self-gravitating ball (make_ball) with every contact term on, stirred.
+std::unique_ptr<Simulation> stirred_ball(std::size_t n, std::uint64_t seed) {
+    ContactSettings cs;
+    cs.sigma_yy = 0.05;
+    auto sim = make_ball(n, seed, cs, true);
+    stir(*sim, seed + 1);
+    return sim;
+}
+
+bool same_history(const History& a, const History& b) {
+    return std::memcmp(a.s.data(), b.s.data(), 3 * sizeof(double)) == 0 &&
+           std::memcmp(a.M.data(), b.M.data(), 3 * sizeof(double)) == 0 &&
+           std::memcmp(a.n.data(), b.n.data(), 3 * sizeof(double)) == 0 &&
+           std::memcmp(&a.age, &b.age, sizeof(double)) == 0;
+}
+
+} // namespace
+
+TEST(Determinism, OneAndTwoThreadsGiveTheSameStateDigest) {
+    std::uint64_t digest[2] = {0, 0};
+    std::uint64_t builds[2] = {0, 0};
+    std::size_t contacts[2] = {0, 0};
+    for (int t = 1; t <= 2; ++t) {
+        Threads threads(t);
+        ASSERT_EQ(omp_get_max_threads(), t);
+        auto sim = stirred_ball(300, 21);
+        sim->advance(10000);
+        digest[t - 1] = state_digest(*sim);
+        builds[t - 1] = sim->neighbors.builds;
+        contacts[t - 1] = sim->stats.contacts;
+    }
+    EXPECT_GT(builds[0], 2u);     // the list was rebuilt during the run
+    EXPECT_GT(contacts[0], 300u); // a dense packing
+    EXPECT_EQ(builds[0], builds[1]);
+    EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]));
+}
+
+TEST(Determinism, LargeBallOnOneAndTwoThreadsGivesTheSameStateDigest) {
+    // The engine runs its loops serially below a size threshold (direct gravity from 1000
+    // grains, the gather and the list build from 4000, the pair loop from 8000 pairs), so the
+    // ball of the test above exercises no threads at all today. Here every parallel loop
+    // runs: 4500 equal grains on a lattice pressed 0.2 % into each other (12 contacts each
+    // at once), a skin so thin that the list is rebuilt every few steps, 60 steps.
+    std::uint64_t digest[2] = {0, 0};
+    std::uint64_t builds[2] = {0, 0};
+    std::size_t pairs = 0, contacts = 0;
+    for (int t = 1; t <= 2; ++t) {
+        Threads threads(t);
+        GrainSpec spec;
+        spec.count = 4500;
+        spec.size_ratio = 1.0;
+        Rng rng(4);
+        State s = lattice_ball(spec, -0.002, rng);
+        ContactSettings cs;
+        cs.sigma_yy = 0.05;
+        const ContactParams p = calibrated_contact(s, cs);
+        const double dt = calibrated_time_step(s, p, cs);
+        const double rbar = packing_scales(s).mean_radius;
+        Simulation sim(std::move(s), p, std::make_unique<DirectGravity>(kG), dt, 1e-3 * rbar);
+        stir(sim, 5);
+        sim.advance(60);
+        digest[t - 1] = state_digest(sim);
+        builds[t - 1] = sim.neighbors.builds;
+        pairs = sim.neighbors.size();
+        contacts = sim.stats.contacts;
+    }
+    EXPECT_GE(pairs, 8000u);
+    EXPECT_GT(contacts, 20000u);
+    EXPECT_GT(builds[0], 5u);
+    EXPECT_EQ(builds[0], builds[1]);
+    EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]));
+}
+
+TEST(Determinism, ReorderAndRebuildKeepsEveryContactRecordBitForBit) {
+    Threads threads(1);
+    auto a = stirred_ball(250, 8);
+    auto b = stirred_ball(250, 8);
+    a->advance(2000);
+    b->advance(2000);
+    ASSERT_EQ(state_digest(*a), state_digest(*b));
+    const std::vector<ContactRecord> before = b->neighbors.contacts();
+    ASSERT_GT(before.size(), 200u);
+    std::size_t sliding = 0;
+    for (const auto& c : before) sliding += c.h.s.squaredNorm() > 0.0 && c.h.M.squaredNorm() > 0.0;
+    ASSERT_GT(sliding, before.size() / 2); // the records carry real spring history
+
+    // a random permutation of the slots
+    std::vector<std::size_t> order(b->state.size());
+    std::iota(order.begin(), order.end(), 0);
+    Rng rng(5);
+    for (std::size_t k = order.size() - 1; k > 0; --k)
+        std::swap(order[k], order[std::size_t(rng.next() % (k + 1))]);
+    b->state.reorder(order);
+    // Simulation keeps the gravity of the last block boundary in f_grav, by slot, outside
+    // State: it has to follow the permutation too (State::reorder cannot know about it).
+    const std::vector<Vec3> fg = b->f_grav;
+    for (std::size_t k = 0; k < order.size(); ++k) b->f_grav[k] = fg[order[k]];
+    b->neighbors.build(b->state);
+
+    const std::vector<ContactRecord> after = b->neighbors.contacts();
+    ASSERT_EQ(after.size(), before.size());
+    for (std::size_t k = 0; k < before.size(); ++k) {
+        EXPECT_EQ(after[k].key, before[k].key);
+        EXPECT_TRUE(same_history(after[k].h, before[k].h)) << "record " << k;
+    }
+    // every pair is still oriented from the lower id
+    for (std::size_t p = 0; p < b->neighbors.size(); ++p)
+        ASSERT_LT(b->state.id[b->neighbors.pi[p]], b->state.id[b->neighbors.pj[p]]);
+
+    // and the reordered run follows the original (only summation order differs)
+    a->advance(200);
+    b->advance(200);
+    std::vector<std::size_t> slot_of(a->state.size());
+    for (std::size_t i = 0; i < b->state.size(); ++i) slot_of[b->state.id[i]] = i;
+    double worst = 0.0;
+    for (std::size_t i = 0; i < a->state.size(); ++i) {
+        const std::size_t j = slot_of[a->state.id[i]];
+        worst = std::max(worst, (a->state.x[i] - b->state.x[j]).norm() / a->state.r[i]);
+    }
+    EXPECT_LT(worst, 1e-9);
+    EXPECT_EQ(a->neighbors.contacts().size(), b->neighbors.contacts().size());
+}

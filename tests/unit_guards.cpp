@@ -1,0 +1,210 @@
+// The step guards (MODEL.md section 5): the refusal of an unstable step, the runaway-
+// overlap stop and the non-finite-state stop, each naming what went wrong.
+
+#include "engine/simulation.hpp"
+#include "engine/timestep.hpp"
+
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <cmath>
+#include <sstream>
+#include <string>
+
+using namespace rubble;
+
+namespace {
+
+struct OneThread { // two-particle runs: threads would only cost barriers
+    int saved = omp_get_max_threads();
+    OneThread() { omp_set_num_threads(1); }
+    ~OneThread() { omp_set_num_threads(saved); }
+};
+
+State pair_at(double d, std::uint32_t id0, std::uint32_t id1, double r = 0.05) {
+    const double m = 4.0 / 3.0 * M_PI * r * r * r / 0.63;
+    State s;
+    s.add(Vec3::Zero(), r, m, id0);
+    s.add(Vec3(d, 0.0, 0.0), r, m, id1);
+    return s;
+}
+
+ContactParams params(double k_n, double gamma_n) {
+    ContactParams p;
+    p.k_n = k_n;
+    p.gamma_n = gamma_n;
+    return p;
+}
+
+std::string formatted(double x) { // as the engine prints it
+    std::ostringstream o;
+    o.precision(6);
+    o << x;
+    return o.str();
+}
+
+bool contains(const std::string& s, const std::string& what) {
+    return s.find(what) != std::string::npos;
+}
+
+} // namespace
+
+TEST(TimeStepGuard, ConstructorRefusesStepAboveStabilityLimitAndNamesTheLimit) {
+    const State s = pair_at(0.2, 0, 1);
+    const ContactParams p = params(1e5, 0.01);
+    const double lim = stable_time_step(s, p, Guards{}.max_overlap);
+    ASSERT_GT(lim, 0.0);
+    try {
+        Simulation sim(s, p, nullptr, 1.5 * lim, 0.01);
+        FAIL() << "a step of 1.5 x the stability limit was accepted";
+    } catch (const std::invalid_argument& e) {
+        const std::string m = e.what();
+        EXPECT_TRUE(contains(m, "stability limit")) << m;
+        EXPECT_TRUE(contains(m, formatted(lim))) << m << " (limit " << formatted(lim) << ")";
+    }
+    EXPECT_NO_THROW(Simulation(s, p, nullptr, 0.99 * lim, 0.01));
+    EXPECT_THROW(Simulation(s, p, nullptr, 0.0, 0.01), std::invalid_argument);
+    EXPECT_THROW(Simulation(s, p, nullptr, NAN, 0.01), std::invalid_argument);
+}
+
+TEST(TimeStepGuard, CheckTimeStepRefusesAStepRaisedAfterConstruction) {
+    const State s = pair_at(0.2, 0, 1);
+    const ContactParams p = params(1e5, 0.01);
+    Simulation sim(s, p, nullptr, 1e-6, 0.01);
+    const double lim = stable_time_step(s, p, sim.guards.max_overlap);
+    sim.dt = 2.0 * lim;
+    EXPECT_THROW(sim.check_time_step(), std::invalid_argument);
+    sim.dt = 0.5 * lim;
+    EXPECT_NO_THROW(sim.check_time_step());
+}
+
+TEST(TimeStepGuard, UndampedNormalLimitIsTwoOverOmegaAtTheOverlapLimit) {
+    const State s = pair_at(0.2, 0, 1);
+    ContactParams p = params(1e5, 0.0);
+    p.mu = 0.0;
+    p.mu_r = 0.0;
+    const double xi = 0.05 * s.r[0], mstar = 0.5 * s.m[0];
+    const double omega = std::sqrt(1.5 * p.k_n * std::sqrt(xi) / mstar);
+    EXPECT_NEAR(stable_time_step(s, p, 0.05) * omega, 2.0, 1e-12);
+}
+
+TEST(TimeStepGuard, LeapfrogTurnsUnstableJustAboveTheLimitAndNotBelow) {
+    // A pair held by cohesion at exactly the overlap limit (5 % of the radius), where the
+    // limit linearizes the Hertz spring; undamped, frictionless. Kicked by 1e-3 of the
+    // overlap, the oscillation stays small at 0.97 x the limit and explodes at 1.03 x.
+    OneThread one_thread;
+    const double r = 0.05, xi0 = 0.05 * r;
+    ContactParams p = params(1e5, 0.0);
+    p.mu = 0.0;
+    p.mu_r = 0.0;
+    const double fc = p.k_n * std::pow(xi0, 1.5);
+    p.sigma_yy = {fc / (M_PI * r * r), 0.0, 0.0}; // 2 pi r^4 / (2 r^2) sigma = f_c
+    const double lim = stable_time_step(pair_at(1.0, 0, 1, r), p, 0.05);
+    auto amplitude = [&](double factor) {
+        Simulation sim(pair_at(2.0 * r - xi0 * (1.0 + 1e-3), 0, 1, r), p, nullptr, 0.5 * lim, 0.01);
+        sim.guards.max_overlap = 1.0;
+        sim.dt = factor * lim;
+        double worst = 0.0;
+        try {
+            for (int k = 0; k < 2000; ++k) {
+                sim.step();
+                const double xi = 2.0 * r - (sim.state.x[0] - sim.state.x[1]).norm();
+                worst = std::max(worst, std::abs(xi - xi0) / xi0);
+                if (worst > 1.0) break; // separated or crushed: unstable
+            }
+        } catch (const SimulationError&) {
+            worst = INFINITY;
+        }
+        return worst;
+    };
+    EXPECT_LT(amplitude(0.97), 1e-2);
+    EXPECT_GT(amplitude(1.03), 1.0);
+}
+
+TEST(OverlapGuard, RunawayOverlapStopsNamingStepParticlesAndOverlap) {
+    OneThread one_thread;
+    // soft contacts and a head-on speed far above what they can take
+    const ContactParams p = params(1e3, 0.0);
+    const double r = 0.05, v = 5.0;
+    State s = pair_at(2.0 * r + 1e-4, 7, 42, r);
+    s.v[0] = Vec3(0.5 * v, 0.0, 0.0);
+    s.v[1] = Vec3(-0.5 * v, 0.0, 0.0);
+    const double mstar = 0.5 * s.m[0];
+    ASSERT_GT(hertz_max_overlap(mstar, p.k_n, v), 0.2 * r); // it would reach 20 % and more
+    const double dt = std::min(hertz_duration(mstar, p.k_n, v) / 100.0,
+                               0.5 * stable_time_step(s, p, 0.05));
+    Simulation sim(std::move(s), p, nullptr, dt, 0.1 * r);
+    double last_ok = 0.0;
+    std::string message;
+    try {
+        for (int k = 0; k < 100000; ++k) {
+            sim.step();
+            last_ok = sim.stats.max_overlap;
+        }
+    } catch (const SimulationError& e) {
+        message = e.what();
+    }
+    ASSERT_FALSE(message.empty()) << "no stop";
+    EXPECT_TRUE(contains(message, "step " + std::to_string(sim.step_count))) << message;
+    EXPECT_TRUE(contains(message, "particles 7 and 42")) << message;
+    EXPECT_TRUE(contains(message, "overlap")) << message;
+    // it stopped at the first step past the limit, not later
+    EXPECT_GT(sim.stats.max_overlap, sim.guards.max_overlap);
+    EXPECT_LE(last_ok, sim.guards.max_overlap);
+    EXPECT_LT(sim.stats.max_overlap, 0.06);
+}
+
+TEST(FiniteStateGuard, NaNVelocityStopsTheSameStepNamingTheParticle) {
+    OneThread one_thread;
+    // an isolated particle (no contact, no gravity): nothing else can be blamed
+    State s = pair_at(1.0, 5, 13);
+    Simulation sim(std::move(s), params(1e5, 0.0), nullptr, 1e-5, 0.01);
+    sim.step();
+    sim.state.v[1].y() = NAN;
+    try {
+        sim.step();
+        FAIL() << "a NaN velocity went unnoticed";
+    } catch (const SimulationError& e) {
+        const std::string m = e.what();
+        EXPECT_TRUE(contains(m, "step 2:")) << m;
+        EXPECT_TRUE(contains(m, "particle 13 ")) << m;
+        EXPECT_TRUE(contains(m, "not finite")) << m;
+        // The drift of the same step has already carried the NaN into the position, which
+        // the guard checks first, so today it reports "position of particle 13".
+        EXPECT_TRUE(contains(m, "velocity") || contains(m, "position")) << m;
+    }
+}
+
+TEST(FiniteStateGuard, NaNSpinIsReportedAsSpinOfItsParticle) {
+    OneThread one_thread;
+    State s = pair_at(1.0, 5, 13);
+    Simulation sim(std::move(s), params(1e5, 0.0), nullptr, 1e-5, 0.01);
+    sim.state.w[1].z() = NAN;
+    try {
+        sim.step();
+        FAIL() << "a NaN spin went unnoticed";
+    } catch (const SimulationError& e) {
+        const std::string m = e.what();
+        EXPECT_TRUE(contains(m, "spin of particle 13 is not finite")) << m;
+        EXPECT_TRUE(contains(m, "step 1:")) << m;
+    }
+}
+
+// Known bug (see the test report): the finite-state check runs after the whole step and
+// names the first non-finite quantity in slot order. A NaN velocity reaches the partner
+// through the dashpot, and both positions are drifted to NaN before the check, so the
+// message blames the partner: "step 1: position of particle 5 is not finite" for a NaN
+// velocity set on particle 13. Enable once the guard names the origin.
+TEST(FiniteStateGuard, DISABLED_NaNVelocityInContactIsReportedAsVelocityOfItsOwnParticle) {
+    OneThread one_thread;
+    State s = pair_at(2.0 * 0.05 - 1e-5, 5, 13); // in contact
+    Simulation sim(std::move(s), params(1e5, 0.0), nullptr, 1e-5, 0.01);
+    sim.state.v[1].x() = NAN;
+    try {
+        sim.step();
+        FAIL() << "a NaN velocity went unnoticed";
+    } catch (const SimulationError& e) {
+        const std::string m = e.what();
+        EXPECT_TRUE(contains(m, "velocity of particle 13")) << m;
+    }
+}

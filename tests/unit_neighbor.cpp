@@ -1,0 +1,218 @@
+// The Verlet neighbour list (engine/neighbor.hpp): completeness against brute force, the
+// skin/2 staleness rule, and contact history carried over rebuilds by id pair.
+
+#include "engine/neighbor.hpp"
+#include "engine/random.hpp"
+#include "engine/simulation.hpp"
+
+#include <gtest/gtest.h>
+#include <omp.h>
+
+#include <algorithm>
+#include <cstring>
+#include <numeric>
+#include <set>
+#include <utility>
+
+using namespace rubble;
+
+namespace {
+
+/// n particles at random in a box of side 1 (overlaps allowed), radii in [0.02, 0.06],
+/// a few far outliers, every 11th inactive, ids a shuffled permutation of 0..n-1.
+State random_state(std::size_t n, std::uint64_t seed) {
+    Rng rng(seed);
+    std::vector<std::uint32_t> ids(n);
+    std::iota(ids.begin(), ids.end(), 0u);
+    for (std::size_t k = n - 1; k > 0; --k) std::swap(ids[k], ids[std::size_t(rng.next() % (k + 1))]);
+    State s;
+    for (std::size_t i = 0; i < n; ++i) {
+        Vec3 x(rng.uniform(), rng.uniform(), rng.uniform());
+        if (i % 97 == 13) x *= 40.0; // outliers stretch the grid
+        s.add(x, rng.uniform(0.02, 0.06), 1.0, ids[i]);
+        if (i % 11 == 4) s.active[i] = 0;
+    }
+    return s;
+}
+
+std::set<std::pair<std::uint32_t, std::uint32_t>> brute_force(const State& s, double skin) {
+    std::set<std::pair<std::uint32_t, std::uint32_t>> out;
+    for (std::size_t i = 0; i < s.size(); ++i)
+        for (std::size_t j = i + 1; j < s.size(); ++j) {
+            if (!s.active[i] || !s.active[j]) continue;
+            const double cut = s.r[i] + s.r[j] + skin;
+            if ((s.x[i] - s.x[j]).squaredNorm() < cut * cut)
+                out.insert({std::min(s.id[i], s.id[j]), std::max(s.id[i], s.id[j])});
+        }
+    return out;
+}
+
+bool same_history(const History& a, const History& b) {
+    return std::memcmp(a.s.data(), b.s.data(), 3 * sizeof(double)) == 0 &&
+           std::memcmp(a.M.data(), b.M.data(), 3 * sizeof(double)) == 0 &&
+           std::memcmp(a.n.data(), b.n.data(), 3 * sizeof(double)) == 0 && a.age == b.age;
+}
+
+/// Gives every pair of the list a distinct, recognisable history.
+void stamp_history(NeighborList& nl) {
+    for (std::size_t p = 0; p < nl.size(); ++p) {
+        const double k = double(nl.key[p] % 100003);
+        nl.hist[p].s = Vec3(k, 1.0, -2.0) * 1e-6;
+        nl.hist[p].M = Vec3(-1.0, k, 3.0) * 1e-7;
+        nl.hist[p].n = Vec3(0.0, 0.0, 1.0);
+        nl.hist[p].age = 1e-3 * (1.0 + k);
+    }
+}
+
+} // namespace
+
+TEST(NeighborList, ContainsExactlyThePairsWithinRadiiPlusSkin) {
+    for (const double skin : {0.0, 0.01, 0.03}) {
+        const State s = random_state(1500, 17);
+        NeighborList nl(skin);
+        nl.build(s);
+        std::set<std::pair<std::uint32_t, std::uint32_t>> listed;
+        for (std::size_t p = 0; p < nl.size(); ++p) {
+            const std::uint32_t a = s.id[nl.pi[p]], b = s.id[nl.pj[p]];
+            ASSERT_LT(a, b) << "pair " << p << " not oriented from the lower id";
+            ASSERT_EQ(nl.key[p], pair_key(a, b));
+            ASSERT_TRUE(listed.insert({a, b}).second) << "pair listed twice";
+        }
+        const auto truth = brute_force(s, skin);
+        ASSERT_GT(truth.size(), 1000u);
+        EXPECT_EQ(listed, truth) << "skin " << skin;
+        // the gather index lists every pair once under each of its two slots
+        std::vector<std::size_t> seen(nl.size(), 0);
+        for (std::size_t i = 0; i < s.size(); ++i)
+            for (std::uint32_t e = nl.offset[i]; e < nl.offset[i + 1]; ++e) {
+                const std::uint32_t code = nl.entry[e], p = code >> 1;
+                EXPECT_EQ((code & 1u) ? nl.pj[p] : nl.pi[p], i);
+                ++seen[p];
+            }
+        EXPECT_TRUE(std::all_of(seen.begin(), seen.end(), [](std::size_t c) { return c == 2; }));
+    }
+}
+
+TEST(NeighborList, StaleExactlyWhenAParticleMovesMoreThanHalfTheSkin) {
+    State s = random_state(400, 3);
+    const double skin = 0.02;
+    NeighborList nl(skin);
+    EXPECT_TRUE(nl.stale(s)) << "never built";
+    nl.build(s);
+    EXPECT_FALSE(nl.stale(s));
+    const Vec3 dir = Vec3(1.0, -2.0, 0.5).normalized();
+    const std::size_t i = 101; // active
+    ASSERT_TRUE(s.active[i]);
+    const Vec3 x0 = s.x[i];
+    s.x[i] = x0 + 0.499 * skin * dir;
+    EXPECT_FALSE(nl.stale(s));
+    s.x[i] = x0 + 0.501 * skin * dir;
+    EXPECT_TRUE(nl.stale(s));
+    s.x[i] = x0;
+    // every particle moving by just under skin/2 is still fine
+    for (auto& x : s.x) x += 0.499 * skin * dir;
+    EXPECT_FALSE(nl.stale(s));
+    for (auto& x : s.x) x -= 0.499 * skin * dir;
+    // an inactive particle may move anywhere
+    const std::size_t k = 4;
+    ASSERT_FALSE(s.active[k]);
+    s.x[k] += Vec3(5.0, 0.0, 0.0);
+    EXPECT_FALSE(nl.stale(s));
+    // a change of particle count always is
+    s.add(Vec3(0.5, 0.5, 0.5), 0.03, 1.0, 9999);
+    EXPECT_TRUE(nl.stale(s));
+}
+
+TEST(NeighborList, HistorySurvivesRebuildMovesAndReordering) {
+    State s = random_state(800, 9);
+    const double skin = 0.02;
+    NeighborList nl(skin);
+    nl.build(s);
+    stamp_history(nl);
+    const std::vector<ContactRecord> before = nl.contacts();
+    ASSERT_EQ(before.size(), nl.size());
+    ASSERT_TRUE(std::is_sorted(before.begin(), before.end(),
+                               [](const ContactRecord& a, const ContactRecord& b) { return a.key < b.key; }));
+
+    // small moves (keeping every listed pair inside the cutoff) and a rebuild
+    Rng rng(1);
+    for (auto& x : s.x) x += 0.1 * skin * Vec3(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+    // a reordering of the slots as well
+    std::vector<std::size_t> order(s.size());
+    std::iota(order.begin(), order.end(), 0);
+    std::reverse(order.begin(), order.end());
+    std::rotate(order.begin(), order.begin() + 123, order.end());
+    s.reorder(order);
+    nl.build(s);
+    const std::vector<ContactRecord> after = nl.contacts();
+    // every old record is still there with the same history; new candidate pairs are empty
+    std::size_t matched = 0;
+    for (const ContactRecord& c : before) {
+        auto it = std::lower_bound(after.begin(), after.end(), c.key,
+                                   [](const ContactRecord& r, std::uint64_t k) { return r.key < k; });
+        if (it != after.end() && it->key == c.key) {
+            EXPECT_TRUE(same_history(it->h, c.h));
+            ++matched;
+        }
+    }
+    // pairs that moved apart beyond r_i + r_j + skin drop out; with moves of 0.1 skin each
+    // only those that were already near the cutoff can
+    EXPECT_GT(matched, before.size() * 9 / 10);
+    EXPECT_EQ(after.size(), matched);
+    for (std::size_t p = 0; p < nl.size(); ++p) {
+        const std::uint32_t a = s.id[nl.pi[p]], b = s.id[nl.pj[p]];
+        ASSERT_LT(a, b);
+        const double cut = s.r[nl.pi[p]] + s.r[nl.pj[p]] + skin;
+        ASSERT_LT((s.x[nl.pi[p]] - s.x[nl.pj[p]]).norm(), cut);
+    }
+
+    // separating a listed pair beyond the cutoff drops its history
+    const std::uint32_t i = nl.pi[0], j = nl.pj[0];
+    const std::uint64_t gone = nl.key[0];
+    s.x[j] = s.x[i] + Vec3(1.0, 0.0, 0.0) * (s.r[i] + s.r[j] + 3.0 * skin);
+    s.x[j] += Vec3(0.0, 80.0, 0.0); // well clear of everybody
+    nl.build(s);
+    for (const ContactRecord& c : nl.contacts()) EXPECT_NE(c.key, gone);
+
+    // restore() refuses records of pairs that are not neighbours
+    std::vector<ContactRecord> bad = nl.contacts();
+    bad.push_back({gone, History{}});
+    EXPECT_THROW(nl.restore(bad), std::runtime_error);
+    EXPECT_NO_THROW(nl.restore(nl.contacts()));
+}
+
+TEST(NeighborList, SlidingContactKeepsItsSpringAcrossRebuildsInEngine) {
+    // The same sliding, rolling contact with a skin so thin that the list is rebuilt many
+    // times during the contact, and with a skin so wide that it never is: bit for bit equal.
+    const int saved_threads = omp_get_max_threads();
+    omp_set_num_threads(1);
+    auto run = [](double skin) {
+        ContactParams p;
+        p.k_n = 1e4;
+        p.gamma_n = 0.5;
+        p.sigma_yy = {2.0, 2.0, 2.0}; // holds the pair together while it slides
+        State s;
+        s.add(Vec3::Zero(), 0.5, 1.0, 0);
+        s.add(Vec3(0.999, 0.0, 0.0), 0.5, 1.0, 1);
+        s.v[0] = Vec3(0.0, 0.2, 0.0);
+        s.w[1] = Vec3(0.0, 0.0, 3.0);
+        auto sim = std::make_unique<Simulation>(std::move(s), p, nullptr, 2e-4, skin);
+        sim->advance(3000);
+        return sim;
+    };
+    auto thin = run(1e-4), wide = run(0.5);
+    omp_set_num_threads(saved_threads);
+    ASSERT_GT(thin->neighbors.builds, 20u);
+    ASSERT_EQ(wide->neighbors.builds, 1u);
+    ASSERT_EQ(thin->stats.contacts, 1u);
+    const auto a = thin->neighbors.contacts(), b = wide->neighbors.contacts();
+    ASSERT_EQ(a.size(), 1u);
+    ASSERT_EQ(b.size(), 1u);
+    EXPECT_GT(a[0].h.s.norm(), 0.0);
+    EXPECT_GT(a[0].h.age, 0.5); // the contact lived through the whole run
+    EXPECT_TRUE(same_history(a[0].h, b[0].h));
+    for (std::size_t i = 0; i < 2; ++i) {
+        EXPECT_EQ(thin->state.x[i], wide->state.x[i]);
+        EXPECT_EQ(thin->state.w[i], wide->state.w[i]);
+    }
+}
