@@ -24,7 +24,7 @@ struct PreparationParams {
     /// The wall stops shrinking once the pressure on it exceeds this [pi rho^2 G R^2]:
     /// polydisperse frictionless grains jam near phi = 0.64 in the bulk but looser at a
     /// wall, so a wall forced all the way to R (where sum r^3 = 0.63 R^3) would crush them.
-    double wall_pressure = 0.05;
+    double wall_pressure = 1.0;
     int gravity_every = 50;         ///< gravity cadence during preparation
 };
 

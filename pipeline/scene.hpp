@@ -98,7 +98,7 @@ struct PreparationSpec {
     double collapse_time = 10.0;     ///< gravitational collapse with drag
     double drag = 0.5;               ///< drag rate during collapse and compaction [1/time]
     double compaction_time = 4.0;    ///< wall shrinks to R over this time
-    double wall_pressure = 0.05;     ///< the wall stops once its pressure exceeds this
+    double wall_pressure = 1.0;      ///< the wall stops once its pressure exceeds this
     double relax_time = 2.0;         ///< after the wall is removed
     int gravity_every = 50;          ///< gravity cadence during preparation
 

@@ -325,7 +325,7 @@ TEST(SceneJson, HasEveryKeyNestedAsInTheInput) {
     EXPECT_EQ(j.at("spinup").at("d_omega"), 5.5e-3);
     EXPECT_EQ(j.at("contact").at("mu_r"), 0.8);
     EXPECT_EQ(j.at("gravity").at("method"), "direct");
-    EXPECT_EQ(j.at("preparation").at("gravity_every"), 10);
+    EXPECT_EQ(j.at("preparation").at("gravity_every"), 50);
     // every leaf is a number or a string, every section an object
     for (const auto& [pointer, v] : leaves(j))
         EXPECT_TRUE(v.is_number() || v.is_string()) << pointer;
