@@ -93,21 +93,21 @@ void register_commands(CLI::App& app) {
 
     static std::string scene_path;
     static RunOptions run_opts;
-    auto* r = app.add_subcommand("run", "run one scene to its end (spin-up until failure)");
-    r->add_option("scene", scene_path, "scene file (JSON, docs/scene.md)")->required();
-    r->add_option("--out", run_opts.out_dir, "run directory")->required();
-    r->add_option("--packings", run_opts.packings_dir,
+    auto* runc = app.add_subcommand("run", "run one scene to its end (spin-up until failure)");
+    runc->add_option("scene", scene_path, "scene file (JSON, docs/scene.md)")->required();
+    runc->add_option("--out", run_opts.out_dir, "run directory")->required();
+    runc->add_option("--packings", run_opts.packings_dir,
                   "packing cache directory (default: <out>/../packings)");
-    r->add_option("--threads", run_opts.threads, "OpenMP threads (0: default)");
-    r->add_flag("--quiet", run_opts.quiet, "no progress lines");
-    r->add_option("--checkpoint-minutes", run_opts.checkpoint_minutes,
+    runc->add_option("--threads", run_opts.threads, "OpenMP threads (0: default)");
+    runc->add_flag("--quiet", run_opts.quiet, "no progress lines");
+    runc->add_option("--checkpoint-minutes", run_opts.checkpoint_minutes,
                   "wall minutes between checkpoints (0: off)")->capture_default_str();
-    r->add_option("--checkpoint-steps", run_opts.checkpoint_steps,
+    runc->add_option("--checkpoint-steps", run_opts.checkpoint_steps,
                   "steps between checkpoints (0: off)")->capture_default_str();
-    r->add_option("--keep", run_opts.keep_checkpoints, "newest checkpoints kept")->capture_default_str();
-    r->add_option("--stop-at-step", run_opts.stop_at_step,
+    runc->add_option("--keep", run_opts.keep_checkpoints, "newest checkpoints kept")->capture_default_str();
+    runc->add_option("--stop-at-step", run_opts.stop_at_step,
                   "checkpoint and exit with status 75 at this step (testing)");
-    actions()[r] = [] { return run_scene(load_scene(scene_path), run_opts).exit_code; };
+    actions()[runc] = [] { return run_scene(load_scene(scene_path), run_opts).exit_code; };
 
     static std::string prep_scene;
     static std::string prep_dir = "packings";
