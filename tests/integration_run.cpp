@@ -1,0 +1,435 @@
+// One run, end to end (pipeline/run.hpp): a small scene reaches failure and writes a complete
+// result.json, holds.csv and holds.h5; a finished run is not run again; a run directory of
+// another scene is refused untouched; the packing is prepared once and reused; core labels.
+
+#include "engine/checkpoint.hpp"
+#include "engine/diagnostics.hpp"
+#include "engine/h5file.hpp"
+#include "pipeline/files.hpp"
+#include "pipeline/run.hpp"
+#include "pipeline/scene.hpp"
+
+#include <rubble/version.hpp>
+
+#include <gtest/gtest.h>
+#include <omp.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <map>
+#include <sstream>
+#include <string>
+#include <vector>
+
+using namespace rubble;
+namespace fs = std::filesystem;
+
+namespace {
+
+struct Threads {
+    int saved = omp_get_max_threads();
+    explicit Threads(int n) { omp_set_num_threads(n); }
+    ~Threads() { omp_set_num_threads(saved); }
+};
+
+/// 300 grains, a short preparation, spin-up from 1.2 in steps of 0.02: fails by spin deficit
+/// at hold 6 and stops after hold 9 (21000 steps, a few seconds).
+const char* const kSmallScene = R"({
+  "particles": 300,
+  "spinup": {"omega0": 1.2, "hold_time": 0.5, "d_omega": 0.02},
+  "preparation": {"collapse_time": 6, "compaction_time": 2, "relax_time": 1}
+})";
+
+Scene small_scene() {
+    return parse_scene(nlohmann::json::parse(kSmallScene));
+}
+
+/// The packing cache shared by the tests of this file (prepared by whichever test comes first).
+std::string shared_packings() {
+    return std::string(RUBBLE_BINARY) + "-test-packings";
+}
+
+/// A fresh directory in the build tree for one test.
+std::string fresh_dir(const std::string& name) {
+    const std::string d = std::string(RUBBLE_BINARY) + "-test-runs/run/" + name;
+    fs::remove_all(d);
+    fs::create_directories(fs::path(d).parent_path());
+    return d;
+}
+
+RunOptions options(const std::string& out) {
+    RunOptions o;
+    o.out_dir = out;
+    o.packings_dir = shared_packings();
+    o.threads = 1;
+    o.quiet = true;
+    o.checkpoint_minutes = 0.0;
+    o.handle_signals = false;
+    return o;
+}
+
+/// Every file under a directory with its size, modification time and content.
+struct Entry {
+    std::uintmax_t size;
+    fs::file_time_type mtime;
+    std::string content;
+    bool operator==(const Entry&) const = default;
+};
+std::map<std::string, Entry> snapshot(const std::string& dir) {
+    std::map<std::string, Entry> out;
+    for (const auto& e : fs::recursive_directory_iterator(dir)) {
+        if (!e.is_regular_file()) {
+            out[e.path().string()] = Entry{0, e.last_write_time(), "(directory)"};
+            continue;
+        }
+        out[e.path().string()] =
+            Entry{e.file_size(), e.last_write_time(), read_file(e.path().string())};
+    }
+    return out;
+}
+
+std::vector<std::string> lines_of(const std::string& text) {
+    std::vector<std::string> out;
+    std::istringstream in(text);
+    for (std::string l; std::getline(in, l);)
+        out.push_back(l);
+    return out;
+}
+
+/// Digest of a packing: positions, radii, masses and ids.
+std::string packing_digest(const State& s) {
+    Hasher h;
+    h.add_vector(s.x);
+    h.add_vector(s.r);
+    h.add_vector(s.m);
+    h.add_vector(s.id);
+    return hex_digest(h.value());
+}
+
+std::vector<std::string> packing_files(const std::string& dir) {
+    std::vector<std::string> out;
+    for (const auto& e : fs::directory_iterator(dir)) {
+        const std::string n = e.path().filename().string();
+        if (n.rfind("packing-", 0) == 0 && n.size() > 3 && n.substr(n.size() - 3) == ".h5")
+            out.push_back(n);
+    }
+    return out;
+}
+
+/// Runs and expects the directory to be refused, naming both run ids; nothing in it changes.
+void expect_refused(const std::string& dir, const Scene& other, const Scene& owner) {
+    const auto before = snapshot(dir);
+    try {
+        run_scene(other, options(dir));
+        ADD_FAILURE() << "a run directory of another scene was accepted";
+    } catch (const std::invalid_argument& e) {
+        const std::string m = e.what();
+        EXPECT_NE(m.find(run_id(other)), std::string::npos) << m;
+        EXPECT_NE(m.find(run_id(owner)), std::string::npos) << m;
+        EXPECT_NE(m.find(dir), std::string::npos) << m;
+    }
+    EXPECT_TRUE(snapshot(dir) == before) << "the refused run changed " << dir;
+}
+
+} // namespace
+
+TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
+    Threads threads(1);
+    const Scene scene = small_scene();
+    const std::string dir = fresh_dir("complete");
+    const RunOutcome out = run_scene(scene, options(dir));
+    ASSERT_EQ(out.exit_code, 0);
+    const nlohmann::json& r = out.result;
+    EXPECT_EQ(r, nlohmann::json::parse(read_file(dir + "/result.json")));
+
+    for (const char* key : {"status",
+                            "stop_reason",
+                            "failed",
+                            "failure_mode",
+                            "critical_spin",
+                            "critical_hold",
+                            "eps_at_critical",
+                            "failure_hold",
+                            "final_mass_fraction",
+                            "fragments",
+                            "escaped",
+                            "holds",
+                            "steps",
+                            "wall_seconds",
+                            "state_digest",
+                            "version",
+                            "revision",
+                            "model_version",
+                            "run_id",
+                            "engine",
+                            "packing",
+                            "scene"})
+        EXPECT_TRUE(r.contains(key)) << "result.json has no " << key;
+    EXPECT_EQ(r.at("status"), "completed");
+    EXPECT_EQ(r.at("stop_reason"), "failure_established");
+    EXPECT_EQ(r.at("failed"), true);
+    const std::string mode = r.at("failure_mode");
+    EXPECT_TRUE(mode == "spin_deficit" || mode == "mass_loss") << mode;
+    const int failure_hold = r.at("failure_hold"), critical_hold = r.at("critical_hold");
+    const std::size_t holds = r.at("holds");
+    EXPECT_GE(failure_hold, 3) << "the scene should hold for a few increments";
+    EXPECT_LE(failure_hold, 12);
+    EXPECT_LE(critical_hold, failure_hold);
+    EXPECT_GE(critical_hold, 0);
+    EXPECT_EQ(holds, std::size_t(failure_hold + scene.stop.holds_after_failure + 1));
+    const std::uint64_t hold_steps = r.at("engine").at("hold_steps");
+    EXPECT_EQ(r.at("steps").get<std::uint64_t>(), holds * hold_steps);
+    EXPECT_GT(r.at("critical_spin").get<double>(), scene.spinup.omega0 - scene.spinup.d_omega);
+    EXPECT_GE(r.at("eps_at_critical").get<double>(), 0.0);
+    EXPECT_GT(r.at("final_mass_fraction").get<double>(), 0.0);
+    EXPECT_LE(r.at("final_mass_fraction").get<double>(), 1.0);
+    EXPECT_GE(r.at("wall_seconds").get<double>(), 0.0);
+    EXPECT_EQ(r.at("state_digest").get<std::string>().size(), 16u);
+    EXPECT_EQ(r.at("version"), kVersion);
+    EXPECT_EQ(r.at("model_version"), kModelVersion);
+    EXPECT_EQ(r.at("run_id"), run_id(scene));
+    EXPECT_EQ(r.at("scene"), to_json(scene)) << "result.json records the resolved scene";
+    EXPECT_EQ(parse_scene(r.at("scene")), scene);
+    EXPECT_EQ(r.at("packing").at("key"), packing_key(scene));
+
+    // holds.csv: the header and one row per hold, numbered from 0 without gaps
+    const std::vector<std::string> csv = lines_of(read_file(dir + "/holds.csv"));
+    ASSERT_EQ(csv.size(), holds + 1);
+    EXPECT_EQ(csv[0], "hold,time,imposed_spin,measured_spin,a1,a2,a3,eps,mass_fraction,fragments,"
+                      "kinetic,elastic,gravitational,max_overlap,contacts");
+    for (std::size_t k = 1; k < csv.size(); ++k) {
+        EXPECT_EQ(csv[k].substr(0, csv[k].find(',')), std::to_string(k - 1)) << csv[k];
+        EXPECT_EQ(std::count(csv[k].begin(), csv[k].end(), ','), 14) << csv[k];
+    }
+    // the critical spin is the measured spin of the critical hold
+    {
+        std::istringstream row(csv[std::size_t(critical_hold) + 1]);
+        std::string cell;
+        for (int c = 0; c < 4; ++c)
+            std::getline(row, cell, ',');
+        EXPECT_NEAR(std::stod(cell), r.at("critical_spin").get<double>(), 1e-9);
+    }
+
+    // holds.h5: the same records, column by column
+    H5File h5(dir + "/holds.h5", H5File::Mode::Read);
+    for (const char* col :
+         {"hold", "time", "imposed_spin", "measured_spin", "a1", "a2", "a3", "eps", "mass_fraction",
+          "fragments", "kinetic", "elastic", "gravitational", "max_overlap", "contacts"}) {
+        std::vector<double> v;
+        h5.read(std::string("holds/") + col, v);
+        EXPECT_EQ(v.size(), holds) << col;
+        if (std::string(col) == "hold") {
+            for (std::size_t k = 0; k < v.size(); ++k)
+                EXPECT_EQ(v[k], double(k));
+        }
+        if (std::string(col) == "measured_spin" && v.size() == holds) {
+            EXPECT_EQ(v[std::size_t(critical_hold)], r.at("critical_spin").get<double>());
+        }
+    }
+    // the checkpoints of a finished run stay, rotated to the newest few
+    const auto ckpts = list_checkpoints(dir + "/checkpoints");
+    EXPECT_GE(ckpts.size(), 1u);
+    EXPECT_LE(ckpts.size(), std::size_t(options(dir).keep_checkpoints));
+}
+
+TEST(CompletedRun, RerunReturnsTheSameResultAndChangesNothing) {
+    Threads threads(1);
+    const Scene scene = small_scene();
+    const std::string dir = fresh_dir("rerun");
+    const RunOutcome first = run_scene(scene, options(dir));
+    ASSERT_EQ(first.exit_code, 0);
+    const auto before = snapshot(dir);
+
+    const RunOutcome again = run_scene(scene, options(dir));
+    EXPECT_EQ(again.exit_code, 0);
+    EXPECT_EQ(again.result, first.result);
+    EXPECT_TRUE(snapshot(dir) == before) << "re-running a finished run changed its directory";
+
+    // a finished run directory is refused to another scene, untouched
+    Scene other = scene;
+    other.cohesion.shell = 0.05;
+    expect_refused(dir, other, scene);
+    // the refusal did not spoil it: the owner still gets its result
+    EXPECT_EQ(run_scene(scene, options(dir)).result, first.result);
+}
+
+TEST(CompletedRun, StoppedRunDirectoryOfAnotherSceneIsRefusedUntouched) {
+    Threads threads(1);
+    const Scene scene = small_scene();
+    const std::string dir = fresh_dir("refuse_stopped");
+    RunOptions o = options(dir);
+    o.stop_at_step = 300;
+    const RunOutcome out = run_scene(scene, o);
+    ASSERT_EQ(out.exit_code, kExitCheckpointed);
+    EXPECT_TRUE(out.result.is_null());
+    ASSERT_FALSE(fs::exists(dir + "/result.json"));
+    ASSERT_TRUE(fs::exists(dir + "/checkpoints/" + checkpoint_name(300)));
+
+    Scene other = scene;
+    other.spinup.omega0 = 1.1; // same packing, other run
+    ASSERT_EQ(packing_key(other), packing_key(scene));
+    expect_refused(dir, other, scene);
+    Scene other_packing = scene;
+    other_packing.seed = 2;
+    expect_refused(dir, other_packing, scene);
+}
+
+TEST(Packing, PreparedOnceReusedByEveryRunOfTheSamePreparationAndReproducibleFromTheSeed) {
+    Threads threads(1);
+    const Scene scene = small_scene();
+    const std::string base = fresh_dir("packing");
+    const std::string cache = base + "/packings";
+    RunOptions o = options(base + "/a");
+    o.packings_dir = cache;
+    o.stop_at_step = 1;
+    ASSERT_EQ(run_scene(scene, o).exit_code, kExitCheckpointed);
+    const std::string file = "packing-" + packing_key(scene) + ".h5";
+    ASSERT_EQ(packing_files(cache), std::vector<std::string>{file});
+    struct stat st1 {};
+    ASSERT_EQ(::stat((cache + "/" + file).c_str(), &st1), 0);
+    const auto mtime1 = fs::last_write_time(cache + "/" + file);
+
+    // another run of the same preparation (core, strengths and spin-up differ)
+    Scene other = scene;
+    other.core_radius = 0.5;
+    other.cohesion.core = 0.01;
+    other.spinup.omega0 = 1.0;
+    ASSERT_EQ(packing_key(other), packing_key(scene));
+    ASSERT_NE(run_id(other), run_id(scene));
+    o.out_dir = base + "/b";
+    ASSERT_EQ(run_scene(other, o).exit_code, kExitCheckpointed);
+    EXPECT_EQ(packing_files(cache), std::vector<std::string>{file}) << "prepared again";
+    struct stat st2 {};
+    ASSERT_EQ(::stat((cache + "/" + file).c_str(), &st2), 0);
+    EXPECT_EQ(st2.st_ino, st1.st_ino) << "the packing file was replaced";
+    EXPECT_TRUE(fs::last_write_time(cache + "/" + file) == mtime1)
+        << "the packing file was rewritten";
+
+    // the same seed prepares the same packing, bit for bit, in another cache
+    PackingReport rep_a, rep_b;
+    const State a = read_packing(cache + "/" + file, packing_key(scene), &rep_a);
+    const State b = obtain_packing(scene, base + "/packings-again", rep_b, true);
+    EXPECT_EQ(packing_digest(a), packing_digest(b));
+    EXPECT_EQ(rep_a.filling_fraction, rep_b.filling_fraction);
+    EXPECT_EQ(a.size(), std::size_t(scene.particles));
+    // and its preparation is what the key says: another seed is another packing
+    Scene seed2 = scene;
+    seed2.seed = 2;
+    EXPECT_NE(packing_key(seed2), packing_key(scene));
+}
+
+TEST(Packing, GrainsWithinTheCoreRadiusAreCore) {
+    Threads threads(1);
+    Scene scene = small_scene();
+    scene.core_radius = 0.6;
+    scene.cohesion.interface = 0.05;
+    scene.cohesion.core = 0.01;
+    PackingReport rep;
+    const State packing = obtain_packing(scene, shared_packings(), rep, true);
+    // the packing is centred (MODEL 7.4), so the core is about the origin
+    Vec3 com = Vec3::Zero();
+    double mass = 0.0;
+    for (std::size_t i = 0; i < packing.size(); ++i) {
+        com += packing.m[i] * packing.x[i];
+        mass += packing.m[i];
+    }
+    EXPECT_LT((com / mass).norm(), 1e-12);
+
+    const RunSetup run = setup_run(scene, packing);
+    const State& s = run.sim->state;
+    ASSERT_EQ(s.size(), packing.size());
+    std::size_t core = 0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        ASSERT_EQ(s.id[i], packing.id[i]);
+        const bool inside = packing.x[i].norm() < scene.core_radius;
+        EXPECT_EQ(s.region[i], std::uint8_t(inside ? Region::Core : Region::Shell))
+            << "grain " << i;
+        core += inside;
+    }
+    // about (0.6)^3 of the grains, with room for the surface roughness of a 300-grain ball
+    EXPECT_GT(core, s.size() / 10);
+    EXPECT_LT(core, s.size() / 2);
+    // strengths by region pair: shell-shell > interface > core-core > 0
+    EXPECT_GT(run.sim->contact.sigma_yy[0], run.sim->contact.sigma_yy[1]);
+    EXPECT_GT(run.sim->contact.sigma_yy[1], run.sim->contact.sigma_yy[2]);
+    EXPECT_GT(run.sim->contact.sigma_yy[2], 0.0);
+
+    // and the run's checkpoint carries the same labels
+    const std::string dir = fresh_dir("core_labels");
+    RunOptions o = options(dir);
+    o.stop_at_step = 1;
+    ASSERT_EQ(run_scene(scene, o).exit_code, kExitCheckpointed);
+    H5File f(dir + "/checkpoints/" + checkpoint_name(1), H5File::Mode::Read);
+    std::vector<std::uint8_t> region;
+    std::vector<std::uint32_t> id;
+    f.read("state/region", region);
+    f.read("state/id", id);
+    ASSERT_EQ(region.size(), s.size());
+    std::map<std::uint32_t, std::uint8_t> by_id;
+    for (std::size_t i = 0; i < s.size(); ++i)
+        by_id[s.id[i]] = s.region[i];
+    for (std::size_t i = 0; i < region.size(); ++i)
+        EXPECT_EQ(region[i], by_id.at(id[i]));
+}
+
+namespace {
+
+/// Runs the rubble binary with a shell command line's arguments; returns its exit status,
+/// its standard output and error in the files <log>.out and <log>.err.
+int rubble_exit(const std::string& args, const std::string& log) {
+    const std::string cmd = std::string("'") + RUBBLE_BINARY + "' " + args + " > '" + log +
+                            ".out' 2> '" + log + ".err' < /dev/null";
+    const int st = std::system(cmd.c_str());
+    return WIFEXITED(st) ? WEXITSTATUS(st) : -1;
+}
+
+} // namespace
+
+TEST(RunCommand, ExitStatusIs0Finished75Stopped1Error2Usage) {
+    ASSERT_TRUE(fs::exists(RUBBLE_BINARY));
+    const std::string base = fresh_dir("exit_codes");
+    fs::create_directories(base);
+    // the small scene stopped after its first hold by the spin limit: 2100 steps
+    Scene quick = small_scene();
+    quick.spinup.max_spin = quick.spinup.omega0 + 0.5 * quick.spinup.d_omega;
+    const std::string scene_file = base + "/quick.json", dir = base + "/run";
+    std::ofstream(scene_file) << to_json(quick).dump();
+    const std::string run = "run '" + scene_file + "' --out '" + dir + "' --packings '" +
+                            shared_packings() + "' --threads 1 --checkpoint-minutes 0";
+
+    EXPECT_EQ(rubble_exit(run + " --stop-at-step 100", base + "/stop"), kExitCheckpointed);
+    EXPECT_FALSE(fs::exists(dir + "/result.json"));
+    EXPECT_EQ(rubble_exit(run, base + "/finish"), 0);
+    const nlohmann::json r = nlohmann::json::parse(read_file(dir + "/result.json"));
+    EXPECT_EQ(r.at("stop_reason"), "max_spin");
+    EXPECT_EQ(r.at("holds"), 1);
+    EXPECT_EQ(rubble_exit(run, base + "/again"), 0);
+    EXPECT_NE(read_file(base + "/again.out").find("already complete"), std::string::npos);
+
+    // errors: a run directory of another scene, a missing scene file
+    Scene other = quick;
+    other.cohesion.shell = 0.05;
+    const std::string other_file = base + "/other.json";
+    std::ofstream(other_file) << to_json(other).dump();
+    EXPECT_EQ(rubble_exit("run '" + other_file + "' --out '" + dir + "' --packings '" +
+                              shared_packings() + "'",
+                          base + "/refused"),
+              1);
+    const std::string err = read_file(base + "/refused.err");
+    EXPECT_NE(err.find(run_id(other)), std::string::npos) << err;
+    EXPECT_NE(err.find(run_id(quick)), std::string::npos) << err;
+    EXPECT_EQ(
+        rubble_exit("run '" + base + "/missing.json' --out '" + base + "/m'", base + "/missing"),
+        1);
+
+    // usage: a missing argument, an unknown option, a malformed value
+    EXPECT_EQ(rubble_exit("run", base + "/usage1"), 2) << read_file(base + "/usage1.err");
+    EXPECT_EQ(rubble_exit(run + " --no-such-option", base + "/usage2"), 2)
+        << read_file(base + "/usage2.err");
+    EXPECT_EQ(rubble_exit(run + " --keep many", base + "/usage3"), 2)
+        << read_file(base + "/usage3.err");
+    EXPECT_EQ(rubble_exit("--help", base + "/help"), 0);
+}
