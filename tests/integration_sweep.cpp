@@ -1,0 +1,762 @@
+// Sweeps with the real binary (issue 5): `rubble sweep plan` of the study's sweeps; bad specs
+// refused before anything is written; `rubble sweep run` killed with SIGKILL and started
+// again finishes with the results of an uninterrupted sweep; two runners at once run no run
+// twice; a finished sweep is not run again; a run shared by two sweeps is computed once; a
+// failing run is retried up to --max-attempts and keeps its error; a run under an expired
+// foreign lease is taken over; `rubble query` and `rubble sweep status` print what the
+// database holds. Small scenes (200 grains, short protocol): a run takes a second or two.
+#include "db/database.hpp"
+#include "engine/checkpoint.hpp"
+#include "pipeline/sweep.hpp"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/file.h>
+#include <sys/stat.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <fstream>
+#include <functional>
+#include <map>
+#include <set>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace rubble {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using ::testing::AllOf;
+using ::testing::HasSubstr;
+using ::testing::Not;
+
+const std::string kBinary = RUBBLE_BINARY;
+const std::string kSweeps = std::string(RUBBLE_SOURCE_DIR) + "/sweeps/";
+
+/// 200 grains, a short preparation (about a second), spin-up from 1.2 in steps of 0.03:
+/// fails at hold 1 and stops after hold 2 (a fraction of a second per run).
+const json kFastBase = json::parse(R"({
+    "particles": 200,
+    "cohesion": {"shell": 0.1, "interface": 0.05, "core": 0.01},
+    "spinup": {"omega0": 1.2, "d_omega": 0.03, "hold_time": 0.4},
+    "stop": {"holds_after_failure": 1},
+    "preparation": {"collapse_time": 5, "compaction_time": 1.5, "relax_time": 0.5}
+})");
+
+/// The same from spin 0.9: about 10 holds, two seconds a run (long enough to be killed in).
+json longer_base() {
+    json b = kFastBase;
+    b["spinup"]["omega0"] = 0.9;
+    return b;
+}
+
+/// A fresh directory for one test, removed at the end unless the test failed.
+struct TempDir {
+    fs::path dir;
+    TempDir() {
+        const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+        dir = fs::path(::testing::TempDir()) / (std::string("rubble_sweep_") + info->test_suite_name() + "_" +
+                                                info->name() + "_" + std::to_string(::getpid()));
+        fs::remove_all(dir);
+        fs::create_directories(dir);
+    }
+    ~TempDir() {
+        if (!::testing::Test::HasFailure()) fs::remove_all(dir);
+    }
+    std::string file(const std::string& name) const { return (dir / name).string(); }
+};
+
+std::string read_text(const std::string& path) {
+    std::ifstream in(path);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+}
+
+std::size_t occurrences(const std::string& text, const std::string& what) {
+    std::size_t n = 0;
+    for (std::size_t p = text.find(what); p != std::string::npos; p = text.find(what, p + what.size())) ++n;
+    return n;
+}
+
+std::size_t line_count(const std::string& path) { return occurrences(read_text(path), "\n"); }
+
+/// A sweep spec written to a file.
+std::string write_spec(const TempDir& tmp, const std::string& name, const json& base, const json& grid,
+                       const json& zip = nullptr) {
+    json spec{{"name", name}, {"base", base}, {"grid", grid}};
+    if (!zip.is_null()) spec["zip"] = zip;
+    const std::string path = tmp.file(name + ".json");
+    std::ofstream(path) << spec.dump(2) << "\n";
+    return path;
+}
+
+/// A child process with stdout and stderr in files.
+struct Child {
+    pid_t pid = -1;
+    std::string out_path, err_path;
+    std::string out() const { return read_text(out_path); }
+    std::string err() const { return read_text(err_path); }
+};
+
+Child spawn(const std::vector<std::string>& args, const std::string& log_stem) {
+    Child c;
+    c.out_path = log_stem + ".out";
+    c.err_path = log_stem + ".err";
+    c.pid = ::fork();
+    if (c.pid == 0) {
+        const int o = ::open(c.out_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+        const int e = ::open(c.err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+        ::dup2(o, 1);
+        ::dup2(e, 2);
+        std::vector<char*> argv;
+        for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+        argv.push_back(nullptr);
+        ::execv(argv[0], argv.data());
+        ::_exit(127);
+    }
+    return c;
+}
+
+/// Waits for the child; past the timeout it is killed and -1 returned.
+int wait_for(const Child& c, double timeout_seconds = 120.0) {
+    const auto t0 = std::chrono::steady_clock::now();
+    int status = 0;
+    while (::waitpid(c.pid, &status, WNOHANG) == 0) {
+        if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > timeout_seconds) {
+            ::kill(c.pid, SIGKILL);
+            ::waitpid(c.pid, &status, 0);
+            ADD_FAILURE() << "timed out after " << timeout_seconds << " s; killed";
+            return -1;
+        }
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+}
+
+struct Ran {
+    int code;
+    std::string out, err;
+};
+
+Ran run(const std::vector<std::string>& args, const std::string& log_stem, double timeout = 120.0) {
+    const Child c = spawn(args, log_stem);
+    const int code = wait_for(c, timeout);
+    return {code, c.out(), c.err()};
+}
+
+std::vector<std::string> sweep_run_args(const std::string& spec, const std::string& db,
+                                        std::vector<std::string> more = {}) {
+    std::vector<std::string> a{kBinary, "sweep", "run", spec, "--db", db, "--jobs", "1", "--threads", "1"};
+    a.insert(a.end(), more.begin(), more.end());
+    return a;
+}
+
+std::vector<std::string> run_ids(const std::string& spec) {
+    std::vector<std::string> out;
+    for (const auto& r : load_sweep(spec).runs) out.push_back(r.run_id);
+    return out;
+}
+
+/// Lines "start <id> (attempt k)" of a runner's output, as ids.
+std::vector<std::string> started(const std::string& runner_out) {
+    std::vector<std::string> ids;
+    std::istringstream in(runner_out);
+    std::string line;
+    while (std::getline(in, line))
+        if (line.rfind("start ", 0) == 0) ids.push_back(line.substr(6, line.find(' ', 6) - 6));
+    return ids;
+}
+
+/// How many `rubble run` processes started on the run (each prints "run <id>: N ...").
+std::size_t worker_starts(const std::string& run_dir, const std::string& id) {
+    return occurrences(read_text(run_dir + "/run.log"), "run " + id + ": N ");
+}
+
+/// One run's row of the runs table joined with its result.
+struct RunRow {
+    std::string status;
+    int attempts = 0;
+    std::string error, finished_by, run_dir;
+    int results = 0;            ///< rows in results
+    json critical_spin, state_digest, steps, critical_hold, recorded;
+};
+
+std::map<std::string, RunRow> runs_table(const std::string& db_path) {
+    Database db(db_path);
+    const QueryResult q = db.query(
+        "SELECT r.run_id, r.status, r.attempts, coalesce(r.error, ''), coalesce(r.finished_by, ''), "
+        "r.run_dir, (SELECT count(*) FROM results AS x WHERE x.run_id = r.run_id), s.critical_spin, "
+        "s.state_digest, s.steps, s.critical_hold, s.recorded "
+        "FROM runs AS r LEFT JOIN results AS s ON s.run_id = r.run_id ORDER BY r.run_id");
+    std::map<std::string, RunRow> out;
+    for (const auto& row : q.rows) {
+        RunRow r;
+        r.status = row[1].get<std::string>();
+        r.attempts = row[2].get<int>();
+        r.error = row[3].get<std::string>();
+        r.finished_by = row[4].get<std::string>();
+        r.run_dir = row[5].get<std::string>();
+        r.results = row[6].get<int>();
+        r.critical_spin = row[7];
+        r.state_digest = row[8];
+        r.steps = row[9];
+        r.critical_hold = row[10];
+        r.recorded = row[11];
+        out[row[0].get<std::string>()] = r;
+    }
+    return out;
+}
+
+std::int64_t scalar(const std::string& db_path, const std::string& sql) {
+    Database db(db_path);
+    return db.query(sql).rows.at(0).at(0).get<std::int64_t>();
+}
+
+std::string host_name() {
+    char buf[256] = {0};
+    ::gethostname(buf, sizeof buf - 1);
+    return buf;
+}
+
+// --- sweep plan (issue 5, item 1) ----------------------------------------------------------
+
+TEST(SweepPlanCommand, StudySweepsGiveSevenAndTwentyOneRunsAndTwentyFiveTogether) {
+    TempDir tmp;
+    const Ran size = run({kBinary, "sweep", "plan", kSweeps + "core_size.json"}, tmp.file("size"));
+    ASSERT_EQ(size.code, 0) << size.err;
+    EXPECT_THAT(size.out, HasSubstr("sweep core_size: 7 runs\n"));
+    const Ran strength = run({kBinary, "sweep", "plan", kSweeps + "core_strength.json"}, tmp.file("strength"));
+    ASSERT_EQ(strength.code, 0) << strength.err;
+    EXPECT_THAT(strength.out, HasSubstr("sweep core_strength: 21 runs\n"));
+
+    const Ran both = run({kBinary, "sweep", "plan", kSweeps + "core_size.json", kSweeps + "core_strength.json"},
+                         tmp.file("both"));
+    ASSERT_EQ(both.code, 0) << both.err;
+    EXPECT_THAT(both.out, AllOf(HasSubstr("sweep core_size: 7 runs\n"), HasSubstr("sweep core_strength: 21 runs\n"),
+                                HasSubstr("distinct runs: 25\n")));
+    // every run line names a run of the in-process expansion, and the distinct ones are 25
+    std::set<std::string> printed;
+    std::size_t lines = 0;
+    std::istringstream in(both.out);
+    for (std::string line; std::getline(in, line);)
+        if (line.rfind("  ", 0) == 0) {
+            ++lines;
+            printed.insert(line.substr(2, line.find(' ', 2) - 2));
+        }
+    EXPECT_EQ(lines, 28u);
+    std::set<std::string> expected;
+    for (const auto& id : run_ids(kSweeps + "core_size.json")) expected.insert(id);
+    for (const auto& id : run_ids(kSweeps + "core_strength.json")) expected.insert(id);
+    EXPECT_EQ(printed, expected);
+    EXPECT_EQ(printed.size(), 25u);
+}
+
+// --- bad specs (issue 5, item 5) -----------------------------------------------------------
+
+struct BadSpec {
+    std::string what;    ///< the problem
+    std::string text;    ///< the spec file
+    std::string message; ///< what the error must say
+};
+
+std::vector<BadSpec> bad_specs() {
+    auto spec = [](const std::function<void(json&)>& change) {
+        json s{{"name", "bad"}, {"base", kFastBase}, {"grid", {{"core_radius", {0.5, 0.7}}}}};
+        change(s);
+        return s.dump(2);
+    };
+    return {
+        {"malformed JSON", R"({"name": "bad", "grid": {"core_radius": [0.5, 0.7}})", "malformed JSON"},
+        {"unknown key", spec([](json& s) { s["grids"] = s["grid"]; }), "unknown key 'grids'"},
+        {"unknown scene key in the base", spec([](json& s) { s["base"]["spinup"]["omega_0"] = 1.0; }),
+         "unknown key 'spinup.omega_0'"},
+        {"empty axis", spec([](json& s) { s["grid"]["core_radius"] = json::array(); }),
+         "grid axis 'core_radius' is empty"},
+        {"zip axes of unequal length",
+         spec([](json& s) { s["zip"] = {{"cohesion.interface", {0.05, 0.06}}, {"cohesion.core", {0.01}}}; }),
+         "zip axes must have equal lengths"},
+        {"core_radius 1", spec([](json& s) { s["grid"]["core_radius"] = {0.5, 1.0}; }),
+         "scene.core_radius: must be in [0, 1), got 1"},
+        {"core_radius negative", spec([](json& s) { s["grid"]["core_radius"] = {-0.2}; }),
+         "scene.core_radius: must be in [0, 1)"},
+        {"negative strength", spec([](json& s) { s["grid"]["cohesion.core"] = {0.01, -0.01}; }),
+         "scene.cohesion.core: must be >= 0"},
+        {"axis naming no scene key", spec([](json& s) { s["grid"]["cohesion.coer"] = {0.01}; }),
+         "grid axis 'cohesion.coer' names no scene key"},
+    };
+}
+
+/// Every file under a directory with its content and modification time.
+std::map<std::string, std::pair<std::string, fs::file_time_type>> snapshot(const fs::path& dir) {
+    std::map<std::string, std::pair<std::string, fs::file_time_type>> out;
+    for (const auto& e : fs::recursive_directory_iterator(dir))
+        if (e.is_regular_file()) out[e.path().string()] = {read_text(e.path().string()), e.last_write_time()};
+    return out;
+}
+
+TEST(SweepBadSpec, EachIsRefusedNamingTheProblemBeforeAnythingIsWritten) {
+    TempDir tmp;
+    // an existing database, which a refused spec must leave as it is
+    const fs::path keep = tmp.dir / "existing";
+    fs::create_directories(keep);
+    const std::string existing = (keep / "results.db").string();
+    {
+        Database db(existing);
+        PlannedRun r;
+        r.run_id = "0123456789abcdef";
+        r.scene_json = "{}";
+        r.run_dir = (keep / "runs" / r.run_id).string();
+        db.add_sweep("kept", R"({"name":"kept"})", {r});
+    }
+    const auto before = snapshot(keep);
+    ASSERT_EQ(before.size(), 1u) << "only results.db (the WAL is checkpointed on close)";
+
+    for (const BadSpec& b : bad_specs()) {
+        SCOPED_TRACE(b.what);
+        const std::string spec = tmp.file("bad.json");
+        std::ofstream(spec) << b.text;
+        const fs::path fresh = tmp.dir / "fresh";
+        fs::remove_all(fresh);
+        fs::create_directories(fresh);
+        const std::string db = (fresh / "results.db").string();
+
+        const Ran r = run(sweep_run_args(spec, db), tmp.file("run"));
+        EXPECT_EQ(r.code, 1);
+        EXPECT_THAT(r.err, AllOf(HasSubstr("rubble: error: "), HasSubstr(spec), HasSubstr(b.message)));
+        EXPECT_THAT(r.out, Not(HasSubstr("start ")));
+        EXPECT_TRUE(fs::is_empty(fresh)) << "nothing written: no database, no runs directory";
+
+        const Ran onto = run(sweep_run_args(spec, existing), tmp.file("onto"));
+        EXPECT_EQ(onto.code, 1);
+        EXPECT_THAT(onto.err, HasSubstr(b.message));
+        EXPECT_EQ(snapshot(keep), before) << "the existing database is untouched";
+
+        const Ran plan = run({kBinary, "sweep", "plan", spec}, tmp.file("plan"));
+        EXPECT_EQ(plan.code, 1);
+        EXPECT_THAT(plan.err, HasSubstr(b.message));
+    }
+}
+
+// --- a runner killed part-way (issue 5, item 2) --------------------------------------------
+
+TEST(SweepRunner, KilledWithSigkillPartWayThenStartedAgainFinishesWithTheUninterruptedResults) {
+    TempDir tmp;
+    const json grid{{"core_radius", {0.5, 0.6, 0.7}}};
+    // the uninterrupted sweep
+    fs::create_directories(tmp.dir / "whole");
+    const std::string whole_spec = write_spec(tmp, "kill", longer_base(), grid);
+    const std::string whole_db = tmp.file("whole/results.db");
+    const Ran whole = run(sweep_run_args(whole_spec, whole_db), tmp.file("whole"));
+    ASSERT_EQ(whole.code, 0) << whole.out << whole.err;
+    const auto reference = runs_table(whole_db);
+    ASSERT_EQ(reference.size(), 3u);
+
+    // the same sweep in another directory, killed while its second run is part-way
+    fs::create_directories(tmp.dir / "cut");
+    const std::string db = tmp.file("cut/results.db");
+    const std::vector<std::string> ids = run_ids(whole_spec);
+    const std::string runs = tmp.file("cut/runs");
+    const Child runner = spawn(sweep_run_args(whole_spec, db), tmp.file("cut1"));
+    const std::string second = runs + "/" + ids[1];
+    const auto t0 = std::chrono::steady_clock::now();
+    while (!(fs::exists(second + "/holds.csv") && line_count(second + "/holds.csv") >= 3)) {
+        ASSERT_EQ(::waitpid(runner.pid, nullptr, WNOHANG), 0) << "the runner ended early: " << runner.out();
+        ASSERT_LT(std::chrono::steady_clock::now() - t0, std::chrono::seconds(90)) << runner.out();
+        std::this_thread::sleep_for(std::chrono::milliseconds(20));
+    }
+    ASSERT_EQ(::kill(runner.pid, SIGKILL), 0);
+    int status = 0;
+    ASSERT_EQ(::waitpid(runner.pid, &status, 0), runner.pid); // reaped, as a shell would
+    ASSERT_TRUE(WIFSIGNALED(status) && WTERMSIG(status) == SIGKILL);
+    EXPECT_FALSE(fs::exists(second + "/result.json")) << "killed part-way";
+
+    // the database as the killed runner left it: one done, one under its (dead) lease, one pending
+    {
+        const auto t = runs_table(db);
+        EXPECT_EQ(t.at(ids[0]).status, "done");
+        EXPECT_EQ(t.at(ids[1]).status, "running");
+        EXPECT_EQ(t.at(ids[2]).status, "pending");
+        const Ran st = run({kBinary, "sweep", "status", "--db", db}, tmp.file("status"));
+        EXPECT_EQ(st.code, 0);
+        EXPECT_THAT(st.out, HasSubstr("sweep kill: 3 runs: done 1, running 1, failed 0, pending 1\n"));
+        EXPECT_THAT(st.out, HasSubstr(ids[1] + "  running  attempts 1  lease " + host_name() + ":" +
+                                      std::to_string(runner.pid) + ":1"));
+    }
+
+    // started again (default lease 60 s: the dead runner's lease is released at once)
+    const auto r0 = std::chrono::steady_clock::now();
+    const Ran again = run(sweep_run_args(whole_spec, db), tmp.file("cut2"));
+    ASSERT_EQ(again.code, 0) << again.out << again.err;
+    EXPECT_LT(std::chrono::steady_clock::now() - r0, std::chrono::seconds(50)) << "did not wait for the lease";
+    EXPECT_EQ(started(again.out), (std::vector<std::string>{ids[1], ids[2]})) << again.out;
+    EXPECT_THAT(again.out, HasSubstr("start " + ids[1] + " (attempt 1)"));
+
+    const auto t = runs_table(db);
+    ASSERT_EQ(t.size(), 3u);
+    EXPECT_EQ(scalar(db, "SELECT count(*) FROM results"), 3);
+    EXPECT_EQ(scalar(db, "SELECT count(DISTINCT run_id) FROM results"), 3);
+    for (const auto& id : ids) {
+        SCOPED_TRACE(id);
+        const RunRow& r = t.at(id);
+        const RunRow& ref = reference.at(id);
+        EXPECT_EQ(r.status, "done");
+        EXPECT_EQ(r.results, 1);
+        EXPECT_EQ(r.attempts, 1) << "a released claim is not counted";
+        EXPECT_EQ(r.critical_spin, ref.critical_spin);
+        EXPECT_EQ(r.critical_hold, ref.critical_hold);
+        EXPECT_EQ(r.state_digest, ref.state_digest);
+        EXPECT_EQ(r.steps, ref.steps);
+    }
+    // the first run was not run again; the second resumed from a checkpoint
+    EXPECT_EQ(worker_starts(runs + "/" + ids[0], ids[0]), 1u);
+    EXPECT_EQ(worker_starts(runs + "/" + ids[2], ids[2]), 1u);
+    const std::string log = read_text(second + "/run.log");
+    EXPECT_EQ(worker_starts(second, ids[1]), 2u) << log;
+    EXPECT_THAT(log, HasSubstr("signal at step")) << "the orphaned worker checkpointed on SIGTERM";
+    EXPECT_THAT(log, HasSubstr("resuming from " + second + "/checkpoints/")) << log;
+}
+
+// --- two runners at once (issue 5, item 3) -------------------------------------------------
+
+TEST(SweepRunner, TwoRunnersStartedAtOnceRunNoRunTwice) {
+    TempDir tmp;
+    const std::string spec = write_spec(tmp, "pair", kFastBase, {{"core_radius", {0.5, 0.6}}},
+                                        {{"cohesion.interface", {0.05, 0.08}}, {"cohesion.core", {0.01, 0.07}}});
+    const std::string db = tmp.file("results.db");
+    const std::vector<std::string> ids = run_ids(spec);
+    ASSERT_EQ(ids.size(), 4u);
+    const Child a = spawn(sweep_run_args(spec, db), tmp.file("a"));
+    const Child b = spawn(sweep_run_args(spec, db), tmp.file("b"));
+    EXPECT_EQ(wait_for(a), 0) << a.out() << a.err();
+    EXPECT_EQ(wait_for(b), 0) << b.out() << b.err();
+
+    const std::vector<std::string> sa = started(a.out()), sb = started(b.out());
+    std::multiset<std::string> all(sa.begin(), sa.end());
+    all.insert(sb.begin(), sb.end());
+    EXPECT_EQ(all, std::multiset<std::string>(ids.begin(), ids.end()))
+        << "each run started once, by one runner\n" << a.out() << "\n" << b.out();
+    EXPECT_FALSE(sa.empty()) << "both runners took part";
+    EXPECT_FALSE(sb.empty()) << "both runners took part";
+
+    const auto t = runs_table(db);
+    ASSERT_EQ(t.size(), 4u);
+    std::set<std::string> runners;
+    for (const auto& id : ids) {
+        SCOPED_TRACE(id);
+        const RunRow& r = t.at(id);
+        EXPECT_EQ(r.status, "done");
+        EXPECT_EQ(r.attempts, 1);
+        EXPECT_EQ(r.results, 1);
+        EXPECT_EQ(worker_starts(r.run_dir, id), 1u) << read_text(r.run_dir + "/run.log");
+        runners.insert(r.finished_by.substr(0, r.finished_by.rfind(':')));
+    }
+    EXPECT_EQ(runners, (std::set<std::string>{host_name() + ":" + std::to_string(a.pid),
+                                              host_name() + ":" + std::to_string(b.pid)}));
+}
+
+// --- a finished sweep, a shared run --------------------------------------------------------
+
+TEST(SweepRunner, FinishedSweepRunAgainDoesNothingAndSaysSo) {
+    TempDir tmp;
+    const std::string spec = write_spec(tmp, "again", kFastBase, {{"core_radius", {0.5, 0.7}}});
+    const std::string db = tmp.file("results.db");
+    const Ran first = run(sweep_run_args(spec, db), tmp.file("first"));
+    ASSERT_EQ(first.code, 0) << first.out << first.err;
+    EXPECT_THAT(first.out, HasSubstr("sweep again: 2 of 2 runs done, 0 failed, 0 pending"));
+    const auto before = runs_table(db);
+    std::map<std::string, std::string> logs;
+    for (const auto& [id, r] : before) logs[id] = read_text(r.run_dir + "/run.log");
+
+    const Ran second = run(sweep_run_args(spec, db), tmp.file("second"));
+    EXPECT_EQ(second.code, 0) << second.err;
+    EXPECT_THAT(second.out, HasSubstr("sweep again: all 2 runs done; nothing to do"));
+    EXPECT_TRUE(started(second.out).empty()) << second.out;
+    const auto after = runs_table(db);
+    ASSERT_EQ(after.size(), 2u);
+    for (const auto& [id, r] : after) {
+        EXPECT_EQ(r.attempts, 1);
+        EXPECT_EQ(r.recorded, before.at(id).recorded) << "the result was not recorded again";
+        EXPECT_EQ(read_text(r.run_dir + "/run.log"), logs.at(id)) << "no worker was started";
+    }
+    const Ran st = run({kBinary, "sweep", "status", "--db", db}, tmp.file("status"));
+    EXPECT_EQ(st.code, 0);
+    EXPECT_THAT(st.out, HasSubstr("sweep again: 2 runs: done 2, running 0, failed 0, pending 0\n"));
+    for (const auto& [id, r] : after) EXPECT_THAT(st.out, HasSubstr(id + "  done     attempts 1\n"));
+}
+
+TEST(SweepRunner, RunSharedByTwoSweepsIsComputedOnce) {
+    TempDir tmp;
+    const std::string spec_a = write_spec(tmp, "share_a", kFastBase, {{"core_radius", {0.5, 0.6}}});
+    const std::string spec_b = write_spec(tmp, "share_b", kFastBase, {{"core_radius", {0.6, 0.7}}});
+    const std::string db = tmp.file("results.db");
+    const auto ida = run_ids(spec_a), idb = run_ids(spec_b);
+    ASSERT_EQ(ida[1], idb[0]) << "R_b 0.6 is the same run in both";
+
+    const Ran a = run(sweep_run_args(spec_a, db), tmp.file("a"));
+    ASSERT_EQ(a.code, 0) << a.out << a.err;
+    const Ran b = run(sweep_run_args(spec_b, db), tmp.file("b"));
+    ASSERT_EQ(b.code, 0) << b.out << b.err;
+    EXPECT_EQ(started(b.out), std::vector<std::string>{idb[1]}) << "only R_b 0.7 is computed\n" << b.out;
+    EXPECT_THAT(b.out, HasSubstr("sweep share_b: done 1, running 0, failed 0, pending 1"))
+        << "the shared run is done before share_b starts";
+
+    const auto t = runs_table(db);
+    EXPECT_EQ(t.size(), 3u);
+    EXPECT_EQ(scalar(db, "SELECT count(*) FROM sweep_runs"), 4);
+    EXPECT_EQ(scalar(db, "SELECT count(*) FROM results"), 3);
+    EXPECT_EQ(t.at(ida[1]).attempts, 1);
+    EXPECT_EQ(worker_starts(t.at(ida[1]).run_dir, ida[1]), 1u);
+    // both sweeps' critical-spin tables have the shared run with its one result
+    Database d(db);
+    for (const std::string sweep : {"share_a", "share_b"}) {
+        const QueryResult q = d.critical_spins(sweep);
+        ASSERT_EQ(q.rows.size(), 2u) << sweep;
+        const auto col = std::find(q.columns.begin(), q.columns.end(), "critical_spin") - q.columns.begin();
+        for (const auto& row : q.rows) EXPECT_TRUE(row[std::size_t(col)].is_number()) << sweep;
+    }
+    // two sweeps in the database: query needs --sweep
+    const Ran q = run({kBinary, "query", "--db", db}, tmp.file("q"));
+    EXPECT_EQ(q.code, 1);
+    EXPECT_THAT(q.err, HasSubstr("holds 2 sweeps; name one"));
+}
+
+// --- a failing run -------------------------------------------------------------------------
+
+TEST(SweepRunner, FailingRunIsRetriedUpToMaxAttemptsAndKeepsItsError) {
+    TempDir tmp;
+    // time.max_overlap 0.001, half the typical overlap (contact.overlap 0.002): the spin-up's
+    // first step passes it, so rubble run exits 1
+    const std::string spec = write_spec(tmp, "failing", kFastBase, {{"time.max_overlap", {0.05, 0.001}}});
+    const std::string db = tmp.file("results.db");
+    const auto ids = run_ids(spec);
+    const std::string good = ids[0], bad = ids[1];
+
+    const Ran r = run(sweep_run_args(spec, db, {"--max-attempts", "2"}), tmp.file("r1"));
+    EXPECT_EQ(r.code, 1) << r.out << r.err;
+    EXPECT_EQ(started(r.out), (std::vector<std::string>{good, bad, bad})) << r.out;
+    EXPECT_EQ(occurrences(r.out, "fail  " + bad + ": exit 1"), 2u) << r.out;
+    EXPECT_THAT(r.out, HasSubstr("sweep failing: 1 of 2 runs done, 1 failed, 0 pending"));
+    auto t = runs_table(db);
+    EXPECT_EQ(t.at(good).status, "done");
+    EXPECT_EQ(t.at(good).attempts, 1);
+    EXPECT_EQ(t.at(bad).status, "failed");
+    EXPECT_EQ(t.at(bad).attempts, 2);
+    EXPECT_EQ(t.at(bad).results, 0);
+    EXPECT_THAT(t.at(bad).error, AllOf(HasSubstr("worker exited with status 1"), HasSubstr("run.log"),
+                                       HasSubstr("above the limit 0.001")));
+    EXPECT_EQ(worker_starts(t.at(bad).run_dir, bad), 2u);
+
+    const Ran st = run({kBinary, "sweep", "status", "--db", db, "--sweep", "failing"}, tmp.file("st"));
+    EXPECT_EQ(st.code, 0);
+    EXPECT_THAT(st.out, HasSubstr("sweep failing: 2 runs: done 1, running 0, failed 1, pending 0\n"));
+    EXPECT_THAT(st.out, HasSubstr(bad + "  failed   attempts 2  error: worker exited with status 1"));
+
+    // at the limit: not tried again
+    const Ran r2 = run(sweep_run_args(spec, db, {"--max-attempts", "2"}), tmp.file("r2"));
+    EXPECT_EQ(r2.code, 1);
+    EXPECT_TRUE(started(r2.out).empty()) << r2.out;
+    EXPECT_EQ(runs_table(db).at(bad).attempts, 2);
+    // a higher limit: one more try, the error kept
+    const Ran r3 = run(sweep_run_args(spec, db, {"--max-attempts", "3"}), tmp.file("r3"));
+    EXPECT_EQ(r3.code, 1);
+    EXPECT_EQ(started(r3.out), std::vector<std::string>{bad}) << r3.out;
+    t = runs_table(db);
+    EXPECT_EQ(t.at(bad).attempts, 3);
+    EXPECT_EQ(t.at(bad).status, "failed");
+    EXPECT_THAT(t.at(bad).error, HasSubstr("above the limit 0.001"));
+    EXPECT_EQ(t.at(good).attempts, 1);
+}
+
+// --- leases --------------------------------------------------------------------------------
+
+TEST(SweepRunner, RunUnderAnExpiredForeignLeaseIsTakenOver) {
+    TempDir tmp;
+    const std::string spec = write_spec(tmp, "foreign", kFastBase, {{"core_radius", {0.5}}});
+    const std::string db = tmp.file("results.db");
+    // a worker on another host claimed the run and vanished; its lease ends in 3 s
+    const SweepPlan plan = load_sweep(spec);
+    {
+        Database d(db);
+        std::vector<PlannedRun> planned;
+        for (const auto& r : plan.runs) {
+            PlannedRun p;
+            p.run_id = r.run_id;
+            p.scene_json = to_json(r.scene).dump();
+            p.run_dir = tmp.file("runs/" + r.run_id);
+            p.core_radius = r.scene.core_radius;
+            p.shell_cohesion = r.scene.cohesion.shell;
+            p.interface_cohesion = r.scene.cohesion.interface;
+            p.core_cohesion = r.scene.cohesion.core;
+            p.particles = r.scene.particles;
+            planned.push_back(p);
+        }
+        d.add_sweep(plan.name, plan.spec.dump(), planned);
+        ASSERT_TRUE(d.claim_run(plan.name, "elsewhere.invalid:1:0", 3.0, 3).has_value());
+    }
+    const auto t0 = std::chrono::steady_clock::now();
+    const Ran r = run(sweep_run_args(spec, db, {"--lease", "5"}), tmp.file("r"));
+    ASSERT_EQ(r.code, 0) << r.out << r.err;
+    EXPECT_GT(std::chrono::steady_clock::now() - t0, std::chrono::milliseconds(2500))
+        << "waited for the foreign lease to expire";
+    EXPECT_THAT(r.out, HasSubstr("start " + plan.runs[0].run_id + " (attempt 2)"));
+    const RunRow row = runs_table(db).at(plan.runs[0].run_id);
+    EXPECT_EQ(row.status, "done");
+    EXPECT_EQ(row.attempts, 2);
+    EXPECT_EQ(row.finished_by.rfind(host_name() + ":", 0), 0u) << row.finished_by;
+}
+
+// --- query (and the README's queries on a real sweep database) -----------------------------
+
+/// CSV cells of one line (no quoted cells expected here).
+std::vector<std::string> csv_cells(const std::string& line) {
+    std::vector<std::string> out;
+    std::stringstream ss(line);
+    std::string c;
+    while (std::getline(ss, c, ',')) out.push_back(c);
+    if (!line.empty() && line.back() == ',') out.push_back("");
+    return out;
+}
+
+TEST(SweepQuery, CsvMatchesTheDatabaseAndTheRunDirectories) {
+    TempDir tmp;
+    // named core_size so that db/README.md's queries apply as written
+    const std::string spec = write_spec(tmp, "core_size", kFastBase, {{"core_radius", {0.5, 0.7}}});
+    const std::string db = tmp.file("results.db");
+    const Ran r = run(sweep_run_args(spec, db), tmp.file("r"));
+    ASSERT_EQ(r.code, 0) << r.out << r.err;
+
+    Database d(db);
+    const QueryResult want = d.critical_spins("core_size");
+    ASSERT_EQ(want.rows.size(), 2u);
+    const Ran q = run({kBinary, "query", "--db", db, "--format", "csv"}, tmp.file("q"));
+    ASSERT_EQ(q.code, 0) << q.err;
+    std::istringstream in(q.out);
+    std::string line;
+    std::getline(in, line);
+    std::vector<std::string> header = csv_cells(line);
+    EXPECT_EQ(header, want.columns);
+    std::size_t k = 0;
+    for (; std::getline(in, line); ++k) {
+        ASSERT_LT(k, want.rows.size()) << q.out;
+        const auto cells = csv_cells(line);
+        ASSERT_EQ(cells.size(), want.columns.size()) << line;
+        for (std::size_t c = 0; c < cells.size(); ++c) {
+            const json& v = want.rows[k][c];
+            SCOPED_TRACE(want.columns[c]);
+            if (v.is_null())
+                EXPECT_EQ(cells[c], "");
+            else if (v.is_string())
+                EXPECT_EQ(cells[c], v.get<std::string>());
+            else if (v.is_number_integer())
+                EXPECT_EQ(std::stoll(cells[c]), v.get<std::int64_t>());
+            else
+                EXPECT_EQ(std::stod(cells[c]), v.get<double>()) << "exact: " << cells[c];
+        }
+    }
+    EXPECT_EQ(k, want.rows.size());
+
+    // the database holds what the run directories hold
+    const auto col = [&](const std::string& name) {
+        return std::size_t(std::find(want.columns.begin(), want.columns.end(), name) - want.columns.begin());
+    };
+    for (const auto& row : want.rows) {
+        const std::string id = row[col("run_id")].get<std::string>();
+        const json result = json::parse(read_text(tmp.file("runs/" + id + "/result.json")));
+        EXPECT_EQ(row[col("critical_spin")].get<double>(), result["critical_spin"].get<double>());
+        EXPECT_EQ(row[col("state_digest")].get<std::string>(), result["state_digest"].get<std::string>());
+        EXPECT_EQ(row[col("eps_at_critical")].get<double>(), result["eps_at_critical"].get<double>());
+        EXPECT_EQ(row[col("status")].get<std::string>(), "done");
+        const std::size_t holds = line_count(tmp.file("runs/" + id + "/holds.csv")) - 1;
+        EXPECT_EQ(scalar(db, "SELECT count(*) FROM holds WHERE run_id = '" + id + "'"), std::int64_t(holds));
+    }
+
+    // --format json and --sql give the same values
+    const Ran j = run({kBinary, "query", "--db", db, "--format", "json", "--sql",
+                       "SELECT run_id, critical_spin FROM results ORDER BY run_id"},
+                      tmp.file("j"));
+    ASSERT_EQ(j.code, 0) << j.err;
+    const json arr = json::parse(j.out);
+    ASSERT_EQ(arr.size(), 2u);
+    for (const auto& o : arr)
+        EXPECT_EQ(o["critical_spin"].get<double>(),
+                  json::parse(read_text(tmp.file("runs/" + o["run_id"].get<std::string>() + "/result.json")))
+                      ["critical_spin"]
+                          .get<double>());
+
+    // db/README.md's first query with the plain sqlite3 shell on this real database
+    // (tests/unit_db.cpp runs every README query on a synthetic one)
+    if (std::system("command -v sqlite3 > /dev/null 2>&1") != 0) GTEST_SKIP() << "no sqlite3 shell";
+    const std::string readme = read_text(std::string(RUBBLE_SOURCE_DIR) + "/db/README.md");
+    const std::size_t p = readme.find("```sql\n");
+    ASSERT_NE(p, std::string::npos);
+    const std::string sql = readme.substr(p + 7, readme.find("```", p + 7) - p - 7);
+    ASSERT_THAT(sql, HasSubstr("FROM critical_spins WHERE sweep = 'core_size'"));
+    std::ofstream(tmp.file("q1.sql")) << sql;
+    const Ran sh = run({"/bin/sh", "-c", "sqlite3 -bail -csv '" + db + "' < '" + tmp.file("q1.sql") + "'"},
+                       tmp.file("sh"));
+    ASSERT_EQ(sh.code, 0) << sh.err;
+    std::istringstream rows(sh.out);
+    k = 0;
+    for (; std::getline(rows, line); ++k) {
+        ASSERT_LT(k, want.rows.size()) << sh.out;
+        const auto cells = csv_cells(line); // core_radius, interface, core, critical_spin, eps, mode, status
+        ASSERT_EQ(cells.size(), 7u) << line;
+        EXPECT_EQ(std::stod(cells[0]), want.rows[k][col("core_radius")].get<double>());
+        EXPECT_NEAR(std::stod(cells[3]), want.rows[k][col("critical_spin")].get<double>(), 1e-12);
+        EXPECT_EQ(cells[6], "done");
+    }
+    EXPECT_EQ(k, 2u);
+}
+
+// --- the run directory lock the restart relies on ------------------------------------------
+
+TEST(SweepRunDirectoryLock, WorkerThatWaitedOnTheLockResumesFromTheNewestCheckpoint) {
+    // After a runner is killed, its orphaned worker writes a last checkpoint (SIGTERM) while
+    // the successor's worker waits on the run directory's lock (pipeline/run.cpp: "a second
+    // one waits here until the first has gone ... finishing its last checkpoint"). The
+    // successor should then resume from that checkpoint, not from one listed before it
+    // waited. Here the test holds the lock while the newer checkpoint appears.
+    TempDir tmp;
+    const std::string scene = tmp.file("scene.json");
+    std::ofstream(scene) << longer_base().dump();
+    const std::string packings = tmp.file("packings"), x = tmp.file("x"), y = tmp.file("y");
+    auto run_args = [&](const std::string& out, int stop) {
+        return std::vector<std::string>{kBinary, "run", scene, "--out", out, "--packings", packings,
+                                        "--threads", "1", "--checkpoint-minutes", "0",
+                                        "--stop-at-step", std::to_string(stop)};
+    };
+    const Ran a = run(run_args(x, 3000), tmp.file("a"));
+    ASSERT_EQ(a.code, 75) << a.out << a.err;
+    fs::copy(x, y, fs::copy_options::recursive);
+    const Ran b = run(run_args(y, 6000), tmp.file("b"));
+    ASSERT_EQ(b.code, 75) << b.out << b.err;
+    ASSERT_TRUE(fs::exists(y + "/checkpoints/" + checkpoint_name(6000)));
+
+    const int fd = ::open((x + "/.lock").c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644); // not inherited
+    ASSERT_GE(fd, 0);
+    ASSERT_EQ(::flock(fd, LOCK_EX), 0);
+    const Child c = spawn(run_args(x, 6100), tmp.file("c"));
+    std::this_thread::sleep_for(std::chrono::milliseconds(1500)); // it starts and waits on the lock
+    ASSERT_EQ(::waitpid(c.pid, nullptr, WNOHANG), 0) << "it waits on the lock";
+    // meanwhile the first process writes its last checkpoint
+    fs::copy_file(y + "/checkpoints/" + checkpoint_name(6000), x + "/checkpoints/" + checkpoint_name(6000));
+    ::close(fd);
+    EXPECT_EQ(wait_for(c), 75) << c.out() << c.err();
+    EXPECT_THAT(c.out(), HasSubstr("resuming from " + x + "/checkpoints/" + checkpoint_name(6000)))
+        << "resumed from a checkpoint listed before it took the lock:\n" << c.out();
+}
+
+} // namespace
+} // namespace rubble
