@@ -76,6 +76,7 @@ State prepare_packing(State cloud, const ContactParams& contact, double dt,
     rmean /= double(cloud.size());
     Simulation sim(std::move(cloud), contact, std::move(gravity), dt, 0.3 * rmean);
     sim.gravity_every = p.gravity_every;
+    sim.guards.max_overlap = p.max_overlap;
     auto steps_for = [&](double t) {
         const auto k = std::uint64_t(std::ceil(t / dt / p.gravity_every));
         return k * std::uint64_t(p.gravity_every);

@@ -26,6 +26,7 @@ struct PreparationParams {
     /// wall, so a wall forced all the way to R (where sum r^3 = 0.63 R^3) would crush them.
     double wall_pressure = 1.0;
     int gravity_every = 50;         ///< gravity cadence during preparation
+    double max_overlap = 0.05;      ///< overlap guard (fraction of the smaller radius)
 };
 
 /// What the preparation measured.

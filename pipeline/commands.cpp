@@ -189,6 +189,8 @@ void register_commands(CLI::App& app) {
     sst->add_option("--db", status_db, "results database")->required();
     sst->add_option("--sweep", status_sweep, "one sweep (default: all)");
     actions()[sst] = [] {
+        if (!std::filesystem::exists(status_db))
+            throw std::invalid_argument("--db: no database at " + status_db);
         Database db(status_db);
         std::vector<std::string> names = status_sweep.empty() ? db.sweeps() : std::vector<std::string>{status_sweep};
         for (const auto& n : names) {
@@ -212,6 +214,7 @@ void register_commands(CLI::App& app) {
     q->add_option("--sql", q_sql, "a read-only SQL statement instead");
     q->add_option("--format", q_format, "table, csv or json")->capture_default_str();
     actions()[q] = [] {
+        if (!std::filesystem::exists(q_db)) throw std::invalid_argument("--db: no database at " + q_db);
         Database db(q_db);
         QueryResult res;
         if (!q_sql.empty()) {

@@ -96,6 +96,7 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
     pp.compaction_time = s.preparation.compaction_time;
     pp.relax_time = s.preparation.relax_time;
     pp.wall_pressure = s.preparation.wall_pressure;
+    pp.max_overlap = s.time.max_overlap;
     pp.gravity_every = s.preparation.gravity_every;
     if (!quiet)
         std::printf("packing: preparing N = %d, seed %llu (k_n %.4g, dt %.4g)\n", s.particles,
@@ -306,6 +307,17 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
                 "; its run_id " + text_hash(other_scene + "|model " + kModelVersion) +
                 ", this scene's " + id + "); use another --out");
     };
+    // One process per run directory: a second one waits here until the first has gone
+    // (e.g. a worker orphaned by a killed runner, finishing its last checkpoint), and only
+    // then looks at what the directory holds.
+    make_dirs(o.out_dir);
+    const int lock_fd = ::open((o.out_dir + "/.lock").c_str(), O_RDWR | O_CREAT, 0644);
+    if (lock_fd < 0 || ::flock(lock_fd, LOCK_EX) != 0)
+        throw std::runtime_error("cannot lock run directory " + o.out_dir);
+    struct LockGuard {
+        int fd;
+        ~LockGuard() { ::close(fd); }
+    } lock_guard{lock_fd};
     if (std::filesystem::exists(result_path)) {
         const nlohmann::json old = nlohmann::json::parse(read_file(result_path));
         refuse_other(old.at("scene").dump(), "result.json");
@@ -326,16 +338,6 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
             }
         }
     }
-    make_dirs(o.out_dir);
-    // One process per run directory: a second one waits here until the first has gone
-    // (e.g. a worker orphaned by a killed runner, finishing its last checkpoint).
-    const int lock_fd = ::open((o.out_dir + "/.lock").c_str(), O_RDWR | O_CREAT, 0644);
-    if (lock_fd < 0 || ::flock(lock_fd, LOCK_EX) != 0)
-        throw std::runtime_error("cannot lock run directory " + o.out_dir);
-    struct LockGuard {
-        int fd;
-        ~LockGuard() { ::close(fd); }
-    } lock_guard{lock_fd};
     make_dirs(ckdir);
     const std::string packings =
         o.packings_dir.empty()

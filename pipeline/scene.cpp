@@ -483,6 +483,7 @@ void read_object(const json& obj, const std::string& prefix, Scene& s) {
 /// Throws if a key appears twice in one object: nlohmann would silently keep the last one.
 class DuplicateKeyCheck {
 public:
+    explicit DuplicateKeyCheck(std::string kind) : m_kind(std::move(kind)) {}
     bool operator()(int, json::parse_event_t event, json& parsed) {
         switch (event) {
         case json::parse_event_t::object_start:
@@ -496,7 +497,7 @@ public:
             const auto& name = parsed.get_ref<const std::string&>();
             m_pending = f.path.empty() ? name : f.path + "." + name;
             if (!f.seen.insert(name).second)
-                throw std::invalid_argument("scene: duplicate key '" + m_pending + "'");
+                throw std::invalid_argument(m_kind + ": duplicate key '" + m_pending + "'");
             break;
         }
         default:
@@ -510,6 +511,7 @@ private:
         std::string path;
         std::set<std::string> seen;
     };
+    std::string m_kind;
     std::vector<Frame> m_frames;
     std::string m_pending;
 };
@@ -534,22 +536,25 @@ Scene parse_scene(const json& j) {
     return s;
 }
 
-Scene load_scene(const std::string& path) {
+json read_json_file(const std::string& path, const std::string& kind) {
     std::ifstream in(path);
     if (!in)
-        throw std::runtime_error(path + ": cannot open scene file");
-    json j;
+        throw std::runtime_error(path + ": cannot open " + kind + " file");
     try {
-        j = json::parse(in, DuplicateKeyCheck{});
+        return json::parse(in, DuplicateKeyCheck{kind});
     } catch (const json::parse_error& e) {
         // e.what() is "[json.exception.parse_error.101] parse error at line 3, column 1: ..."
         std::string what = e.what();
         if (const auto close = what.find("] "); what.starts_with("[json.") && close != what.npos)
             what = what.substr(close + 2);
-        throw std::invalid_argument(path + ": " + what);
+        throw std::invalid_argument(path + ": malformed JSON: " + what);
     } catch (const std::invalid_argument& e) {
         throw std::invalid_argument(path + ": " + e.what());
     }
+}
+
+Scene load_scene(const std::string& path) {
+    const json j = read_json_file(path, "scene");
     try {
         return parse_scene(j);
     } catch (const std::invalid_argument& e) {

@@ -126,6 +126,9 @@ struct Scene {
 
 /// Parses and validates a scene; throws std::invalid_argument naming the key and value.
 Scene parse_scene(const nlohmann::json& j);
+/// Reads a JSON file strictly: a key given twice in one object is refused ("<kind>: duplicate
+/// key 'a.b'"); malformed JSON gives the parser's position; every error names the path.
+nlohmann::json read_json_file(const std::string& path, const std::string& kind);
 /// Reads a scene file (JSON); errors name the file.
 Scene load_scene(const std::string& path);
 /// The resolved scene: every key with its value.

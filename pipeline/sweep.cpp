@@ -92,10 +92,13 @@ SweepPlan expand_sweep(const json& spec) {
             if (!seen_axes.insert(k).second)
                 bad("sweep " + name + ": axis '" + k + "' appears in both grid and zip");
 
-    // Points: the grid crossed (first axis slowest), each crossed with the zip tuples.
-    std::vector<json> points{json::object()};
+    // Points: the grid crossed (first axis slowest, in key order), each crossed with the zip
+    // tuples. A spec of extra points only runs just those, not the base as well.
+    std::vector<json> points;
+    if (!grid.empty() || !zip.empty() || !spec.contains("extra")) points.push_back(json::object());
     for (const auto& [k, values] : grid) {
         std::vector<json> next;
+        if (points.empty()) points.push_back(json::object());
         for (const json& p : points)
             for (const json& v : values) {
                 json q = p;
@@ -147,14 +150,7 @@ SweepPlan expand_sweep(const json& spec) {
 }
 
 SweepPlan load_sweep(const std::string& path) {
-    json spec;
-    try {
-        spec = json::parse(read_file(path));
-    } catch (const json::parse_error& e) {
-        throw std::invalid_argument(path + ": malformed JSON: " + e.what());
-    } catch (const std::runtime_error& e) {
-        throw std::runtime_error(path + ": cannot read the sweep spec");
-    }
+    const json spec = read_json_file(path, "sweep");
     try {
         return expand_sweep(spec);
     } catch (const std::invalid_argument& e) {

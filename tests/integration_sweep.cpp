@@ -536,8 +536,8 @@ TEST(SweepRunner, RunSharedByTwoSweepsIsComputedOnce) {
 
 TEST(SweepRunner, FailingRunIsRetriedUpToMaxAttemptsAndKeepsItsError) {
     TempDir tmp;
-    // time.max_overlap 0.001, half the typical overlap (contact.overlap 0.002): the spin-up's
-    // first step passes it, so rubble run exits 1
+    // time.max_overlap 0.001, half the typical overlap (contact.overlap 0.002): the packing's
+    // preparation (which honours the same guard) passes it, so rubble run exits 1
     const std::string spec = write_spec(tmp, "failing", kFastBase, {{"time.max_overlap", {0.05, 0.001}}});
     const std::string db = tmp.file("results.db");
     const auto ids = run_ids(spec);
@@ -556,7 +556,7 @@ TEST(SweepRunner, FailingRunIsRetriedUpToMaxAttemptsAndKeepsItsError) {
     EXPECT_EQ(t.at(bad).results, 0);
     EXPECT_THAT(t.at(bad).error, AllOf(HasSubstr("worker exited with status 1"), HasSubstr("run.log"),
                                        HasSubstr("above the limit 0.001")));
-    EXPECT_EQ(worker_starts(t.at(bad).run_dir, bad), 2u);
+    EXPECT_EQ(occurrences(read_text(t.at(bad).run_dir + "/run.log"), "rubble: error: "), 2u);
 
     const Ran st = run({kBinary, "sweep", "status", "--db", db, "--sweep", "failing"}, tmp.file("st"));
     EXPECT_EQ(st.code, 0);
