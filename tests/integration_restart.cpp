@@ -43,10 +43,11 @@ struct Threads {
     ~Threads() { omp_set_num_threads(saved); }
 };
 
-/// The scene of tests/integration_run.cpp: 300 grains, fails at hold 6, 10 holds of 2100 steps.
+/// The scene of tests/integration_run.cpp: 300 grains; at this writing it fails at hold 6 and
+/// stops after 10 holds of 2100 steps.
 const char* const kSmallScene = R"({
   "particles": 300,
-  "spinup": {"omega0": 1.2, "hold_time": 0.5, "d_omega": 0.02},
+  "spinup": {"omega0": 1.16, "hold_time": 0.5, "d_omega": 0.02},
   "preparation": {"collapse_time": 6, "compaction_time": 2, "relax_time": 1}
 })";
 

@@ -35,11 +35,11 @@ struct Threads {
     ~Threads() { omp_set_num_threads(saved); }
 };
 
-/// 300 grains, a short preparation, spin-up from 1.2 in steps of 0.02: fails by spin deficit
-/// at hold 6 and stops after hold 9 (21000 steps, a few seconds).
+/// 300 grains, a short preparation, spin-up from 1.16 in steps of 0.02: at this writing it
+/// fails by spin deficit at hold 6 and stops after hold 9 (21000 steps, a few seconds).
 const char* const kSmallScene = R"({
   "particles": 300,
-  "spinup": {"omega0": 1.2, "hold_time": 0.5, "d_omega": 0.02},
+  "spinup": {"omega0": 1.16, "hold_time": 0.5, "d_omega": 0.02},
   "preparation": {"collapse_time": 6, "compaction_time": 2, "relax_time": 1}
 })";
 
