@@ -171,8 +171,10 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
     EXPECT_EQ(r.at("status"), "completed");
     EXPECT_EQ(r.at("stop_reason"), "failure_established");
     EXPECT_EQ(r.at("failed"), true);
+    // by the spin (spin_deficit; spin_stall or spin_lag with the stall and lag criteria) or by
+    // mass loss
     const std::string mode = r.at("failure_mode");
-    EXPECT_TRUE(mode == "spin_deficit" || mode == "mass_loss") << mode;
+    EXPECT_TRUE(mode.rfind("spin_", 0) == 0 || mode == "mass_loss") << mode;
     const int failure_hold = r.at("failure_hold"), critical_hold = r.at("critical_hold");
     const std::size_t holds = r.at("holds");
     EXPECT_GE(failure_hold, 3) << "the scene should hold for a few increments";
