@@ -276,6 +276,8 @@ void check_criteria(const FailureCriteria& c) {
         m << "failure criteria: d_omega must be > 0, got " << c.d_omega;
     else if (!(c.deficit >= 0.0))
         m << "failure criteria: deficit must be >= 0, got " << c.deficit;
+    else if (!(c.lag > 0.0))
+        m << "failure criteria: lag must be > 0, got " << c.lag;
     else if (!(c.mass_loss >= 0.0))
         m << "failure criteria: mass_loss must be >= 0, got " << c.mass_loss;
     else
@@ -297,7 +299,16 @@ std::size_t first_failure(const std::vector<HoldRecord>& holds, const FailureCri
             mode = "mass_loss";
             return k;
         }
-        if (h.measured_spin < h.imposed_spin - c.deficit * c.d_omega) {
+        // the hold gained less spin than it was given, by more than deficit * d_omega
+        const bool stall =
+            k == 0 ? h.measured_spin < h.imposed_spin - c.deficit * c.d_omega
+                   : h.measured_spin - holds[k - 1].measured_spin <
+                         h.imposed_spin - holds[k - 1].imposed_spin - c.deficit * c.d_omega;
+        if (stall) {
+            mode = "spin_stall";
+            return k;
+        }
+        if (h.measured_spin < h.imposed_spin - c.lag * c.d_omega) {
             mode = "spin_deficit";
             return k;
         }

@@ -104,17 +104,24 @@ struct HoldRecord {
 /// When a hold counts as failed (MODEL.md section 9: critical spin).
 ///
 /// While the body holds its shape, every increment adds I d_omega to L and the measured
-/// spin follows the imposed staircase; elastic stretching lowers it by far less than one
-/// step. After failure it falls below the staircase: a deformed body has more inertia for
-/// the same L, a shedding body loses angular momentum with its mass. The deficit is
-/// measured in units of the step d_omega because that is the resolution of the staircase:
-/// half a step (the default) is well above the noise of a hold average and the elastic
-/// deficit, and below the one-step lag a body that stops following would show at the next
-/// hold. Mass loss catches shedding before it shows in the spin: the default 0.002 is
-/// about 6 grains of 3000, more than the flicker of a loose surface grain or two.
+/// spin follows the imposed staircase, one step per hold. After failure it stops
+/// following: a deformed body has more inertia for the same L, a shedding body loses
+/// angular momentum with its mass. Two spin tests, in units of the step d_omega (the
+/// resolution of the staircase):
+/// - stall: a hold gains less than its increment minus deficit * d_omega (default half
+///   a step). This is the failure of a body that gives way: its spin stops rising.
+/// - lag: the measured spin has fallen behind the staircase by more than lag * d_omega
+///   (default 3 steps). A body that bulges elastically lags a little more at every hold
+///   (its inertia grows with the spin: N = 3000 runs lag 0.6 step at spin 1.05 while
+///   still gaining 97 % of every step), so a cumulative test at half a step would call
+///   elastic stretching failure; three steps catches slow plastic creep instead.
+/// Mass loss catches shedding before it shows in the spin: the default 0.002 is about 6
+/// grains of 3000, more than the flicker of a loose surface grain or two.
 struct FailureCriteria {
-    /// Failure when measured_spin < imposed_spin - deficit * d_omega.
+    /// Stall when a hold's spin gain < its imposed gain - deficit * d_omega.
     double deficit = 0.5;
+    /// Lag when measured_spin < imposed_spin - lag * d_omega.
+    double lag = 3.0;
     /// Or when the main body has lost more than this fraction of the initial mass since the
     /// first record: holds[0].mass_fraction - mass_fraction > mass_loss (the first record is
     /// the reference, so grains loose before the spin-up are not counted as failure).

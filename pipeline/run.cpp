@@ -143,6 +143,7 @@ RunSetup setup_run(const Scene& s, State st) {
     out.spin.samples = s.spinup.samples;
     out.spin.holds_after_failure = s.stop.holds_after_failure;
     out.spin.failure.deficit = s.failure.deficit;
+    out.spin.failure.lag = s.failure.lag;
     out.spin.failure.mass_loss = s.failure.mass_loss;
     out.spin.failure.d_omega = s.spinup.d_omega;
     out.spin.removal_radius = s.escape.removal_radius;

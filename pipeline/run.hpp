@@ -16,7 +16,7 @@ namespace rubble {
 
 /// Version of the model: changes whenever the same scene would give different results.
 /// Part of every run identity and packing key.
-inline constexpr const char* kModelVersion = "1";
+inline constexpr const char* kModelVersion = "2"; // 2: failure by stall or 3-step lag
 
 /// Where a run writes and how it runs.
 struct RunOptions {

@@ -107,7 +107,9 @@ constexpr Key kKeys[] = {
      "holds run after the first hold of failure"},
 
     {RUBBLE_KEY(failure.deficit), above(0),
-     "failure: measured spin below the imposed one by more than this times d_omega"},
+     "failure (stall): a hold gains less than its increment minus this times d_omega"},
+    {RUBBLE_KEY(failure.lag), above(0),
+     "failure (lag): the measured spin below the imposed one by more than this times d_omega"},
     {RUBBLE_KEY(failure.mass_loss), open(0, 1),
      "failure also: the main body lost more than this fraction of its mass"},
 

@@ -40,7 +40,8 @@ struct StopSpec {
 
 /// Failure detection (see engine/measure.hpp).
 struct FailureSpec {
-    double deficit = 0.5;      ///< measured below imposed by more than deficit * d_omega
+    double deficit = 0.5;      ///< a hold gains less than its step minus deficit * d_omega
+    double lag = 3.0;          ///< or the spin lags the staircase by more than lag * d_omega
     double mass_loss = 0.002;  ///< or the main body lost more than this mass fraction
 
     bool operator==(const FailureSpec&) const = default; ///< every member equal

@@ -374,7 +374,7 @@ TEST(AnalyzeHolds, DropBelowHalfStepIsFailureAndCriticalIsPeakBefore) {
         h[k].measured_spin = h[k].imposed_spin;
     const CriticalSpin cs = analyze_holds(h, criteria());
     EXPECT_TRUE(cs.failed);
-    EXPECT_EQ(cs.failure_mode, "spin_deficit");
+    EXPECT_EQ(cs.failure_mode, "spin_stall");
     EXPECT_EQ(cs.failure_hold, 11);
     EXPECT_EQ(cs.critical_hold, 10);
     EXPECT_DOUBLE_EQ(cs.critical_spin, h[9].measured_spin);
@@ -414,16 +414,48 @@ TEST(AnalyzeHolds, SheddingWhileSpinFollowsIsMassLoss) {
 
 TEST(AnalyzeHolds, NoisyFollowingSeriesReachesMaxSpinWithoutFailure) {
     auto h = staircase(20);
-    // Within tolerance, noisy, the largest value not at the end.
-    const double dev[5] = {-0.45, 0.3, -0.2, 0.1, -0.4};
+    // Within tolerance, noisy: every hold gains more than half a step (a hold whose spin
+    // falls, so that the peak is not at the end, is a stall by definition), some holds
+    // above the imposed spin.
+    const double dev[5] = {-0.27, 0.18, -0.12, 0.06, -0.24};
     for (std::size_t k = 0; k < h.size(); ++k)
         h[k].measured_spin = h[k].imposed_spin + dev[k % 5] * kStep;
-    h[17].measured_spin = h[19].measured_spin + 0.1 * kStep; // above imposed, allowed
     const CriticalSpin cs = analyze_holds(h, criteria());
     EXPECT_FALSE(cs.failed);
     EXPECT_EQ(cs.failure_mode, "none");
-    EXPECT_EQ(cs.critical_hold, 18);
-    EXPECT_DOUBLE_EQ(cs.critical_spin, h[17].measured_spin);
+    EXPECT_EQ(cs.critical_hold, 20);
+    EXPECT_DOUBLE_EQ(cs.critical_spin, h[19].measured_spin);
+    // the same noise at twice the amplitude stalls where a hold gains only 1 - 0.9 steps
+    auto loud = staircase(20);
+    for (std::size_t k = 0; k < loud.size(); ++k)
+        loud[k].measured_spin = loud[k].imposed_spin + 2.0 * dev[k % 5] * kStep;
+    EXPECT_EQ(analyze_holds(loud, criteria()).failure_mode, "spin_stall");
+}
+
+TEST(AnalyzeHolds, ElasticLagThatKeepsGainingIsNotFailure) {
+    // As in the N = 3000 runs: every hold gains 97 % of its step, so the lag grows to
+    // 0.03 k steps; at 30 holds it is 0.9 step, still below the 3-step lag limit.
+    auto h = staircase(30);
+    for (std::size_t k = 0; k < h.size(); ++k)
+        h[k].measured_spin = h[k].imposed_spin - 0.03 * double(k) * kStep;
+    const CriticalSpin cs = analyze_holds(h, criteria());
+    EXPECT_FALSE(cs.failed) << cs.failure_mode;
+    EXPECT_EQ(cs.critical_hold, 30);
+}
+
+TEST(AnalyzeHolds, SlowCreepPastThreeStepsOfLagIsFailure) {
+    // Each hold gains 0.8 of its step (no stall), so the lag passes 3 steps at k = 16.
+    auto h = staircase(25);
+    for (std::size_t k = 0; k < h.size(); ++k)
+        h[k].measured_spin = h[k].imposed_spin - 0.2 * double(k) * kStep;
+    const CriticalSpin cs = analyze_holds(h, criteria());
+    EXPECT_TRUE(cs.failed);
+    EXPECT_EQ(cs.failure_mode, "spin_deficit");
+    EXPECT_EQ(cs.failure_hold, 17); // index 16, hold numbers start at 1
+    EXPECT_EQ(cs.critical_hold, 17); // still rising: the failure hold is the peak
+    FailureCriteria loose = criteria();
+    loose.lag = 10.0;
+    EXPECT_FALSE(analyze_holds(h, loose).failed);
 }
 
 TEST(FailureEstablished, CountsRecordsAfterTheFailure) {
