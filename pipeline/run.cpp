@@ -400,9 +400,18 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     std::string error;
     try {
         while (!st.finished) {
+            if (o.stop_at_step > 0 && sim.step_count >= o.stop_at_step) {
+                checkpoint();
+                if (!o.quiet)
+                    std::printf("run %s: stop requested at step %llu; checkpointed\n", id.c_str(),
+                                static_cast<unsigned long long>(sim.step_count));
+                return {nlohmann::json(), kExitCheckpointed};
+            }
             std::uint64_t chunk = std::min<std::uint64_t>(200, run.spin.hold_steps - st.hold_step);
             if (o.stop_at_step > sim.step_count)
                 chunk = std::min(chunk, o.stop_at_step - sim.step_count);
+            if (o.checkpoint_steps > 0)
+                chunk = std::min(chunk, o.checkpoint_steps - sim.step_count % o.checkpoint_steps);
             const std::size_t before = st.holds.size();
             advance_spinup(sim, run.spin, st, chunk);
             const bool hold_end = st.holds.size() != before;

@@ -18,12 +18,10 @@ using nlohmann::json;
 /// The resolved default scene, whose dotted paths are the valid axis names.
 bool is_scene_key(const std::string& dotted) {
     static const json defaults = to_json(Scene{});
-    json::json_pointer p("/" + [&] {
-        std::string s = dotted;
-        for (char& c : s)
-            if (c == '.') c = '/';
-        return s;
-    }());
+    std::string pointer(1, '/');
+    pointer.reserve(dotted.size() + 1);
+    for (char c : dotted) pointer.push_back(c == '.' ? '/' : c);
+    const json::json_pointer p(pointer);
     return defaults.contains(p) && !defaults.at(p).is_object();
 }
 
