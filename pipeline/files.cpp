@@ -6,6 +6,8 @@
 #include <unistd.h>
 
 #include <cerrno>
+#include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
@@ -59,6 +61,14 @@ std::string text_hash(const std::string& text) {
     Hasher h;
     h.add(text.data(), text.size());
     return hex_digest(h.value());
+}
+
+std::string format_hms(double seconds) {
+    if (!std::isfinite(seconds) || seconds < 0) return "--:--:--";
+    const long t = long(seconds + 0.5);
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%02ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
+    return buf;
 }
 
 void make_dirs(const std::string& path) { std::filesystem::create_directories(path); }

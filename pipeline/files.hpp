@@ -14,6 +14,8 @@ std::string read_file(const std::string& path);
 std::string text_hash(const std::string& text);
 /// Creates the directory and its parents.
 void make_dirs(const std::string& path);
+/// Seconds as hh:mm:ss ("--:--:--" when not finite or negative).
+std::string format_hms(double seconds);
 /// fsyncs a file or directory by path (best effort for directories).
 void sync_path(const std::string& path);
 

@@ -40,14 +40,6 @@ ContactSettings contact_settings(const Scene& s) {
     return cs;
 }
 
-std::string fmt_hms(double seconds) {
-    if (!std::isfinite(seconds) || seconds < 0) return "--:--:--";
-    const long t = long(seconds + 0.5);
-    char buf[32];
-    std::snprintf(buf, sizeof buf, "%02ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
-    return buf;
-}
-
 } // namespace
 
 std::unique_ptr<Gravity> make_gravity(const Scene& s) {
@@ -106,7 +98,7 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
         if (quiet) return;
         const double el = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
         std::printf("  %-10s t %7.3f  contacts %6zu  max overlap %.3g  elapsed %s\n", stage.c_str(),
-                    sim.time, sim.stats.contacts, sim.stats.max_overlap, fmt_hms(el).c_str());
+                    sim.time, sim.stats.contacts, sim.stats.max_overlap, format_hms(el).c_str());
         std::fflush(stdout);
     };
     State packed = prepare_packing(std::move(cloud), cp, dt, make_gravity(s), pp, report, progress);
@@ -429,8 +421,8 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
                     std::printf("hold %4d  spin %.5f (imposed %.5f)  eps %.4f  mass %.4f  frag %zu  "
                                 "elapsed %s  remaining %s%s\n",
                                 h.hold, h.measured_spin, h.imposed_spin, h.eps, h.mass_fraction,
-                                h.fragments, fmt_hms(wall_before + elapsed()).c_str(),
-                                cs.failed ? "" : "<= ", fmt_hms(per_hold * left).c_str());
+                                h.fragments, format_hms(wall_before + elapsed()).c_str(),
+                                cs.failed ? "" : "<= ", format_hms(per_hold * left).c_str());
                     std::fflush(stdout);
                 }
             }
@@ -464,7 +456,7 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
                     r["failure_hold"].get<int>(), r["failure_mode"].get<std::string>().c_str(),
                     r["final_mass_fraction"].get<double>(),
                     static_cast<unsigned long long>(sim.step_count),
-                    fmt_hms(wall_before + elapsed()).c_str(),
+                    format_hms(wall_before + elapsed()).c_str(),
                     r["state_digest"].get<std::string>().c_str());
     if (!error.empty()) throw SimulationError(error + " (holds so far kept in " + o.out_dir + ")");
     return {r, 0};

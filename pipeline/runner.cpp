@@ -86,14 +86,6 @@ std::vector<HoldRow> read_holds_csv(const std::string& path) {
     return rows;
 }
 
-std::string fmt_hms(double s) {
-    if (!std::isfinite(s) || s < 0) return "--:--:--";
-    const long t = long(s + 0.5);
-    char b[32];
-    std::snprintf(b, sizeof b, "%02ld:%02ld:%02ld", t / 3600, (t / 60) % 60, t % 60);
-    return b;
-}
-
 pid_t start_worker(const RunnerOptions& o, const Claim& c, int threads, const std::string& packings) {
     const std::string scene_path = c.run_dir + "/scene.json";
     make_dirs(c.run_dir);
@@ -200,12 +192,12 @@ int run_sweep(const RunnerOptions& o) {
         std::string eta = "--:--:--";
         if (!durations.empty()) {
             mean /= double(durations.size());
-            eta = fmt_hms(mean * std::ceil(double(left) / jobs));
+            eta = format_hms(mean * std::ceil(double(left) / jobs));
         }
         std::printf("sweep %s: done %d, running %d, failed %d, pending %d; elapsed %s, "
                     "estimated to finish %s\n",
                     plan.name.c_str(), s.done, s.running, s.failed, s.pending,
-                    fmt_hms(since(t0)).c_str(), eta.c_str());
+                    format_hms(since(t0)).c_str(), eta.c_str());
         std::fflush(stdout);
     };
     progress();
@@ -264,7 +256,7 @@ int run_sweep(const RunnerOptions& o) {
                     if (!o.quiet)
                         std::printf("done  %s: critical spin %.5f (hold %d), %s\n",
                                     w.claim.run_id.c_str(), result.value("critical_spin", 0.0),
-                                    result.value("critical_hold", -1), fmt_hms(since(w.started)).c_str());
+                                    result.value("critical_hold", -1), format_hms(since(w.started)).c_str());
                 } catch (const std::exception& e) {
                     db.fail_run(w.claim.run_id, w.id, std::string("collecting the result: ") + e.what());
                     ++failures;
