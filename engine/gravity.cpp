@@ -29,14 +29,17 @@ void partner_sum(const double* __restrict px, const double* __restrict py,
 }
 } // namespace
 
-void DirectGravity::forces(const State& s, std::vector<Vec3>& force) {
-    const std::size_t n = s.size();
-    force.resize(n);
+void DirectGravity::forces_on(const State& s, const std::vector<std::size_t>& targets,
+                              std::vector<Vec3>& out) const {
     // Compact the active particles so the inner loop is branch-free and contiguous.
-    std::vector<std::size_t> act;
+    const std::size_t n = s.size();
+    std::vector<std::size_t> act, pos(n, n);
     act.reserve(n);
     for (std::size_t i = 0; i < n; ++i)
-        if (s.active[i]) act.push_back(i);
+        if (s.active[i]) {
+            pos[i] = act.size();
+            act.push_back(i);
+        }
     const std::size_t na = act.size();
     std::vector<double> px(na), py(na), pz(na), pm(na);
     for (std::size_t k = 0; k < na; ++k) {
@@ -45,18 +48,27 @@ void DirectGravity::forces(const State& s, std::vector<Vec3>& force) {
         pz[k] = s.x[act[k]].z();
         pm[k] = s.m[act[k]];
     }
-    for (std::size_t i = 0; i < n; ++i) force[i].setZero();
+    out.assign(targets.size(), Vec3::Zero());
     const double g = G;
-#pragma omp parallel for if(na >= 1000) schedule(static)
-    for (std::size_t a = 0; a < na; ++a) {
+    const std::size_t nt = targets.size();
+#pragma omp parallel for if(nt * na >= 1000000) schedule(static)
+    for (std::size_t t = 0; t < nt; ++t) {
+        const std::size_t a = pos[targets[t]];
+        if (a == n) continue; // inactive target: no force
         double fx = 0, fy = 0, fz = 0;
         const double xa = px[a], ya = py[a], za = pz[a], ma = pm[a];
         partner_sum(px.data(), py.data(), pz.data(), pm.data(), 0, a, xa, ya, za, ma, g, fx, fy,
                     fz);
         partner_sum(px.data(), py.data(), pz.data(), pm.data(), a + 1, na, xa, ya, za, ma, g, fx,
                     fy, fz);
-        force[act[a]] = Vec3(fx, fy, fz);
+        out[t] = Vec3(fx, fy, fz);
     }
+}
+
+void DirectGravity::forces(const State& s, std::vector<Vec3>& force) {
+    std::vector<std::size_t> all(s.size());
+    for (std::size_t i = 0; i < all.size(); ++i) all[i] = i;
+    forces_on(s, all, force);
 }
 
 double DirectGravity::potential(const State& s) const {

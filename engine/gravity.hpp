@@ -31,6 +31,10 @@ class DirectGravity final : public Gravity {
 public:
     using Gravity::Gravity;
     void forces(const State& s, std::vector<Vec3>& force) override;
+    /// Forces on the listed active slots only (out[k] for targets[k]), by the same
+    /// arithmetic as forces(): the reference of the tree benchmark's subsampled targets.
+    void forces_on(const State& s, const std::vector<std::size_t>& targets,
+                   std::vector<Vec3>& out) const;
     double potential(const State& s) const override;
     std::string name() const override { return "direct"; }
 };

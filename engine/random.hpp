@@ -6,7 +6,8 @@
 
 namespace rubble {
 
-/// splitmix64-seeded xoshiro256** generator; its state is four words, saved in checkpoints.
+/// splitmix64-seeded xoshiro256** generator; its state is four words (a run draws
+/// nothing after preparation, so checkpoints need none).
 class Rng {
 public:
     /// Seeds all four words from one 64-bit seed through splitmix64.

@@ -78,48 +78,6 @@ struct Samples {
     }
 };
 
-/// Pull of partners [b0, b1) on (xa, ya, za, ma), as DirectGravity sums it.
-void partner_sum(const double* __restrict px, const double* __restrict py,
-                 const double* __restrict pz, const double* __restrict pm, std::size_t b0,
-                 std::size_t b1, double xa, double ya, double za, double ma, double g, double f[3]) {
-    double sx = 0.0, sy = 0.0, sz = 0.0;
-#pragma omp simd reduction(+ : sx, sy, sz)
-    for (std::size_t b = b0; b < b1; ++b) {
-        const double dx = px[b] - xa, dy = py[b] - ya, dz = pz[b] - za;
-        const double d2 = dx * dx + dy * dy + dz * dz;
-        const double c = g * (ma * pm[b]) / (d2 * std::sqrt(d2));
-        sx += c * dx;
-        sy += c * dy;
-        sz += c * dz;
-    }
-    f[0] += sx;
-    f[1] += sy;
-    f[2] += sz;
-}
-
-/// Direct forces on the listed targets only, by the arithmetic of DirectGravity.
-void direct_on_targets(const State& s, double g, const std::vector<std::size_t>& targets,
-                       std::vector<Vec3>& out) {
-    const std::size_t n = s.size();
-    std::vector<double> px(n), py(n), pz(n), pm(n);
-    for (std::size_t k = 0; k < n; ++k) {
-        px[k] = s.x[k].x();
-        py[k] = s.x[k].y();
-        pz[k] = s.x[k].z();
-        pm[k] = s.m[k];
-    }
-    out.assign(targets.size(), Vec3::Zero());
-#pragma omp parallel for schedule(static)
-    for (std::size_t t = 0; t < targets.size(); ++t) {
-        const std::size_t a = targets[t];
-        const double xa = px[a], ya = py[a], za = pz[a], ma = pm[a];
-        double f[3] = {0, 0, 0};
-        partner_sum(px.data(), py.data(), pz.data(), pm.data(), 0, a, xa, ya, za, ma, g, f);
-        partner_sum(px.data(), py.data(), pz.data(), pm.data(), a + 1, n, xa, ya, za, ma, g, f);
-        out[t] = Vec3(f[0], f[1], f[2]);
-    }
-}
-
 int bench_gravity(const GravityBenchOptions& o) {
     std::vector<int> threads = o.threads;
     if (threads.empty()) threads.push_back(omp_get_max_threads());
@@ -154,7 +112,7 @@ int bench_gravity(const GravityBenchOptions& o) {
             std::vector<Vec3> ref;
             auto direct_call = [&] {
                 if (full) direct.forces(s, ref);
-                else direct_on_targets(s, kG, targets, ref);
+                else DirectGravity(kG).forces_on(s, targets, ref);
             };
             std::vector<TreeGravity> trees;
             std::vector<std::vector<Vec3>> ft(o.theta.size());
@@ -194,7 +152,7 @@ int bench_gravity(const GravityBenchOptions& o) {
                 std::vector<Vec3> fs;
                 Samples ss;
                 for (int r = 0; r < rounds; ++r) {
-                    ss.take(0.0, 1, [&] { direct_on_targets(s, kG, sub, fs); });
+                    ss.take(0.0, 1, [&] { DirectGravity(kG).forces_on(s, sub, fs); });
                     ds.take(0.0, 1, direct_call);
                 }
                 std::printf("        (check of the extrapolation, N=%zu, %d threads: direct on %zu "
