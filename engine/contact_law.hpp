@@ -66,11 +66,24 @@ inline Vec3 rotate_between(const Vec3& a, const Vec3& b, const Vec3& x) {
     return c * x + k.cross(x) + k * (k.dot(x) / (1.0 + c));
 }
 
+/// The minimal rotation from the previous normal to the current one, computed once
+/// per contact and applied to both springs (s and M).
+struct NormalRotation {
+    Vec3 k;      ///< n_prev x n
+    double c;    ///< n_prev . n
+    double opc;  ///< 1 + c
+    explicit NormalRotation(const Vec3& a, const Vec3& b) : k(a.cross(b)), c(a.dot(b)), opc(1.0 + c) {}
+    /// rotate_between(a, b, x), with the same arithmetic.
+    Vec3 operator()(const Vec3& x) const { return c * x + k.cross(x) + k * (k.dot(x) / opc); }
+};
+
 /// Evaluates the contact law for one closed contact and advances its history.
 /// Terms are selected at compile time so that a scene without cohesion, friction
-/// or rolling pays nothing for them.
+/// or rolling pays nothing for them. Always inlined into the pair loop, so that the
+/// Geometry and the result live in registers.
 template <bool kCohesion, bool kFriction, bool kRolling>
-inline ContactForce evaluate(const Geometry& g, const ContactParams& p, History& h) {
+[[gnu::always_inline]] inline ContactForce evaluate(const Geometry& g, const ContactParams& p,
+                                                    History& h) {
     ContactForce out;
     const Vec3& n = g.n;
     const double sqrt_xi = std::sqrt(g.xi);
@@ -89,55 +102,60 @@ inline ContactForce evaluate(const Geometry& g, const ContactParams& p, History&
     out.F = fn * n;
     out.tau_i.setZero();
     out.tau_j.setZero();
-    const double fn_abs = std::abs(fn);
-    const bool first = h.n.squaredNorm() == 0.0;
+    if constexpr (kFriction || kRolling) {
+        const double fn_abs = std::abs(fn);
+        const bool first = h.n.squaredNorm() == 0.0;
+        const NormalRotation rot(h.n, n);
+        const double kn_sqrt_xi = p.k_n * sqrt_xi;
 
-    if constexpr (kFriction) {
-        // 3.2 tangential spring at the contact point, local Coulomb limit.
-        const Vec3 li = -(g.ri - 0.5 * g.xi) * n;
-        const Vec3 lj = (g.rj - 0.5 * g.xi) * n;
-        const Vec3 vc = vrel + g.wi.cross(li) - g.wj.cross(lj);
-        const Vec3 vt = vc - vc.dot(n) * n;
-        Vec3 s = first ? Vec3::Zero() : rotate_between(h.n, n, h.s);
-        s -= s.dot(n) * n; // remove round-off drift out of the tangent plane
-        s += vt * g.dt;
-        const double kt = p.kt_ratio * 1.5 * p.k_n * sqrt_xi;
-        Vec3 ft = -kt * s;
-        const double flim = p.mu * fn_abs;
-        const double ft2 = ft.squaredNorm();
-        if (ft2 > flim * flim) {
-            const double scale = flim / std::sqrt(ft2);
-            ft *= scale;
-            s *= scale;
+        if constexpr (kFriction) {
+            // 3.2 tangential spring at the contact point, local Coulomb limit.
+            const double ai = g.ri - 0.5 * g.xi, aj = g.rj - 0.5 * g.xi;
+            const Vec3 li = -ai * n;
+            const Vec3 lj = aj * n;
+            const Vec3 vc = vrel + g.wi.cross(li) - g.wj.cross(lj);
+            const Vec3 vt = vc - vc.dot(n) * n;
+            Vec3 s = first ? Vec3::Zero() : rot(h.s);
+            s -= s.dot(n) * n; // remove round-off drift out of the tangent plane
+            s += vt * g.dt;
+            const double kt = p.kt_ratio * 1.5 * p.k_n * sqrt_xi;
+            Vec3 ft = -kt * s;
+            const double flim = p.mu * fn_abs;
+            const double ft2 = ft.squaredNorm();
+            if (ft2 > flim * flim) {
+                const double scale = flim / std::sqrt(ft2);
+                ft *= scale;
+                s *= scale;
+            }
+            h.s = s;
+            out.F += ft;
+            out.tau_i = li.cross(ft);
+            out.tau_j = -lj.cross(ft);
         }
-        h.s = s;
-        out.F += ft;
-        out.tau_i = li.cross(ft);
-        out.tau_j = -lj.cross(ft);
-    }
-    if constexpr (kRolling) {
-        // 3.3 rolling and twisting: elastic-plastic spring-dashpot, Ai et al. 2011 (type C),
-        // on the whole relative rotation (omega_i - omega_j) dt.
-        const double Rr = g.ri * g.rj / (g.ri + g.rj);
-        const double kr = 2.25 * (p.k_n * sqrt_xi) * p.mu_r * p.mu_r * Rr * Rr;
-        // reduced inertia about the contact point (parallel axes): I + m r^2 = 1.4 m r^2
-        const double Ii = 1.4 * g.mi * g.ri * g.ri, Ij = 1.4 * g.mj * g.rj * g.rj;
-        const double Ir = Ii * Ij / (Ii + Ij);
-        const Vec3 wrel = g.wi - g.wj;
-        Vec3 M = first ? Vec3::Zero() : rotate_between(h.n, n, h.M);
-        M -= kr * g.dt * wrel;
-        const double mmax = p.mu_r * Rr * fn_abs;
-        const double m2 = M.squaredNorm();
-        Vec3 Mt = M;
-        if (m2 >= mmax * mmax) {
-            M *= (m2 > 0.0 ? mmax / std::sqrt(m2) : 0.0); // fully mobilised: no damping
-            Mt = M;
-        } else {
-            Mt -= p.eta_r * 2.0 * std::sqrt(Ir * kr) * wrel;
+        if constexpr (kRolling) {
+            // 3.3 rolling and twisting: elastic-plastic spring-dashpot, Ai et al. 2011 (type
+            // C), on the whole relative rotation (omega_i - omega_j) dt.
+            const double Rr = g.ri * g.rj / (g.ri + g.rj);
+            const double kr = 2.25 * kn_sqrt_xi * p.mu_r * p.mu_r * Rr * Rr;
+            const Vec3 wrel = g.wi - g.wj;
+            Vec3 M = first ? Vec3::Zero() : rot(h.M);
+            M -= kr * g.dt * wrel;
+            const double mmax = p.mu_r * Rr * fn_abs;
+            const double m2 = M.squaredNorm();
+            Vec3 Mt = M;
+            if (m2 >= mmax * mmax) {
+                M *= (m2 > 0.0 ? mmax / std::sqrt(m2) : 0.0); // fully mobilised: no damping
+                Mt = M;
+            } else {
+                // reduced inertia about the contact point (parallel axes): I + m r^2 = 1.4 m r^2
+                const double Ii = 1.4 * g.mi * g.ri * g.ri, Ij = 1.4 * g.mj * g.rj * g.rj;
+                const double Ir = Ii * Ij / (Ii + Ij);
+                Mt -= p.eta_r * 2.0 * std::sqrt(Ir * kr) * wrel;
+            }
+            h.M = M;
+            out.tau_i += Mt;
+            out.tau_j -= Mt;
         }
-        h.M = M;
-        out.tau_i += Mt;
-        out.tau_j -= Mt;
     }
     h.n = n;
     h.age += g.dt;

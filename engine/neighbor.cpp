@@ -1,11 +1,47 @@
 #include "engine/neighbor.hpp"
 
+#include <Eigen/SVD>
+
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
 #include <string>
 
 namespace rubble {
+
+namespace {
+
+/// Largest squared distance of an active particle from where the rigid motion
+/// x -> R (x_ref - c_ref) + c carries it. R is the best-fitting rotation (Kabsch) of
+/// the active particles' positions about their centroids c_ref and c. Serial, so the
+/// same on any thread count.
+double rigid_residual2(const State& s, const std::vector<Vec3>& x_ref) {
+    const std::size_t n = s.size();
+    Vec3 c_ref = Vec3::Zero(), c = Vec3::Zero();
+    std::size_t na = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!s.active[i]) continue;
+        c_ref += x_ref[i];
+        c += s.x[i];
+        ++na;
+    }
+    if (na == 0) return 0.0;
+    c_ref /= double(na);
+    c /= double(na);
+    Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
+    for (std::size_t i = 0; i < n; ++i)
+        if (s.active[i]) H.noalias() += (x_ref[i] - c_ref) * (s.x[i] - c).transpose();
+    const Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
+    Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
+    if ((svd.matrixV() * svd.matrixU().transpose()).determinant() < 0.0) D(2, 2) = -1.0;
+    const Eigen::Matrix3d R = svd.matrixV() * D * svd.matrixU().transpose();
+    double worst = 0.0;
+    for (std::size_t i = 0; i < n; ++i)
+        if (s.active[i]) worst = std::max(worst, (s.x[i] - c - R * (x_ref[i] - c_ref)).squaredNorm());
+    return worst;
+}
+
+} // namespace
 
 bool NeighborList::stale(const State& s) const {
     if (x_ref.size() != s.size() || builds == 0) return true;
@@ -16,7 +52,11 @@ bool NeighborList::stale(const State& s) const {
     for (std::size_t i = 0; i < n; ++i) {
         if (s.active[i] && (s.x[i] - x_ref[i]).squaredNorm() > lim2) out = true;
     }
-    return out;
+    if (!out) return false;
+    // Some grain moved more than skin/2, but a rigid motion of the whole set changes
+    // no pair distance: what counts is the motion left after the best rigid fit. A
+    // spinning body keeps its list until its grains move against each other.
+    return rigid_residual2(s, x_ref) > lim2;
 }
 
 namespace {

@@ -37,8 +37,10 @@ public:
     std::vector<Vec3> x_ref;              ///< positions at the last build
     std::uint64_t builds = 0;             ///< number of builds so far
 
-    /// True when the largest displacement since the last build exceeds skin / 2, or
-    /// the particle count changed.
+    /// True when the list may miss a contact: some active particle has moved more than
+    /// skin / 2 from its build position, even after removing the best-fitting rigid
+    /// motion of all active particles (which changes no pair distance), or the particle
+    /// count changed.
     bool stale(const State& s) const;
     /// Rebuilds from the state, carrying every closed contact's history over by key.
     void build(const State& s);

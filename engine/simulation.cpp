@@ -37,8 +37,7 @@ namespace {
 
 template <bool kCoh, bool kFric, bool kRoll>
 void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double dt,
-               std::vector<Vec3>& pf, std::vector<Vec3>& pti, std::vector<Vec3>& ptj,
-               ContactStats& st) {
+               std::vector<PairForce>& out, ContactStats& st) {
     const std::size_t np = nl.size();
     std::size_t contacts = 0;
     double maxov = 0.0;
@@ -54,10 +53,11 @@ void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double 
             const double dist2 = d.squaredNorm();
             const double rs = s.r[i] + s.r[j];
             if (dist2 >= rs * rs || !s.active[i] || !s.active[j]) {
-                nl.hist[k] = History{}; // the contact opened: its history ends
-                pf[k].setZero();
-                pti[k].setZero();
-                ptj[k].setZero();
+                // the contact opened: its history ends (written only if there was one)
+                if (nl.hist[k].age != 0.0) nl.hist[k] = History{};
+                out[k].F.setZero();
+                out[k].tau_i.setZero();
+                out[k].tau_j.setZero();
                 continue;
             }
             const double dist = std::sqrt(dist2);
@@ -75,9 +75,9 @@ void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double 
             g.sigma_yy = p.sigma_yy[std::size_t(region_pair(s.region[i], s.region[j]))];
             g.dt = dt;
             const ContactForce cf = evaluate<kCoh, kFric, kRoll>(g, p, nl.hist[k]);
-            pf[k] = cf.F;
-            pti[k] = cf.tau_i;
-            ptj[k] = cf.tau_j;
+            out[k].F = cf.F;
+            out[k].tau_i = cf.tau_i;
+            out[k].tau_j = cf.tau_j;
             ++contacts;
             const double ov = g.xi / std::min(g.ri, g.rj);
             if (ov > my_max || (ov == my_max && k < my_p)) {
@@ -100,8 +100,7 @@ void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double 
 }
 
 using PairLoop = void (*)(const State&, NeighborList&, const ContactParams&, double,
-                          std::vector<Vec3>&, std::vector<Vec3>&, std::vector<Vec3>&,
-                          ContactStats&);
+                          std::vector<PairForce>&, ContactStats&);
 
 PairLoop select_pair_loop(const ContactParams& p) {
     static const PairLoop table[8] = {
@@ -120,10 +119,8 @@ void Simulation::contact_forces() {
     State& s = state;
     NeighborList& nl = neighbors;
     const std::size_t np = nl.size();
-    m_pair_f.resize(np);
-    m_pair_ti.resize(np);
-    m_pair_tj.resize(np);
-    select_pair_loop(contact)(s, nl, contact, dt, m_pair_f, m_pair_ti, m_pair_tj, stats);
+    m_pair.resize(np);
+    select_pair_loop(contact)(s, nl, contact, dt, m_pair, stats);
     // Gather: every slot sums its own pairs in pair order, the same on any thread count.
     const std::size_t n = s.size();
 #pragma omp parallel for if(n >= 4000) schedule(static)
@@ -132,12 +129,13 @@ void Simulation::contact_forces() {
         for (std::uint32_t e = nl.offset[i]; e < nl.offset[i + 1]; ++e) {
             const std::uint32_t code = nl.entry[e];
             const std::size_t k = code >> 1;
+            const PairForce& pf = m_pair[k];
             if (code & 1u) {
-                f -= m_pair_f[k];
-                t += m_pair_tj[k];
+                f -= pf.F;
+                t += pf.tau_j;
             } else {
-                f += m_pair_f[k];
-                t += m_pair_ti[k];
+                f += pf.F;
+                t += pf.tau_i;
             }
         }
         s.f[i] = f;

@@ -20,6 +20,13 @@ public:
     using std::runtime_error::runtime_error;
 };
 
+/// One pair's contribution, as the pair loop leaves it for the gather.
+struct PairForce {
+    Vec3 F;     ///< force on i (j gets -F)
+    Vec3 tau_i; ///< torque on i
+    Vec3 tau_j; ///< torque on j
+};
+
 /// Contact statistics of the last force evaluation.
 struct ContactStats {
     std::size_t contacts = 0;     ///< closed contacts
@@ -82,7 +89,7 @@ private:
     void contact_forces();
     void preparation_forces();
     void check_state() const;
-    std::vector<Vec3> m_pair_f, m_pair_ti, m_pair_tj;
+    std::vector<PairForce> m_pair; ///< per-pair results of the last contact evaluation
 };
 
 }  // namespace rubble

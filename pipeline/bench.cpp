@@ -1,6 +1,8 @@
 #include "pipeline/bench.hpp"
 
+#include "engine/analytic.hpp"
 #include "engine/diagnostics.hpp"
+#include "engine/gravity.hpp"
 #include "pipeline/run.hpp"
 #include "pipeline/setup.hpp"
 
@@ -9,6 +11,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cstdio>
+#include <ctime>
 #include <vector>
 
 namespace rubble {
@@ -29,28 +32,48 @@ double seconds_since(std::chrono::steady_clock::time_point t0) {
     return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-/// Median over 5 blocks of `repeat` calls of f, in seconds per call.
-template <class F> double time_per_call(int repeat, F&& f) {
-    std::vector<double> blocks;
+/// CPU time of the whole process so far [s] (every thread).
+double process_cpu_seconds() {
+    timespec t{};
+    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
+    return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
+}
+
+/// Seconds per call: the median over 5 blocks of `repeat` calls, of the wall time and
+/// of the process CPU time. On a shared machine the CPU time of a one-thread run is
+/// the steadier figure: it does not count the time other processes hold the core.
+struct CallTime {
+    double wall = 0.0;
+    double cpu = 0.0;
+};
+
+template <class F> CallTime time_per_call(int repeat, F&& f) {
+    std::vector<double> wall, cpu;
     for (int b = 0; b < 5; ++b) {
         const auto t0 = std::chrono::steady_clock::now();
+        const double c0 = process_cpu_seconds();
         for (int k = 0; k < repeat; ++k) f();
-        blocks.push_back(seconds_since(t0) / repeat);
+        cpu.push_back((process_cpu_seconds() - c0) / repeat);
+        wall.push_back(seconds_since(t0) / repeat);
     }
-    std::sort(blocks.begin(), blocks.end());
-    return blocks[2];
+    std::sort(wall.begin(), wall.end());
+    std::sort(cpu.begin(), cpu.end());
+    return {wall[2], cpu[2]};
 }
 
 int bench_step(const StepBenchOptions& o) {
     std::unique_ptr<Simulation> sim;
+    Scene sc = load_scene(o.scene);
     if (o.ball > 0) {
-        ContactSettings cs;
-        cs.sigma_yy = 0.1;
-        sim = make_ball(o.ball, o.seed, cs, true);
-        std::printf("bench step: dense self-gravitating lattice ball of %zu grains, every contact "
-                    "term, direct gravity every step\n", o.ball);
+        ContactSettings cs = contact_settings(sc);
+        cs.sigma_yy = contact_tensile_strength(sc.cohesion.shell, sc.contact.friction_angle, 0.63);
+        sim = make_ball(o.ball, o.seed, cs, false);
+        sim->gravity = make_gravity(sc);
+        sim->gravity_every = gravity_every(sc, sim->dt);
+        std::printf("bench step: dense lattice ball of %zu grains, the scene's contact law (%s) "
+                    "and gravity (%s every %d steps)\n",
+                    o.ball, o.scene.c_str(), sim->gravity->name().c_str(), sim->gravity_every);
     } else {
-        const Scene sc = load_scene(o.scene);
         PackingReport rep;
         RunSetup run = setup_run(sc, obtain_packing(sc, o.packings, rep, true));
         sim = std::move(run.sim);
@@ -59,36 +82,49 @@ int bench_step(const StepBenchOptions& o) {
                     sc.particles, o.scene.c_str(), sim->contact.cohesion() ? "on" : "off",
                     sim->contact.friction() ? "on" : "off", sim->contact.rolling() ? "on" : "off",
                     sim->gravity->name().c_str(), sim->gravity_every);
-        // spin it near the study's failure range so contacts are loaded as in a run
-        std::vector<std::uint8_t> all(sim->state.size(), 1);
-        spin_up(sim->state, all, Vec3::Zero(), 0.8);
     }
+    // spin it near the study's failure range so contacts are loaded as in a run
+    std::vector<std::uint8_t> all(sim->state.size(), 1);
+    spin_up(sim->state, all, Vec3::Zero(), 0.8);
     sim->advance(std::uint64_t(o.settle));
     const std::size_t n = sim->state.size();
     std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu, max overlap %.3g, dt %.4g\n",
                 sim->stats.contacts, 2.0 * double(sim->stats.contacts) / double(n),
                 sim->neighbors.size(), sim->stats.max_overlap, sim->dt);
-    std::printf("%8s %12s %12s %12s %14s %12s %10s\n", "threads", "contacts_ms", "gravity_ms",
-                "grav/step_ms", "neighbours_ms", "step_ms", "speedup");
+    std::printf("%7s %11s %11s %11s %12s %11s %11s %13s %11s %9s\n", "threads", "contacts_ms",
+                "gravity_ms", "direct_ms", "grav/step_ms", "builds_ms", "builds/1e3",
+                "step_ms", "step_cpu_ms", "speedup");
     double ref = 0.0;
+    DirectGravity direct(kG);
     for (int t : o.threads) {
         omp_set_num_threads(t);
         Simulation& s = *sim;
-        const double tc = time_per_call(o.repeat, [&] { s.compute_forces(); });
+        const CallTime tc = time_per_call(o.repeat, [&] { s.compute_forces(); });
         std::vector<Vec3> fg;
         const int rep_g = std::max(1, o.repeat / 20);
-        const double tg = time_per_call(rep_g, [&] { s.gravity->forces(s.state, fg); });
-        const double tn = time_per_call(std::max(1, o.repeat / 20), [&] { s.neighbors.build(s.state); });
+        const CallTime tg = time_per_call(rep_g, [&] { s.gravity->forces(s.state, fg); });
+        // the reference of the gravity column: direct summation (skipped above 30 000 grains)
+        const CallTime td = n <= 30000 ? time_per_call(std::max(1, rep_g / 4), [&] {
+            direct.forces(s.state, fg);
+        }) : CallTime{};
+        NeighborList copy = s.neighbors;
+        const CallTime tn = time_per_call(std::max(1, o.repeat / 20), [&] { copy.build(s.state); });
         s.forces_valid = false;
-        const double ts = time_per_call(o.repeat, [&] { s.step(); });
-        if (ref == 0.0) ref = ts;
-        std::printf("%8d %12.4f %12.4f %12.4f %14.4f %12.4f %10.2f\n", t, 1e3 * tc, 1e3 * tg,
-                    1e3 * tg / s.gravity_every, 1e3 * tn, 1e3 * ts, ref / ts);
+        const std::uint64_t b0 = s.neighbors.builds;
+        const CallTime ts = time_per_call(o.repeat, [&] { s.step(); });
+        const double builds = 1e3 * double(s.neighbors.builds - b0) / (5.0 * o.repeat);
+        if (ref == 0.0) ref = ts.wall;
+        std::printf("%7d %11.4f %11.4f %11.4f %12.4f %11.4f %11.2f %13.4f %11.4f %9.2f\n", t,
+                    1e3 * tc.wall, 1e3 * tg.wall, 1e3 * td.wall, 1e3 * tg.wall / s.gravity_every,
+                    1e3 * tn.wall, builds, 1e3 * ts.wall, 1e3 * ts.cpu, ref / ts.wall);
     }
-    std::printf("contacts_ms: one contact force evaluation; gravity_ms: one gravity evaluation "
-                "(grav/step_ms: amortised over the cadence); neighbours_ms: one list build; "
-                "step_ms: one whole step as a run takes it (rebuilds and gravity included as "
-                "they fall); speedup: the first thread count's step over this one's\n");
+    std::printf("contacts_ms: one contact force evaluation; gravity_ms: one evaluation of the "
+                "scene's gravity, direct_ms: of direct summation (the reference; 0 = not measured), "
+                "grav/step_ms: gravity_ms over the cadence; builds_ms: one neighbour-list build, "
+                "builds/1e3: builds per 1000 steps; step_ms: one whole step as a run takes it "
+                "(rebuilds and gravity as they fall), step_cpu_ms: its process CPU time (the "
+                "steadier figure on a shared machine); speedup: the first thread count's step "
+                "over this one's (wall)\n");
     return 0;
 }
 
@@ -102,7 +138,7 @@ void register_bench_commands(CLI::App& app,
     auto* st = b->add_subcommand("step", "time one step of a dense self-gravitating ball");
     st->add_option("--scene", so.scene, "scene whose prepared aggregate is stepped")->capture_default_str();
     st->add_option("--packings", so.packings, "packing cache")->capture_default_str();
-    st->add_option("--ball", so.ball, "instead: a lattice ball of this many grains, direct gravity every step");
+    st->add_option("--ball", so.ball, "instead: a lattice ball of this many grains with the scene's contact law and gravity");
     st->add_option("--seed", so.seed, "seed")->capture_default_str();
     st->add_option("--settle", so.settle, "steps before timing")->capture_default_str();
     st->add_option("--repeat", so.repeat, "calls per timing block")->capture_default_str();

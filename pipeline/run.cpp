@@ -26,8 +26,6 @@
 
 namespace rubble {
 
-namespace {
-
 ContactSettings contact_settings(const Scene& s) {
     ContactSettings cs;
     cs.overlap = s.contact.overlap;
@@ -39,8 +37,6 @@ ContactSettings contact_settings(const Scene& s) {
     cs.steps_per_contact = s.time.steps_per_contact;
     return cs;
 }
-
-} // namespace
 
 std::unique_ptr<Gravity> make_gravity(const Scene& s) {
     if (s.gravity.method == "tree") return std::make_unique<TreeGravity>(kG, s.gravity.theta);
@@ -114,6 +110,17 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
     return packed;
 }
 
+double gravity_interval(double accuracy, double max_spin) {
+    const double omega = std::max(max_spin, std::sqrt(4.0 / 3.0));
+    return std::sqrt(12.0 * accuracy) / omega;
+}
+
+int gravity_every(const Scene& s, double dt) {
+    if (s.gravity.every > 0) return s.gravity.every;
+    const double tau = gravity_interval(s.gravity.accuracy, s.spinup.max_spin);
+    return std::max(1, int(std::floor(tau / dt)));
+}
+
 RunSetup setup_run(const Scene& s, State st) {
     // MODEL 7.5: core by distance from the centre of mass (the packing is centred).
     for (std::size_t i = 0; i < st.size(); ++i)
@@ -126,8 +133,7 @@ RunSetup setup_run(const Scene& s, State st) {
                    contact_tensile_strength(s.cohesion.interface, th, phi),
                    contact_tensile_strength(s.cohesion.core, th, phi)};
     double dt = calibrated_time_step(st, cp, cs);
-    int every = s.gravity.every > 0 ? s.gravity.every
-                                    : std::max(1, int(std::floor(s.gravity.interval / dt)));
+    const int every = gravity_every(s, dt);
     RunSetup out;
     out.spin.omega0 = s.spinup.omega0;
     out.spin.d_omega = s.spinup.d_omega;

@@ -6,6 +6,7 @@
 #include "engine/simulation.hpp"
 #include "engine/spinup.hpp"
 #include "pipeline/scene.hpp"
+#include "pipeline/setup.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -16,7 +17,7 @@ namespace rubble {
 
 /// Version of the model: changes whenever the same scene would give different results.
 /// Part of every run identity and packing key.
-inline constexpr const char* kModelVersion = "2"; // 2: failure by stall or 3-step lag
+inline constexpr const char* kModelVersion = "3"; // 2: failure by stall or 3-step lag; 3: rigid-motion list staleness, tree gravity and cadence by accuracy by default
 
 /// Where a run writes and how it runs.
 struct RunOptions {
@@ -48,6 +49,21 @@ std::string run_id(const Scene& s);
 /// The packing of the scene, from the cache or prepared now (and then cached).
 State obtain_packing(const Scene& s, const std::string& packings_dir, PackingReport& report,
                      bool quiet);
+
+/// The contact settings of a scene (its contact and time keys).
+ContactSettings contact_settings(const Scene& s);
+
+/// Time between gravity kicks for an impulse error bound (MODEL.md section 4). Kicks
+/// tau apart stand in for a force turning at rate Omega; a circular orbit under such
+/// kicks needs 4 sin^2(Omega tau / 2) / (Omega tau)^2 = 1 - (Omega tau)^2 / 12 of the
+/// true force, so the relative error of the gravity impulse is (Omega tau)^2 / 12. The
+/// fastest turning is the body's spin, at most max_spin, or a grain orbiting at the
+/// surface, sqrt(4/3) in the normalized units: tau = sqrt(12 accuracy) / Omega.
+double gravity_interval(double accuracy, double max_spin);
+/// Steps between gravity evaluations: gravity.every if set, else the largest K with
+/// K dt <= gravity_interval(gravity.accuracy, spinup.max_spin), at least 1.
+int gravity_every(const Scene& s, double dt);
+
 
 /// A simulation set up for the spin-up of a scene, with its protocol settings.
 struct RunSetup {

@@ -70,10 +70,10 @@ struct ContactSpec {
 
 /// Self-gravity (MODEL.md section 4).
 struct GravitySpec {
-    std::string method = "direct";   ///< "direct" or "tree"
+    std::string method = "tree";     ///< "direct" or "tree"
     double theta = 0.5;              ///< tree opening angle
-    int every = 0;                   ///< steps between evaluations; 0 = chosen from `interval`
-    double interval = 0.01;          ///< target time between evaluations when every = 0
+    int every = 0;                   ///< steps between evaluations; 0 = chosen from `accuracy`
+    double accuracy = 1e-4;          ///< impulse error bound when every = 0 (gravity_interval())
 
     bool operator==(const GravitySpec&) const = default; ///< every member equal
 };

@@ -106,7 +106,11 @@ TEST(NeighborList, StaleExactlyWhenAParticleMovesMoreThanHalfTheSkin) {
     const Vec3 x0 = s.x[i];
     s.x[i] = x0 + 0.499 * skin * dir;
     EXPECT_FALSE(nl.stale(s));
-    s.x[i] = x0 + 0.501 * skin * dir;
+    // one grain alone: the best rigid fit follows it by 1/364 of its move (364 active
+    // grains), so the residual passes skin/2 once the move passes skin/2 * 364/363
+    s.x[i] = x0 + 0.5 * skin * (364.0 / 363.0) * 0.999 * dir;
+    EXPECT_FALSE(nl.stale(s));
+    s.x[i] = x0 + 0.5 * skin * (364.0 / 363.0) * 1.001 * dir;
     EXPECT_TRUE(nl.stale(s));
     s.x[i] = x0;
     // every particle moving by just under skin/2 is still fine
@@ -215,4 +219,54 @@ TEST(NeighborList, SlidingContactKeepsItsSpringAcrossRebuildsInEngine) {
         EXPECT_EQ(thin->state.x[i], wide->state.x[i]);
         EXPECT_EQ(thin->state.w[i], wide->state.w[i]);
     }
+}
+
+/// The rotation by angle a about the unit axis u.
+static Eigen::Matrix3d rotation(double a, const Vec3& u) {
+    return Eigen::AngleAxisd(a, u.normalized()).toRotationMatrix();
+}
+
+TEST(NeighborList, ARigidMotionOfTheWholeSetLeavesTheListValid) {
+    State s = random_state(400, 5);
+    const double skin = 0.02;
+    NeighborList nl(skin);
+    nl.build(s);
+    const std::vector<Vec3> x0 = s.x;
+    // a spinning body turns far beyond skin/2 at its surface, but no pair distance changes
+    const Eigen::Matrix3d R = rotation(0.7, Vec3(0.2, -0.1, 1.0));
+    for (std::size_t i = 0; i < s.size(); ++i) s.x[i] = R * x0[i] + Vec3(0.3, -0.2, 0.1);
+    EXPECT_FALSE(nl.stale(s));
+    // the same motion plus a relative move of skin/2 and a bit more is stale
+    const std::size_t i = 101;
+    ASSERT_TRUE(s.active[i]);
+    s.x[i] += 0.52 * skin * Vec3(0.0, 1.0, 0.0);
+    EXPECT_TRUE(nl.stale(s));
+}
+
+TEST(NeighborList, AListThatIsNotStaleHoldsEveryContact) {
+    // A rotated, translated and jiggled set: whenever stale() says no, every pair within
+    // r_i + r_j at the new positions is in the list built at the old ones.
+    int fresh = 0;
+    for (std::uint64_t seed = 1; seed <= 20; ++seed) {
+        State s = random_state(600, seed);
+        const double skin = 0.02;
+        NeighborList nl(skin);
+        nl.build(s);
+        std::set<std::pair<std::uint32_t, std::uint32_t>> listed;
+        for (std::size_t p = 0; p < nl.size(); ++p) listed.insert({s.id[nl.pi[p]], s.id[nl.pj[p]]});
+        Rng rng(100 + seed);
+        const Eigen::Matrix3d R = rotation(rng.uniform(-3.0, 3.0), Vec3(rng.uniform(), rng.uniform(), 1.0));
+        const double jiggle = rng.uniform(0.3, 0.52) * skin;
+        for (std::size_t i = 0; i < s.size(); ++i) {
+            const Vec3 d(rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0), rng.uniform(-1.0, 1.0));
+            s.x[i] = R * s.x[i] + Vec3(1.0, 2.0, 3.0) + jiggle * d.normalized() * rng.uniform();
+        }
+        if (nl.stale(s)) continue;
+        ++fresh;
+        const auto touching = brute_force(s, 0.0);
+        for (const auto& pr : touching)
+            EXPECT_TRUE(listed.count(pr)) << "seed " << seed << ": contact " << pr.first << "-"
+                                          << pr.second << " missing from a list called fresh";
+    }
+    EXPECT_GE(fresh, 5) << "too few fresh lists to test";
 }

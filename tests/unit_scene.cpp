@@ -222,7 +222,7 @@ TEST(SceneParse, RefusesOutOfRangeValuesNamingKeyRangeAndValue) {
         {R"({"gravity": {"theta": 0}})", "scene.gravity.theta: must be in (0, 1.5], got 0"},
         {R"({"gravity": {"theta": 1.6}})", "scene.gravity.theta: must be in (0, 1.5], got 1.6"},
         {R"({"gravity": {"every": -1}})", "scene.gravity.every: must be >= 0, got -1"},
-        {R"({"gravity": {"interval": 0}})", "scene.gravity.interval: must be > 0, got 0"},
+        {R"({"gravity": {"accuracy": 0}})", "scene.gravity.accuracy: must be in (0, 0.01], got 0"},
         {R"({"time": {"steps_per_contact": 4}})",
          "scene.time.steps_per_contact: must be >= 5, got 4"},
         {R"({"time": {"max_overlap": 0.6}})",

@@ -1,0 +1,93 @@
+// Gravity at its own cadence (MODEL.md section 4): the impulse error estimate behind
+// gravity.accuracy, checked on a two-body circular orbit integrated by the engine's
+// step with gravity kicks K contact steps apart.
+
+#include "engine/grains.hpp"
+#include "engine/gravity.hpp"
+#include "engine/simulation.hpp"
+#include "pipeline/run.hpp"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <memory>
+
+using namespace rubble;
+
+namespace {
+
+/// Two equal masses a distance 1 apart, orbiting at angular rate omega on the circular
+/// orbit of continuous gravity, stepped with gravity kicks tau = K dt apart for `orbits`
+/// orbits. Returns the
+/// effective strength of gravity, GM_eff / GM - 1, from Kepler's third law n^2 a^3 =
+/// G M_eff, with the mean motion n from the angle swept and the semi-major axis a from
+/// the extreme separations at the kicks (where the kicked orbit's vertices lie).
+double effective_gravity_excess(double omega, double tau, int K, double orbits) {
+    const double G = kG, d = 1.0;
+    const double M = omega * omega * d * d * d / G;
+    const double x = omega * tau, dt = tau / K;
+    State s;
+    s.add(Vec3(0.5 * d, 0.0, 0.0), 1e-3, 0.5 * M, 0);
+    s.add(Vec3(-0.5 * d, 0.0, 0.0), 1e-3, 0.5 * M, 1);
+    s.v[0] = Vec3(0.0, 0.5 * omega * d, 0.0);
+    s.v[1] = -s.v[0];
+    ContactParams p;  // k_n = 0: no contacts, and no contact stability limit
+    Simulation sim(std::move(s), p, std::make_unique<DirectGravity>(G), dt, 0.0);
+    sim.gravity_every = K;
+    const long blocks = long(std::ceil(orbits * 2.0 * M_PI / x));
+    double rmin = d, rmax = d, angle = 0.0;
+    Vec3 prev = sim.state.x[0] - sim.state.x[1];
+    for (long b = 0; b < blocks; ++b) {
+        sim.advance(std::uint64_t(K));
+        const Vec3 sep = sim.state.x[0] - sim.state.x[1];
+        rmin = std::min(rmin, sep.norm());
+        rmax = std::max(rmax, sep.norm());
+        angle += std::atan2(prev.cross(sep).z(), prev.dot(sep));
+        prev = sep;
+    }
+    const double n = angle / sim.time, a = 0.5 * (rmin + rmax);
+    return n * n * a * a * a / (G * M) - 1.0;
+}
+
+} // namespace
+
+TEST(GravityCadence, KickedOrbitFeelsGravityStrongerByOmegaTauSquaredOverTwelve) {
+    // The orbit starts with the continuous circular velocity, so the kicked orbit is
+    // eccentric by about x^2 / 4, which changes the measured excess by a relative O(x^2)
+    // (3.6 % at x = 0.2): the range that matters, accuracy <= 1e-3 or x <= 0.11, is tested.
+    for (const double x : {0.05, 0.1, 0.15}) {
+        const double predicted = x * x / 12.0;
+        const double measured = effective_gravity_excess(1.0, x, 10, 6.0);
+        EXPECT_NEAR(measured / predicted, 1.0, 0.03) << "Omega tau = " << x;
+    }
+}
+
+TEST(GravityCadence, IntervalFromAccuracyMeetsTheBound) {
+    // A body spinning at spin (here the orbit's own rate) with gravity kicks
+    // gravity_interval(accuracy, spin) apart feels gravity too strong by `accuracy`.
+    for (const double spin : {1.2, 2.0}) {
+        for (const double accuracy : {1e-4, 1e-3}) {
+            const double tau = gravity_interval(accuracy, spin);
+            const double measured = effective_gravity_excess(spin, tau, 10, 6.0);
+            EXPECT_NEAR(measured / accuracy, 1.0, 0.03) << "spin " << spin << ", accuracy " << accuracy;
+        }
+    }
+    // below sqrt(4/3) the surface orbit sets the interval
+    EXPECT_DOUBLE_EQ(gravity_interval(1e-4, 0.5), gravity_interval(1e-4, std::sqrt(4.0 / 3.0)));
+}
+
+TEST(GravityCadence, EveryFromSceneRoundsDownAndHonoursAnExplicitValue) {
+    Scene s;
+    s.spinup.max_spin = 2.0;
+    s.gravity.accuracy = 1e-4;
+    const double dt = 1e-4;
+    const double tau = std::sqrt(12.0 * 1e-4) / 2.0;
+    EXPECT_EQ(gravity_every(s, dt), int(std::floor(tau / dt)));
+    // the surface orbit bounds Omega from below
+    s.spinup.max_spin = 0.5;
+    EXPECT_EQ(gravity_every(s, dt), int(std::floor(std::sqrt(12.0 * 1e-4 / (4.0 / 3.0)) / dt)));
+    s.gravity.every = 7;
+    EXPECT_EQ(gravity_every(s, dt), 7);
+    s.gravity.every = 0;
+    EXPECT_EQ(gravity_every(s, 1.0), 1) << "at least one step";
+}
