@@ -118,7 +118,8 @@ double gravity_interval(double accuracy, double max_spin) {
 int gravity_every(const Scene& s, double dt) {
     if (s.gravity.every > 0) return s.gravity.every;
     const double tau = gravity_interval(s.gravity.accuracy, s.spinup.max_spin);
-    return std::max(1, int(std::floor(tau / dt)));
+    const double k = std::min(tau / dt, s.gravity.kick_limit * s.time.steps_per_contact);
+    return std::max(1, int(std::floor(k)));
 }
 
 RunSetup setup_run(const Scene& s, State st) {

@@ -61,7 +61,13 @@ ContactSettings contact_settings(const Scene& s);
 /// surface, sqrt(4/3) in the normalized units: tau = sqrt(12 accuracy) / Omega.
 double gravity_interval(double accuracy, double max_spin);
 /// Steps between gravity evaluations: gravity.every if set, else the largest K with
-/// K dt <= gravity_interval(gravity.accuracy, spinup.max_spin), at least 1.
+/// K dt <= gravity_interval(gravity.accuracy, spinup.max_spin) and K <=
+/// gravity.kick_limit * time.steps_per_contact (dt is the Hertz duration of the smallest
+/// pair over steps_per_contact), at least 1. The second bound is the resonance of impulse
+/// kicks with the contact oscillation: on a 300-grain aggregate, kicks 2 contact durations
+/// apart (K = 61) make the spin lag the staircase by 3-10 % of an increment more per hold
+/// and fail 2 holds early, while kicks half a duration apart (K = 15) follow K = 1 within
+/// the run-to-run spread (bench/RESULTS.md, "Gravity cadence").
 int gravity_every(const Scene& s, double dt);
 
 

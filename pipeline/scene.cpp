@@ -133,10 +133,13 @@ constexpr Key kKeys[] = {
      kPacking, kGravityMethods},
     {RUBBLE_KEY(gravity.theta), open_closed(0, 1.5), "tree opening angle", kPacking},
     {RUBBLE_KEY(gravity.every), at_least(0),
-     "steps between gravity evaluations; 0 = chosen from gravity.accuracy"},
+     "steps between gravity evaluations; 0 = chosen from gravity.accuracy and gravity.kick_limit"},
     {RUBBLE_KEY(gravity.accuracy), open_closed(0, 0.01),
      "when every = 0: bound on the impulse error (Omega tau)^2 / 12 of gravity kicks tau apart, "
      "Omega = max(spinup.max_spin, sqrt(4/3))"},
+    {RUBBLE_KEY(gravity.kick_limit), open_closed(0, 100),
+     "when every = 0: kicks at most this many Hertz durations of the smallest pair apart "
+     "(impulse kicks resonate with the contact oscillation beyond about half of one)"},
 
     {RUBBLE_KEY(time.steps_per_contact), at_least(5), "Hertz duration of the smallest pair over dt",
      kPacking},

@@ -74,6 +74,7 @@ struct GravitySpec {
     double theta = 0.5;              ///< tree opening angle
     int every = 0;                   ///< steps between evaluations; 0 = chosen from `accuracy`
     double accuracy = 1e-4;          ///< impulse error bound when every = 0 (gravity_interval())
+    double kick_limit = 0.5;         ///< kicks at most this many contact durations apart when every = 0
 
     bool operator==(const GravitySpec&) const = default; ///< every member equal
 };

@@ -79,7 +79,7 @@ TEST(SceneDefaults, AreTheStudysValues) {
     EXPECT_EQ(s.contact.friction_angle, 35.0);
     EXPECT_EQ(s.grains.size_ratio, 1.4);
     EXPECT_EQ(s.grains.filling_fraction, 0.63);
-    EXPECT_EQ(s.gravity.method, "direct");
+    EXPECT_EQ(s.gravity.method, "tree");
 }
 
 TEST(SceneParse, EmptyObjectGivesDefaults) {
@@ -223,6 +223,7 @@ TEST(SceneParse, RefusesOutOfRangeValuesNamingKeyRangeAndValue) {
         {R"({"gravity": {"theta": 1.6}})", "scene.gravity.theta: must be in (0, 1.5], got 1.6"},
         {R"({"gravity": {"every": -1}})", "scene.gravity.every: must be >= 0, got -1"},
         {R"({"gravity": {"accuracy": 0}})", "scene.gravity.accuracy: must be in (0, 0.01], got 0"},
+        {R"({"gravity": {"kick_limit": -1}})", "scene.gravity.kick_limit: must be in (0, 100], got -1"},
         {R"({"time": {"steps_per_contact": 4}})",
          "scene.time.steps_per_contact: must be >= 5, got 4"},
         {R"({"time": {"max_overlap": 0.6}})",
@@ -300,7 +301,7 @@ Scene every_value_changed() {
     s.failure = {0.25, 0.01};
     s.grains = {1.2, 0.6};
     s.contact = {0.001, 0.3, 0.4, 0.5, 0.2, 0.25, 30.0};
-    s.gravity = {"tree", 0.6, 5, 0.02};
+    s.gravity = {"direct", 0.6, 5, 0.002, 0.7};
     s.time = {40.0, 0.1};
     s.escape.removal_radius = 4.0;
     s.preparation = {3.0, 12.0, 0.4, 5.0, 1.0, 20};
@@ -324,7 +325,7 @@ TEST(SceneJson, HasEveryKeyNestedAsInTheInput) {
     EXPECT_EQ(j.at("seed"), 1u);
     EXPECT_EQ(j.at("spinup").at("d_omega"), 5.5e-3);
     EXPECT_EQ(j.at("contact").at("mu_r"), 0.8);
-    EXPECT_EQ(j.at("gravity").at("method"), "direct");
+    EXPECT_EQ(j.at("gravity").at("method"), "tree");
     EXPECT_EQ(j.at("preparation").at("gravity_every"), 50);
     // every leaf is a number or a string, every section an object
     for (const auto& [pointer, v] : leaves(j))
@@ -377,7 +378,7 @@ TEST(ScenePacking, HoldsWhatDeterminesThePackingOnly) {
     EXPECT_FALSE(p.contains("failure"));
     EXPECT_EQ(p.at("contact"), json::parse(R"({"overlap": 0.002, "restitution": 0.5,
                                                 "kt_ratio": 0.2857142857142857})"));
-    EXPECT_EQ(p.at("gravity"), json::parse(R"({"method": "direct", "theta": 0.5})"));
+    EXPECT_EQ(p.at("gravity"), json::parse(R"({"method": "tree", "theta": 0.5})"));
     EXPECT_EQ(p.at("grains"), to_json(Scene{}).at("grains"));
     EXPECT_EQ(p.at("preparation"), to_json(Scene{}).at("preparation"));
 }
@@ -453,7 +454,7 @@ TEST(SceneSchema, ListsEveryKey) {
     EXPECT_THAT(md, HasSubstr("| `spinup.d_omega` | number | `0.0055` | `> 0` |"));
     EXPECT_THAT(md, HasSubstr("| `spinup.max_spin` | number | `2` | `> spinup.omega0` |"));
     EXPECT_THAT(
-        md, HasSubstr("| `gravity.method` | string | `\"direct\"` | `\"direct\"` or `\"tree\"` |"));
+        md, HasSubstr("| `gravity.method` | string | `\"tree\"` | `\"direct\"` or `\"tree\"` |"));
 }
 
 TEST(SceneSchema, DocsContainTheGeneratedTableVerbatim) {

@@ -76,16 +76,23 @@ TEST(GravityCadence, IntervalFromAccuracyMeetsTheBound) {
     EXPECT_DOUBLE_EQ(gravity_interval(1e-4, 0.5), gravity_interval(1e-4, std::sqrt(4.0 / 3.0)));
 }
 
-TEST(GravityCadence, EveryFromSceneRoundsDownAndHonoursAnExplicitValue) {
+TEST(GravityCadence, EveryFromSceneTakesTheTighterBoundAndHonoursAnExplicitValue) {
     Scene s;
     s.spinup.max_spin = 2.0;
     s.gravity.accuracy = 1e-4;
+    s.gravity.kick_limit = 100.0; // out of the way
     const double dt = 1e-4;
     const double tau = std::sqrt(12.0 * 1e-4) / 2.0;
     EXPECT_EQ(gravity_every(s, dt), int(std::floor(tau / dt)));
     // the surface orbit bounds Omega from below
     s.spinup.max_spin = 0.5;
     EXPECT_EQ(gravity_every(s, dt), int(std::floor(std::sqrt(12.0 * 1e-4 / (4.0 / 3.0)) / dt)));
+    // the resonance bound: at most kick_limit contact durations, steps_per_contact steps each
+    s.gravity.kick_limit = 0.5;
+    s.time.steps_per_contact = 30;
+    EXPECT_EQ(gravity_every(s, dt), 15);
+    s.time.steps_per_contact = 41;
+    EXPECT_EQ(gravity_every(s, dt), 20);
     s.gravity.every = 7;
     EXPECT_EQ(gravity_every(s, dt), 7);
     s.gravity.every = 0;
