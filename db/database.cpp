@@ -801,6 +801,24 @@ bool Database::fail_run(const std::string& run_id, const std::string& worker,
     return held;
 }
 
+bool Database::record_failure(const std::string& run_id, const std::string& by,
+                              const std::string& error_text) {
+    const Impl& d = *m_impl;
+    const std::string what = "recording the failure of run " + run_id + " collected by " + by;
+    Transaction tx(d, what);
+    const double now = d.now();
+    Stmt s(d,
+           "UPDATE runs SET status = 'failed', error = ?3, lease_holder = NULL, "
+           "lease_expiry = NULL, finished = ?4, finished_by = ?2 "
+           "WHERE run_id = ?1 AND status != 'done' "
+           "AND NOT (status = 'running' AND lease_expiry > ?4)",
+           what);
+    s.bind(1, run_id).bind(2, by).bind(3, error_text).bind(4, now).run();
+    const bool changed = s.changes() == 1;
+    tx.commit();
+    return changed;
+}
+
 bool Database::release_run(const std::string& run_id, const std::string& worker) {
     const Impl& d = *m_impl;
     const std::string what = "releasing run " + run_id + " by " + worker;

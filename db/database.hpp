@@ -165,6 +165,11 @@ public:
     /// false (nothing changed) if it does not.
     bool fail_run(const std::string& run_id, const std::string& worker,
                   const std::string& error_text);
+    /// Marks the run failed with its error text without a lease, for a result collected
+    /// from a run directory (a batch task that failed): unless the run is done or held
+    /// under a live lease. False (nothing changed) then.
+    bool record_failure(const std::string& run_id, const std::string& by,
+                        const std::string& error_text);
     /// Gives the run back (pending, lease cleared, this attempt not counted), if `worker`
     /// holds it: for a worker that checkpointed and stopped on a signal. False otherwise.
     bool release_run(const std::string& run_id, const std::string& worker);

@@ -2,6 +2,7 @@
 
 #include "engine/diagnostics.hpp"
 #include "pipeline/bench.hpp"
+#include "pipeline/commands_slurm.hpp"
 #include "engine/timestep.hpp"
 #include "pipeline/run.hpp"
 #include "pipeline/scene.hpp"
@@ -189,8 +190,8 @@ void register_commands(CLI::App& app) {
     sst->add_option("--db", status_db, "results database")->required();
     sst->add_option("--sweep", status_sweep, "one sweep (default: all)");
     actions()[sst] = [] {
-        if (!std::filesystem::exists(status_db))
-            throw std::invalid_argument("--db: no database at " + status_db);
+        // results batch tasks left in run directories first (they never write the database)
+        const int problems = collect_and_report(status_db, status_sweep, true);
         Database db(status_db);
         std::vector<std::string> names = status_sweep.empty() ? db.sweeps() : std::vector<std::string>{status_sweep};
         for (const auto& n : names) {
@@ -204,7 +205,7 @@ void register_commands(CLI::App& app) {
             }
         }
         if (names.empty()) std::printf("no sweeps in %s\n", status_db.c_str());
-        return 0;
+        return problems == 0 ? 0 : 1;
     };
 
     static std::string q_db, q_sweep, q_sql, q_format = "table";
@@ -233,6 +234,10 @@ void register_commands(CLI::App& app) {
         std::printf("%s", format_result(res, q_format).c_str());
         return 0;
     };
+
+    register_slurm_commands(sw, [](const CLI::App* sub, std::function<int()> f) {
+        actions()[sub] = std::move(f);
+    });
 
     register_bench_commands(app, [](const CLI::App* sub, std::function<int()> f) {
         actions()[sub] = std::move(f);

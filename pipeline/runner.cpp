@@ -1,6 +1,7 @@
 #include "pipeline/runner.hpp"
 
 #include "db/database.hpp"
+#include "pipeline/collect.hpp"
 #include "pipeline/files.hpp"
 #include "pipeline/sweep.hpp"
 
@@ -53,39 +54,6 @@ std::string tail_of(const std::string& path, std::size_t lines) {
     return out;
 }
 
-std::vector<HoldRow> read_holds_csv(const std::string& path) {
-    std::vector<HoldRow> rows;
-    std::ifstream in(path);
-    std::string line;
-    std::getline(in, line); // header
-    while (std::getline(in, line)) {
-        if (line.empty()) continue;
-        std::stringstream ss(line);
-        std::string c;
-        std::vector<double> v;
-        while (std::getline(ss, c, ',')) v.push_back(std::stod(c));
-        if (v.size() != 15) throw std::runtime_error(path + ": a row without 15 columns: " + line);
-        HoldRow h;
-        h.hold = int(v[0]);
-        h.time = v[1];
-        h.imposed_spin = v[2];
-        h.measured_spin = v[3];
-        h.a1 = v[4];
-        h.a2 = v[5];
-        h.a3 = v[6];
-        h.eps = v[7];
-        h.mass_fraction = v[8];
-        h.fragments = std::int64_t(v[9]);
-        h.kinetic = v[10];
-        h.elastic = v[11];
-        h.gravitational = v[12];
-        h.max_overlap = v[13];
-        h.contacts = std::int64_t(v[14]);
-        rows.push_back(h);
-    }
-    return rows;
-}
-
 pid_t start_worker(const RunnerOptions& o, const Claim& c, int threads, const std::string& packings) {
     const std::string scene_path = c.run_dir + "/scene.json";
     make_dirs(c.run_dir);
@@ -133,14 +101,13 @@ void release_dead_local(Database& db, const std::string& sweep) {
 
 } // namespace
 
-int run_sweep(const RunnerOptions& o) {
-    const SweepPlan plan = load_sweep(o.spec_path); // validated before anything is written
-    const std::string runs_dir =
-        o.runs_dir.empty()
-            ? (std::filesystem::absolute(o.db_path).parent_path() / "runs").string()
-            : std::filesystem::absolute(o.runs_dir).string();
-    const std::string packings = runs_dir + "/packings";
-    Database db(o.db_path);
+std::string resolve_runs_dir(const std::string& db_path, const std::string& runs_dir) {
+    return runs_dir.empty()
+               ? (std::filesystem::absolute(db_path).parent_path() / "runs").string()
+               : std::filesystem::absolute(runs_dir).string();
+}
+
+std::vector<PlannedRun> planned_runs(const SweepPlan& plan, const std::string& runs_dir) {
     std::vector<PlannedRun> planned;
     for (const auto& r : plan.runs) {
         PlannedRun p;
@@ -154,6 +121,15 @@ int run_sweep(const RunnerOptions& o) {
         p.particles = r.scene.particles;
         planned.push_back(p);
     }
+    return planned;
+}
+
+int run_sweep(const RunnerOptions& o) {
+    const SweepPlan plan = load_sweep(o.spec_path); // validated before anything is written
+    const std::string runs_dir = resolve_runs_dir(o.db_path, o.runs_dir);
+    const std::string packings = runs_dir + "/packings";
+    Database db(o.db_path);
+    const std::vector<PlannedRun> planned = planned_runs(plan, runs_dir);
     db.add_sweep(plan.name, plan.spec.dump(), planned);
     make_dirs(packings);
 

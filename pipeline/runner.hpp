@@ -2,7 +2,11 @@
 /// The local sweep runner: runs of a sweep claimed from the database under leases and
 /// executed, each in its own `rubble run` worker process, a few at a time.
 
+#include "db/database.hpp"
+#include "pipeline/sweep.hpp"
+
 #include <string>
+#include <vector>
 
 namespace rubble {
 
@@ -18,6 +22,11 @@ struct RunnerOptions {
     std::string rubble_binary;    ///< the executable to start workers with
     bool quiet = false;           ///< no progress lines
 };
+
+/// The run directories' parent: runs_dir made absolute, or <db dir>/runs if empty.
+std::string resolve_runs_dir(const std::string& db_path, const std::string& runs_dir);
+/// The sweep's runs as the database records them, each in runs_dir/<run_id>.
+std::vector<PlannedRun> planned_runs(const SweepPlan& plan, const std::string& runs_dir);
 
 /// Runs every unfinished run of the sweep; returns the exit status (0 all done,
 /// 75 stopped by a signal with the runs checkpointed, 1 some runs failed).

@@ -1,0 +1,36 @@
+#pragma once
+/// Results from run directories into the database: for runs executed where the database
+/// cannot be written safely (batch tasks on a shared filesystem), each run leaves its
+/// result.json and holds.csv in its directory and `rubble sweep collect` records them.
+
+#include "db/database.hpp"
+
+#include <string>
+#include <vector>
+
+namespace rubble {
+
+/// A run directory's holds.csv as database rows; throws naming the file and the row.
+std::vector<HoldRow> read_holds_csv(const std::string& path);
+
+/// What one collection did.
+struct CollectReport {
+    int collected = 0;                 ///< completed results recorded (runs now done)
+    int failed = 0;                    ///< runs recorded as failed (error result or task failure)
+    int unfinished = 0;                ///< runs not done with nothing finished in their directory
+    std::vector<std::string> problems; ///< unreadable results, each naming the file and the cause
+};
+
+/// Name of the file a batch task leaves in a run directory when the run exited with an
+/// error and wrote no result (the task's exit status and the end of run.log).
+inline constexpr const char* kTaskFailureFile = "task-failure.txt";
+
+/// Records every finished run directory of the sweeps (all sweeps of the database if
+/// `sweeps` is empty) that the database does not hold as done yet: a completed result.json
+/// becomes its results row and holds (the run done); a result.json of an engine error, or
+/// a task-failure file, marks the run failed with its text. A file that cannot be read or
+/// belongs to another run is a problem named in the report; the other runs are collected.
+CollectReport collect_results(Database& db, const std::vector<std::string>& sweeps,
+                              const std::string& collector);
+
+}  // namespace rubble
