@@ -88,3 +88,8 @@ foreach(label unit integration validation)
             DISCOVERY_TIMEOUT 60)
     endif()
 endforeach()
+
+# --- a real single-node Slurm (tools/local-slurm) for `rubble sweep submit --slurm` (issue 9)
+add_test(NAME integration_slurm
+    COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_slurm.sh ${CMAKE_BINARY_DIR}/rubble ${CMAKE_SOURCE_DIR})
+set_tests_properties(integration_slurm PROPERTIES LABELS integration TIMEOUT 900)

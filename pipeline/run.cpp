@@ -340,6 +340,10 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     auto elapsed = [&] {
         return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     };
+    // Signals are taken from here on: one that comes while the packing is prepared or the
+    // checkpoint loaded stops the run at its first chunk (checkpointed, exit 75) instead of
+    // killing it (SIGUSR1's default) with nothing saved.
+    SignalGuard guard(o.handle_signals);
     PackingReport prep;
     const State packing = obtain_packing(s, packings, prep, o.quiet);
     RunSetup run = setup_run(s, packing);
@@ -386,7 +390,6 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
         ++ckpt_count;
     };
 
-    SignalGuard guard(o.handle_signals);
     const double t_run0 = elapsed();
     const std::size_t holds0 = st.holds.size();
     std::string error;

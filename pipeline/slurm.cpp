@@ -278,10 +278,10 @@ stop=
 trap 'near_limit=1; stop=USR1; [ -n "$child" ] && kill -USR1 "$child" 2>/dev/null' USR1
 trap 'stop=TERM; [ -n "$child" ] && kill -TERM "$child" 2>/dev/null' TERM INT
 
-rm -f "$run_dir/task-failure.txt"
+rm -f "$run_dir/)SH" << kTaskFailureFile << R"SH("
 note "start on $(hostname), restart ${SLURM_RESTART_COUNT:-0}, $threads thread(s)"
 "$rubble" run "$run_dir/scene.json" --out "$run_dir" --packings "$packings" \
-    --threads "$threads" --quiet >> "$log" 2>&1 &
+    --threads "$threads" >> "$log" 2>&1 &
 child=$!
 [ -n "$stop" ] && kill "-$stop" "$child" 2>/dev/null
 # wait returns early (status > 128) when a trapped signal arrives: wait until the run is
@@ -313,7 +313,7 @@ case $code in
     {
         echo "slurm task ${SLURM_ARRAY_JOB_ID}_${SLURM_ARRAY_TASK_ID} (job $SLURM_JOB_ID) on $(hostname): rubble run exited with status $code; end of $log:"
         tail -n 15 "$log"
-    } > "$run_dir/task-failure.txt.tmp" && mv "$run_dir/task-failure.txt.tmp" "$run_dir/task-failure.txt"
+    } > "$run_dir/)SH" << kTaskFailureFile << R"SH(.tmp" && mv "$run_dir/)SH" << kTaskFailureFile << R"SH(.tmp" "$run_dir/)SH" << kTaskFailureFile << R"SH("
     exit "$code"
     ;;
 esac

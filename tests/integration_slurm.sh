@@ -1,0 +1,183 @@
+#!/usr/bin/env bash
+# Sweeps on a real single-node Slurm (tools/local-slurm: slurmctld, slurmd, munged in a
+# temporary directory), issue 9:
+#   1. the demo sweep submitted as a job array, run and collected gives the critical spins
+#      and state digests of the same sweep run locally (rubble sweep run --jobs 2);
+#   2. one of its tasks cancelled part-way (scancel) and the sweep submitted again: only
+#      that run is submitted, it resumes from its checkpoint and ends with the same digest;
+#   3. a run longer than its time limit (--time 1, USR1 59 s before it) checkpoints on the
+#      signal, requeues itself (at least once), resumes and completes.
+# The long run of 3 is submitted first and runs beside 1 and 2 (the node has the machine's
+# CPUs), so the test takes about as long as that run plus its requeues.
+#
+# usage: integration_slurm.sh RUBBLE_BINARY SOURCE_DIR
+set -euo pipefail
+
+rubble=$1
+src=$2
+t_start=$SECONDS
+work=$(mktemp -d "${TMPDIR:-/tmp}/rubble_slurm.XXXXXX")
+chmod 0711 "$work" # munged wants the directories above its socket searchable by all
+cluster=$work/cluster
+
+say() { echo "[$((SECONDS - t_start)) s] $*"; }
+fail() {
+    echo "FAIL: $*" >&2
+    exit 1
+}
+cleanup() {
+    local rc=$?
+    if [ $rc -ne 0 ]; then
+        echo "----- squeue / run logs (the test failed; kept $work)" >&2
+        [ -f "$cluster/slurm.conf" ] && SLURM_CONF=$cluster/slurm.conf squeue -a >&2 || true
+        for f in "$work"/slurm/runs/*/run.log; do
+            [ -f "$f" ] && { echo "--- $f" >&2; tail -n 8 "$f" >&2; }
+        done
+        for f in "$cluster"/log/slurmctld.log "$cluster"/log/slurmd.log; do
+            [ -f "$f" ] && { echo "--- $f" >&2; tail -n 20 "$f" >&2; }
+        done
+    fi
+    "$src/tools/local-slurm" stop "$cluster" || true
+    [ $rc -ne 0 ] || rm -rf "$work"
+    exit $rc
+}
+trap cleanup EXIT
+
+# Polls "$@" every second for up to $1 seconds; $2 says what is awaited.
+wait_until() {
+    local timeout=$1 what=$2
+    shift 2
+    local t0=$SECONDS
+    until "$@"; do
+        [ $((SECONDS - t0)) -lt "$timeout" ] || fail "waited $timeout s for $what"
+        sleep 1
+    done
+}
+
+job_gone() { [ -z "$(squeue -h -j "$1" -o %i 2> /dev/null)" ]; }
+
+# The job array id in the output of `rubble sweep submit`.
+job_of() { sed -n 's/.* as Slurm job array \([0-9][0-9]*\).*/\1/p' <<< "$1"; }
+
+results() { # run_id,critical_spin,state_digest of every result of a sweep, sorted
+    "$rubble" query --db "$1" --format csv --sql \
+        "SELECT run_id, critical_spin, state_digest FROM critical_spins WHERE sweep = '$2' ORDER BY run_id"
+}
+
+"$src/tools/local-slurm" start "$cluster"
+eval "$("$src/tools/local-slurm" env "$cluster")"
+say "cluster up: $(sinfo -h -o '%P %D %c %T')"
+
+slurm_db=$work/slurm/results.db
+mkdir -p "$work/slurm" "$work/local"
+
+# 3 (submitted first): about 110 holds of 400 grains on one CPU, some 50 s of CPU time:
+# longer than the latest the USR1 can come (Slurm checks time limits every 30 s).
+cat > "$work/long.json" << 'EOF'
+{
+  "name": "time_limit",
+  "base": {
+    "particles": 400,
+    "cohesion": {"shell": 0.1, "interface": 0.05, "core": 0.01},
+    "spinup": {"omega0": 0.1, "d_omega": 0.01, "hold_time": 0.75},
+    "stop": {"holds_after_failure": 2},
+    "preparation": {"collapse_time": 6.0, "compaction_time": 2.0, "relax_time": 1.0}
+  },
+  "grid": {"core_radius": [0.5]}
+}
+EOF
+out=$("$rubble" sweep submit "$work/long.json" --db "$slurm_db" --slurm --time 1 \
+    --signal-seconds 59 --cpus-per-task 1)
+echo "$out"
+long_job=$(job_of "$out")
+[ -n "$long_job" ] || fail "no job id in: $out"
+long_dir=$(head -n 1 "$work/slurm/sweeps/time_limit/job-$long_job.runs")
+grep -q -- '--signal=B:USR1@59' "$work/slurm/sweeps/time_limit/job-$long_job.sbatch" ||
+    fail "the script asks for no USR1 before the time limit"
+
+# 1. the local reference while the long run starts
+say "demo sweep, locally (--jobs 2)"
+"$rubble" sweep run "$src/sweeps/demo.json" --db "$work/local/results.db" --jobs 2 --quiet
+say "demo sweep, locally: done"
+
+# 1 and 2: the demo sweep on Slurm
+out=$("$rubble" sweep submit "$src/sweeps/demo.json" --db "$slurm_db" --slurm --cpus-per-task 1 \
+    --max-parallel 2 --time 30)
+echo "$out"
+demo_job=$(job_of "$out")
+[ -n "$demo_job" ] || fail "no job id in: $out"
+runs_file=$work/slurm/sweeps/demo/job-$demo_job.runs
+[ "$(wc -l < "$runs_file")" -eq 5 ] || fail "$runs_file does not list 5 runs"
+[ "$("$rubble" query --db "$slurm_db" --format csv --sql \
+    "SELECT count(*) FROM jobs WHERE sweep = 'demo' AND scheduler = 'slurm' AND job_id = '$demo_job'" |
+    tail -n 1)" = 1 ] || fail "job $demo_job is not recorded in the jobs table"
+
+# 2: cancel the first task seen with a checkpoint and no result yet
+victim_task=
+victim_dir=
+find_victim() {
+    local k=0 d
+    while read -r d; do
+        if ls "$d"/checkpoints/ckpt-*.h5 > /dev/null 2>&1 && [ ! -f "$d/result.json" ]; then
+            victim_task=$k
+            victim_dir=$d
+            return 0
+        fi
+        k=$((k + 1))
+    done < "$runs_file"
+    return 1
+}
+wait_until 120 "a demo task with a checkpoint" find_victim
+say "scancel ${demo_job}_$victim_task ($victim_dir)"
+scancel "${demo_job}_$victim_task"
+wait_until 60 "the cancelled task to end" job_gone "${demo_job}_$victim_task"
+[ ! -f "$victim_dir/result.json" ] || fail "the cancelled run finished before the cancel"
+grep -q "checkpointed and stopped by a signal" "$victim_dir/run.log" ||
+    fail "the cancelled run did not checkpoint on the signal"
+stop_ckpt=$(ls "$victim_dir"/checkpoints/ckpt-*.h5 | sort | tail -n 1)
+say "cancelled run stopped with checkpoint $(basename "$stop_ckpt")"
+
+wait_until 240 "the rest of the demo job" job_gone "$demo_job"
+status=$("$rubble" sweep status --db "$slurm_db" --sweep demo)
+echo "$status"
+grep -q "done 4, running 0, failed 0, pending 1" <<< "$status" ||
+    fail "after the cancel, status should count 4 done and 1 pending"
+
+out=$("$rubble" sweep submit "$src/sweeps/demo.json" --db "$slurm_db" --slurm --cpus-per-task 1 \
+    --max-parallel 2 --time 30)
+echo "$out"
+grep -q "submitted 1 run(s)" <<< "$out" || fail "submitting again should submit the one unfinished run"
+again_job=$(job_of "$out")
+[ "$(cat "$work/slurm/sweeps/demo/job-$again_job.runs")" = "$victim_dir" ] ||
+    fail "the resubmitted job is not of the cancelled run"
+wait_until 240 "the resubmitted demo task" job_gone "$again_job"
+grep -q "resuming from $stop_ckpt" "$victim_dir/run.log" ||
+    fail "the resubmitted run did not resume from $stop_ckpt"
+
+out=$("$rubble" sweep submit "$src/sweeps/demo.json" --db "$slurm_db" --slurm)
+grep -q "nothing to submit (5 of 5 runs done)" <<< "$out" || fail "a finished sweep submitted again: $out"
+
+status=$("$rubble" sweep status --db "$slurm_db" --sweep demo)
+grep -q "done 5, running 0, failed 0, pending 0" <<< "$status" || fail "demo not all done: $status"
+local_results=$(results "$work/local/results.db" demo)
+slurm_results=$(results "$slurm_db" demo)
+echo "local:"
+echo "$local_results"
+[ "$(wc -l <<< "$local_results")" -eq 6 ] || fail "the local sweep has not 5 results"
+[ "$local_results" = "$slurm_results" ] ||
+    fail "critical spins and digests differ between the local and the Slurm sweep: $slurm_results"
+say "demo on Slurm: critical spins and digests equal the local ones"
+
+# 3: the long run, requeued before its time limit
+wait_until 420 "the time-limited run" job_gone "$long_job"
+grep "slurm task" "$long_dir/run.log"
+grep -q "checkpointed before the time limit; requeueing" "$long_dir/run.log" ||
+    fail "the time-limited run was never requeued on the time-limit signal"
+grep -q "restart 1" "$long_dir/run.log" || fail "the requeued task did not start again"
+grep -q "resuming from" "$long_dir/run.log" || fail "the requeued run did not resume from a checkpoint"
+grep -q '"status": "completed"' "$long_dir/result.json" || fail "the time-limited run did not complete"
+status=$("$rubble" sweep status --db "$slurm_db" --sweep time_limit)
+echo "$status"
+grep -q "done 1, running 0, failed 0, pending 0" <<< "$status" || fail "time_limit not done: $status"
+say "time-limited run: requeued $(grep -c 'requeueing' "$long_dir/run.log") time(s), completed"
+say "PASS"
