@@ -1,0 +1,265 @@
+// The Slurm side of sweeps without a cluster (issue 9): time limits as Slurm reads them,
+// the job-array script (its options, its run list, bash syntax), bad submit settings
+// refused naming the option and the value, sbatch's job id, and `collect` taking run
+// directories into the database (completed, engine error, task failure, unreadable
+// results reported while the others are collected). tests/integration_slurm.sh runs
+// the same against a real Slurm.
+#include "db/database.hpp"
+#include "pipeline/collect.hpp"
+#include "pipeline/files.hpp"
+#include "pipeline/slurm.hpp"
+
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <unistd.h>
+
+#include <cstdlib>
+#include <filesystem>
+#include <string>
+#include <vector>
+
+namespace rubble {
+namespace {
+
+namespace fs = std::filesystem;
+using nlohmann::json;
+using ::testing::HasSubstr;
+using ::testing::Not;
+
+struct TempDir {
+    fs::path dir;
+    TempDir() {
+        const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+        dir = fs::path(::testing::TempDir()) / (std::string("rubble_unit_slurm_") + info->test_suite_name() +
+                                                "_" + info->name() + "_" + std::to_string(::getpid()));
+        fs::remove_all(dir);
+        fs::create_directories(dir);
+    }
+    ~TempDir() { fs::remove_all(dir); }
+    std::string file(const std::string& name) const { return (dir / name).string(); }
+};
+
+SlurmScriptSettings settings() {
+    SlurmScriptSettings s;
+    s.sweep = "demo";
+    s.sweep_dir = "/shared/study/sweeps/demo";
+    s.packings_dir = "/shared/study/runs/packings";
+    s.rubble_binary = "/opt/rubble/bin/rubble";
+    s.partition = "short";
+    s.time_limit = "1:00:00";
+    s.cpus_per_task = 4;
+    s.max_parallel = 2;
+    s.signal_seconds = 300;
+    return s;
+}
+
+std::vector<SlurmTask> three_tasks() {
+    return {{"aaaa", "/shared/study/runs/aaaa", "core_radius=0.5"},
+            {"bbbb", "/shared/study/runs/bbbb", "core_radius=0.7"},
+            {"cccc", "/shared/study/runs/it's here", "core_radius=0"}};
+}
+
+std::string invalid_message(const SlurmScriptSettings& s) {
+    try {
+        (void)slurm_script(s, three_tasks());
+    } catch (const std::invalid_argument& e) {
+        return e.what();
+    }
+    return "(accepted)";
+}
+
+TEST(SlurmTime, EveryFormSlurmAcceptsGivesItsSeconds) {
+    EXPECT_EQ(slurm_time_seconds("30"), 30 * 60);
+    EXPECT_EQ(slurm_time_seconds("30:15"), 30 * 60 + 15);
+    EXPECT_EQ(slurm_time_seconds("2:00:05"), 2 * 3600 + 5);
+    EXPECT_EQ(slurm_time_seconds("1-12"), 36 * 3600);
+    EXPECT_EQ(slurm_time_seconds("1-12:30"), 36 * 3600 + 30 * 60);
+    EXPECT_EQ(slurm_time_seconds("2-00:00:10"), 48 * 3600 + 10);
+    for (const char* bad : {"", "ten", "1h", "1:2:3:4", "-5", "1-", "1.5"})
+        EXPECT_FALSE(slurm_time_seconds(bad).has_value()) << bad;
+}
+
+TEST(SlurmScript, AsksForAThrottledRequeueableArrayWithTheSignalBeforeTheLimit) {
+    const std::string sc = slurm_script(settings(), three_tasks());
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --array=0-2%2\n"));
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --cpus-per-task=4\n"));
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --time=1:00:00\n"));
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --partition=short\n"));
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --requeue\n"));
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --signal=B:USR1@300\n"));
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --open-mode=append\n"));
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --output=/shared/study/sweeps/demo/slurm-%A_%a.out\n"));
+    // task k runs the k-th run directory, quoted for bash
+    EXPECT_THAT(sc, HasSubstr("    '/shared/study/runs/aaaa'  # 0: core_radius=0.5\n"
+                              "    '/shared/study/runs/bbbb'  # 1: core_radius=0.7\n"
+                              "    '/shared/study/runs/it'\\''s here'  # 2: core_radius=0\n"));
+    EXPECT_THAT(sc, HasSubstr("scontrol requeue \"$SLURM_JOB_ID\""));
+    EXPECT_THAT(sc, HasSubstr(std::string("rm -f \"$run_dir/") + kTaskFailureFile + "\""));
+}
+
+TEST(SlurmScript, WithoutThrottleTimeOrPartitionLeavesThemToTheCluster) {
+    SlurmScriptSettings s = settings();
+    s.max_parallel = 0;
+    s.time_limit.clear();
+    s.partition.clear();
+    s.extra = {"--account=proj42", "--qos=long"};
+    const std::string sc = slurm_script(s, three_tasks());
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --array=0-2\n"));
+    EXPECT_THAT(sc, Not(HasSubstr("--time=")));
+    EXPECT_THAT(sc, Not(HasSubstr("--partition=")));
+    EXPECT_THAT(sc, HasSubstr("#SBATCH --account=proj42\n#SBATCH --qos=long\n"));
+}
+
+TEST(SlurmScript, IsValidBash) {
+    TempDir tmp;
+    const std::string path = tmp.file("job.sbatch");
+    write_file_atomic(path, slurm_script(settings(), three_tasks()));
+    EXPECT_EQ(std::system(("bash -n " + path).c_str()), 0);
+}
+
+TEST(SlurmScript, BadSettingsAreRefusedNamingTheOptionAndTheValue) {
+    SlurmScriptSettings s = settings();
+    s.cpus_per_task = 0;
+    EXPECT_EQ(invalid_message(s), "--cpus-per-task: must be >= 1, got 0");
+    s = settings();
+    s.max_parallel = -1;
+    EXPECT_EQ(invalid_message(s), "--max-parallel: must be >= 0 (0: no limit), got -1");
+    s = settings();
+    s.time_limit = "ten";
+    EXPECT_THAT(invalid_message(s), HasSubstr("--time: must be a Slurm time limit"));
+    EXPECT_THAT(invalid_message(s), HasSubstr("got 'ten'"));
+    s = settings();
+    s.time_limit = "5";
+    s.signal_seconds = 300;
+    EXPECT_THAT(invalid_message(s), HasSubstr("--signal-seconds: 300 s is not shorter than --time 5 (300 s)"));
+    s = settings();
+    s.signal_seconds = 0;
+    EXPECT_EQ(invalid_message(s), "--signal-seconds: must be in [1, 65535], got 0");
+    s = settings();
+    s.partition = "a b";
+    EXPECT_EQ(invalid_message(s), "--partition: must be one word, got 'a b'");
+    s = settings();
+    s.extra = {"--account=x\n#SBATCH --exclusive"};
+    EXPECT_THAT(invalid_message(s), HasSubstr("--sbatch-option: must be one line"));
+    s = settings();
+    s.extra = {"account=x"};
+    EXPECT_THAT(invalid_message(s), HasSubstr("--sbatch-option: must be an sbatch option starting with '-', got 'account=x'"));
+}
+
+TEST(SbatchOutput, JobIdWithOrWithoutClusterAndNoneRefused) {
+    EXPECT_EQ(parse_sbatch_job_id("1234\n"), "1234");
+    EXPECT_EQ(parse_sbatch_job_id("1234;cluster\n"), "1234");
+    EXPECT_THROW(parse_sbatch_job_id(""), std::runtime_error);
+    EXPECT_THROW(parse_sbatch_job_id("sbatch: error: Batch job submission failed\n"), std::runtime_error);
+}
+
+// --- collect
+
+struct CollectFixture {
+    TempDir tmp;
+    std::string runs = tmp.file("runs");
+    Database db{tmp.file("results.db")};
+
+    PlannedRun planned(const std::string& id) {
+        PlannedRun r;
+        r.run_id = id;
+        r.scene_json = json{{"id", id}}.dump();
+        r.run_dir = runs + "/" + id;
+        r.particles = 400;
+        return r;
+    }
+    void add(const std::vector<std::string>& ids) {
+        std::vector<PlannedRun> p;
+        for (const auto& id : ids) p.push_back(planned(id));
+        db.add_sweep("s", json{{"name", "s"}}.dump(), p);
+        for (const auto& id : ids) make_dirs(runs + "/" + id);
+    }
+    void write(const std::string& id, const std::string& name, const std::string& text) {
+        write_file_atomic(runs + "/" + id + "/" + name, text);
+    }
+    void complete(const std::string& id, double spin) {
+        write(id, "result.json",
+              json{{"status", "completed"}, {"run_id", id}, {"critical_spin", spin}, {"state_digest", "d" + id}}
+                  .dump());
+        write(id, "holds.csv",
+              "hold,time,imposed_spin,measured_spin,a1,a2,a3,eps,mass_fraction,fragments,kinetic,"
+              "elastic,gravitational,max_overlap,contacts\n"
+              "0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n"
+              "1,1.2,1.02,1.01,1,1,1,0.02,1,0,0.1,0.01,-1,0.01,890\n");
+    }
+    RunStatus status_of(const std::string& id) {
+        for (const auto& r : db.sweep_status("s").runs)
+            if (r.run_id == id) return r;
+        return {};
+    }
+};
+
+TEST(Collect, CompletedErrorAndFailedTasksAreRecordedAndUnfinishedRunsLeftPending) {
+    CollectFixture f;
+    f.add({"done1", "error1", "crash1", "running1"});
+    f.complete("done1", 1.25);
+    f.write("error1", "result.json",
+            json{{"status", "error"}, {"run_id", "error1"}, {"error", "overlap 0.2 > 0.1 at step 7"}}.dump());
+    f.write("crash1", kTaskFailureFile, "slurm task 3_2: rubble run exited with status 137");
+    f.write("running1", "run.log", "hold 3 ...\n");
+
+    const CollectReport rep = collect_results(f.db, {}, "collect:test");
+    EXPECT_EQ(rep.collected, 1);
+    EXPECT_EQ(rep.failed, 2);
+    EXPECT_EQ(rep.unfinished, 1);
+    EXPECT_TRUE(rep.problems.empty());
+    EXPECT_EQ(f.status_of("done1").status, "done");
+    EXPECT_TRUE(f.db.has_result("done1"));
+    const auto holds = f.db.query("SELECT count(*) FROM holds WHERE run_id = 'done1'");
+    EXPECT_EQ(holds.rows.at(0).at(0).get<int>(), 2);
+    EXPECT_EQ(f.status_of("error1").status, "failed");
+    EXPECT_THAT(f.status_of("error1").error, HasSubstr("overlap 0.2 > 0.1 at step 7"));
+    EXPECT_EQ(f.status_of("crash1").status, "failed");
+    EXPECT_THAT(f.status_of("crash1").error, HasSubstr("exited with status 137"));
+    EXPECT_EQ(f.status_of("running1").status, "pending");
+
+    // collecting again changes nothing and counts nothing new
+    const CollectReport again = collect_results(f.db, {"s"}, "collect:test");
+    EXPECT_EQ(again.collected, 0);
+    EXPECT_EQ(again.failed, 0);
+    EXPECT_EQ(again.unfinished, 1);
+
+    // a failed run whose later task completed is done
+    f.complete("crash1", 1.3);
+    EXPECT_EQ(collect_results(f.db, {}, "collect:test").collected, 1);
+    EXPECT_EQ(f.status_of("crash1").status, "done");
+    EXPECT_EQ(f.status_of("crash1").error, "");
+}
+
+TEST(Collect, UnreadableResultsAreNamedAndTheOtherRunsStillCollected) {
+    CollectFixture f;
+    f.add({"bad_json", "other_run", "bad_holds", "good"});
+    f.write("bad_json", "result.json", "{\"status\": \"compl");
+    f.write("other_run", "result.json", json{{"status", "completed"}, {"run_id", "zzzz"}}.dump());
+    f.complete("bad_holds", 1.1);
+    f.write("bad_holds", "holds.csv", "header\n0,0.6,one\n");
+    f.complete("good", 1.2);
+
+    const CollectReport rep = collect_results(f.db, {}, "collect:test");
+    EXPECT_EQ(rep.collected, 1);
+    ASSERT_EQ(rep.problems.size(), 3u);
+    EXPECT_THAT(rep.problems[0], HasSubstr("bad_json/result.json: not JSON"));
+    EXPECT_THAT(rep.problems[1], HasSubstr("other_run/result.json: run_id: zzzz, but the directory is of run other_run"));
+    EXPECT_THAT(rep.problems[2], HasSubstr("bad_holds/holds.csv: line 2: not a number: 'one'"));
+    EXPECT_EQ(f.status_of("good").status, "done");
+    for (const char* id : {"bad_json", "other_run", "bad_holds"}) EXPECT_EQ(f.status_of(id).status, "pending") << id;
+}
+
+TEST(Collect, RunUnderALiveLocalLeaseIsNotMarkedFailedFromItsDirectory) {
+    CollectFixture f;
+    f.add({"leased"});
+    ASSERT_TRUE(f.db.claim_run("s", "host:1:0", 600.0, 3).has_value());
+    f.write("leased", kTaskFailureFile, "an old failure");
+    const CollectReport rep = collect_results(f.db, {}, "collect:test");
+    EXPECT_EQ(rep.failed, 0);
+    EXPECT_EQ(f.status_of("leased").status, "running");
+}
+
+}  // namespace
+}  // namespace rubble
