@@ -198,6 +198,7 @@ void register_commands(CLI::App& app) {
             const SweepStatus s = db.sweep_status(n);
             std::printf("sweep %s: %zu runs: done %d, running %d, failed %d, pending %d\n", n.c_str(),
                         s.runs.size(), s.done, s.running, s.failed, s.pending);
+            std::printf("%s", batch_jobs_text(status_db, n).c_str());
             for (const auto& r : s.runs) {
                 std::printf("  %s  %-8s attempts %d%s%s\n", r.run_id.c_str(), r.status.c_str(), r.attempts,
                             r.lease_holder.empty() ? "" : ("  lease " + r.lease_holder).c_str(),

@@ -32,6 +32,28 @@ int collect_and_report(const std::string& db_path, const std::string& sweep, boo
     return int(rep.problems.size());
 }
 
+std::string batch_jobs_text(const std::string& db_path, const std::string& sweep) {
+    Database db(db_path);
+    std::string quoted;
+    for (char c : sweep) quoted += c == '\'' ? std::string("''") : std::string(1, c);
+    const QueryResult jobs = db.query("SELECT scheduler, job_id FROM jobs WHERE sweep = '" + quoted +
+                                      "' ORDER BY scheduler, id");
+    std::string text, ids, scheduler;
+    for (const auto& row : jobs.rows) {
+        const std::string sch = row.at(0).get<std::string>(), id = row.at(1).get<std::string>();
+        if (sch != scheduler) {
+            text += (scheduler.empty() ? "" : "; ") + sch + " ";
+            scheduler = sch;
+        } else {
+            text += ", ";
+        }
+        text += id;
+        if (sch == "slurm") ids += (ids.empty() ? "" : ",") + id;
+    }
+    if (text.empty()) return "";
+    return "  batch jobs: " + text + (ids.empty() ? "" : " (watch: squeue -j " + ids + ")") + "\n";
+}
+
 void register_slurm_commands(CLI::App* sw,
                              const std::function<void(const CLI::App*, std::function<int()>)>& bind) {
     static SlurmSubmitOptions so;
@@ -39,7 +61,7 @@ void register_slurm_commands(CLI::App* sw,
     auto* sub = sw->add_subcommand("submit", "hand the unfinished runs of a sweep to a batch scheduler "
                                              "(a Slurm job array); see README, Clusters");
     sub->add_option("spec", so.spec_path, "sweep spec file")->required();
-    sub->add_option("--db", so.db_path, "results database (SQLite; only this command and collect write it)")
+    sub->add_option("--db", so.db_path, "results database (SQLite; the tasks never open it)")
         ->required();
     sub->add_flag("--slurm", slurm, "submit to Slurm with sbatch (the one scheduler so far)");
     sub->add_option("--runs-dir", so.runs_dir, "run directories, on a filesystem the nodes share "

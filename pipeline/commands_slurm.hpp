@@ -16,4 +16,8 @@ void register_slurm_commands(CLI::App* sweep,
 /// empty) and prints one line of what was taken; returns the number of problems found.
 int collect_and_report(const std::string& db_path, const std::string& sweep, bool quiet);
 
+/// "  batch jobs: slurm 12, 15 (watch: squeue -j 12,15)\n" for the jobs recorded for a
+/// sweep, "" if none.
+std::string batch_jobs_text(const std::string& db_path, const std::string& sweep);
+
 }  // namespace rubble

@@ -275,8 +275,8 @@ note() { echo "$(date -u +%Y-%m-%dT%H:%M:%SZ) slurm task ${SLURM_ARRAY_JOB_ID}_$
 child=
 near_limit=0
 stop=
-trap 'near_limit=1; stop=USR1; [ -n "$child" ] && kill -USR1 "$child" 2>/dev/null' USR1
-trap 'stop=TERM; [ -n "$child" ] && kill -TERM "$child" 2>/dev/null' TERM INT
+trap 'note "USR1: the time limit is near; checkpointing"; near_limit=1; stop=USR1; [ -n "$child" ] && kill -USR1 "$child" 2>/dev/null' USR1
+trap 'note "TERM or INT: checkpointing"; stop=TERM; [ -n "$child" ] && kill -TERM "$child" 2>/dev/null' TERM INT
 
 rm -f "$run_dir/)SH" << kTaskFailureFile << R"SH("
 note "start on $(hostname), restart ${SLURM_RESTART_COUNT:-0}, $threads thread(s)"
