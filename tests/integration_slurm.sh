@@ -108,6 +108,10 @@ demo_job=$(job_of "$out")
 [ -n "$demo_job" ] || fail "no job id in: $out"
 runs_file=$work/slurm/sweeps/demo/job-$demo_job.runs
 [ "$(wc -l < "$runs_file")" -eq 5 ] || fail "$runs_file does not list 5 runs"
+# submitted again at once: every run still has a queued or running task, nothing is submitted
+out=$("$rubble" sweep submit "$src/sweeps/demo.json" --db "$slurm_db" --slurm --cpus-per-task 1)
+grep -q "5 run(s) still queued or running in earlier jobs" <<< "$out" &&
+    grep -q "nothing to submit" <<< "$out" || fail "a second submit while the tasks are queued: $out"
 [ "$("$rubble" query --db "$slurm_db" --format csv --sql \
     "SELECT count(*) FROM jobs WHERE sweep = 'demo' AND scheduler = 'slurm' AND job_id = '$demo_job'" |
     tail -n 1)" = 1 ] || fail "job $demo_job is not recorded in the jobs table"
