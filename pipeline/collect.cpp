@@ -13,18 +13,21 @@ namespace rubble {
 std::vector<HoldRow> read_holds_csv(const std::string& path) {
     std::vector<HoldRow> rows;
     std::ifstream in(path);
-    if (!in) throw std::runtime_error(path + ": cannot be read");
+    if (!in)
+        throw std::runtime_error(path + ": cannot be read");
     std::string line;
     std::getline(in, line); // header
     int number = 1;
     while (std::getline(in, line)) {
         ++number;
-        if (line.empty()) continue;
+        if (line.empty())
+            continue;
         std::stringstream ss(line);
         std::string c;
         std::vector<double> v;
         try {
-            while (std::getline(ss, c, ',')) v.push_back(std::stod(c));
+            while (std::getline(ss, c, ','))
+                v.push_back(std::stod(c));
         } catch (const std::exception&) {
             throw std::runtime_error(path + ": line " + std::to_string(number) +
                                      ": not a number: '" + c + "'");
@@ -60,7 +63,8 @@ CollectReport collect_results(Database& db, const std::vector<std::string>& swee
     std::set<std::string> seen; // a run shared by two sweeps is looked at once
     for (const std::string& name : names) {
         for (const RunStatus& r : db.sweep_status(name).runs) {
-            if (r.status == "done" || !seen.insert(r.run_id).second) continue;
+            if (r.status == "done" || !seen.insert(r.run_id).second)
+                continue;
             const std::string result_path = r.run_dir + "/result.json";
             const std::string failure_path = r.run_dir + "/" + kTaskFailureFile;
             try {
@@ -71,21 +75,25 @@ CollectReport collect_results(Database& db, const std::vector<std::string>& swee
                     } catch (const nlohmann::json::exception& e) {
                         throw std::runtime_error(result_path + ": not JSON: " + e.what());
                     }
-                    if (!result.is_object() || !result.contains("status") || !result["status"].is_string())
+                    if (!result.is_object() || !result.contains("status") ||
+                        !result["status"].is_string())
                         throw std::runtime_error(result_path + ": status: missing or not a string");
                     if (result.value("run_id", std::string()) != r.run_id)
-                        throw std::runtime_error(result_path + ": run_id: " + result.value("run_id", std::string("(missing)")) +
+                        throw std::runtime_error(result_path + ": run_id: " +
+                                                 result.value("run_id", std::string("(missing)")) +
                                                  ", but the directory is of run " + r.run_id);
                     const std::string status = result["status"];
                     if (status == "completed") {
-                        db.finish_run(r.run_id, collector, result, read_holds_csv(r.run_dir + "/holds.csv"));
+                        db.finish_run(r.run_id, collector, result,
+                                      read_holds_csv(r.run_dir + "/holds.csv"));
                         ++rep.collected;
                         continue;
                     }
                     if (status == "error") {
-                        if (db.record_failure(r.run_id, collector,
-                                              "the engine stopped the run (" + result_path +
-                                                  "): " + result.value("error", std::string("no error text"))) &&
+                        if (db.record_failure(
+                                r.run_id, collector,
+                                "the engine stopped the run (" + result_path +
+                                    "): " + result.value("error", std::string("no error text"))) &&
                             r.status != "failed")
                             ++rep.failed;
                         continue;
@@ -94,7 +102,8 @@ CollectReport collect_results(Database& db, const std::vector<std::string>& swee
                                              "' is neither completed nor error");
                 }
                 if (std::filesystem::exists(failure_path)) {
-                    if (db.record_failure(r.run_id, collector, read_file(failure_path)) && r.status != "failed")
+                    if (db.record_failure(r.run_id, collector, read_file(failure_path)) &&
+                        r.status != "failed")
                         ++rep.failed;
                     continue;
                 }
@@ -107,4 +116,4 @@ CollectReport collect_results(Database& db, const std::vector<std::string>& swee
     return rep;
 }
 
-}  // namespace rubble
+} // namespace rubble

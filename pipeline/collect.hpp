@@ -33,4 +33,4 @@ inline constexpr const char* kTaskFailureFile = "task-failure.txt";
 CollectReport collect_results(Database& db, const std::vector<std::string>& sweeps,
                               const std::string& collector);
 
-}  // namespace rubble
+} // namespace rubble

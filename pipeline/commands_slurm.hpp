@@ -9,8 +9,8 @@
 namespace rubble {
 
 /// Adds `submit` and `collect` to the `sweep` subcommand; `bind` attaches each leaf's action.
-void register_slurm_commands(CLI::App* sweep,
-                             const std::function<void(const CLI::App*, std::function<int()>)>& bind);
+void register_slurm_commands(
+    CLI::App* sweep, const std::function<void(const CLI::App*, std::function<int()>)>& bind);
 
 /// Collects the finished run directories of the sweeps of a database (all if `sweep` is
 /// empty) and prints one line of what was taken; returns the number of problems found.
@@ -20,4 +20,4 @@ int collect_and_report(const std::string& db_path, const std::string& sweep, boo
 /// sweep, "" if none.
 std::string batch_jobs_text(const std::string& db_path, const std::string& sweep);
 
-}  // namespace rubble
+} // namespace rubble

@@ -12,20 +12,20 @@ namespace rubble {
 
 /// Settings of `rubble sweep submit --slurm`.
 struct SlurmSubmitOptions {
-    std::string spec_path;               ///< sweep spec file
-    std::string db_path;                 ///< results database (read and written here only)
-    std::string runs_dir;                ///< run directories; empty = <db dir>/runs
-    std::string partition;               ///< --partition; empty = the cluster's default
-    std::string time_limit;              ///< --time of each task (Slurm syntax); empty = default
-    int cpus_per_task = 1;               ///< --cpus-per-task, also the run's threads
-    int max_parallel = 0;                ///< array throttle %K; 0 = none
-    int signal_seconds = 300;            ///< USR1 this long before the time limit [s]
-    std::vector<std::string> extra;      ///< further sbatch options, one #SBATCH line each
-    std::string sbatch = "sbatch";       ///< sbatch command (RUBBLE_SBATCH overrides the default)
-    std::string squeue = "squeue";       ///< squeue command (RUBBLE_SQUEUE overrides the default)
-    std::string rubble_binary;           ///< the executable the tasks run (visible on the nodes)
-    bool dry_run = false;                ///< write the script, submit nothing
-    bool quiet = false;                  ///< no progress lines
+    std::string spec_path;          ///< sweep spec file
+    std::string db_path;            ///< results database (read and written here only)
+    std::string runs_dir;           ///< run directories; empty = <db dir>/runs
+    std::string partition;          ///< --partition; empty = the cluster's default
+    std::string time_limit;         ///< --time of each task (Slurm syntax); empty = default
+    int cpus_per_task = 1;          ///< --cpus-per-task, also the run's threads
+    int max_parallel = 0;           ///< array throttle %K; 0 = none
+    int signal_seconds = 300;       ///< USR1 this long before the time limit [s]
+    std::vector<std::string> extra; ///< further sbatch options, one #SBATCH line each
+    std::string sbatch = "sbatch";  ///< sbatch command (RUBBLE_SBATCH overrides the default)
+    std::string squeue = "squeue";  ///< squeue command (RUBBLE_SQUEUE overrides the default)
+    std::string rubble_binary;      ///< the executable the tasks run (visible on the nodes)
+    bool dry_run = false;           ///< write the script, submit nothing
+    bool quiet = false;             ///< no progress lines
 };
 
 /// One array task of a script: a run and its directory.
@@ -37,15 +37,15 @@ struct SlurmTask {
 
 /// What goes into a script besides its tasks.
 struct SlurmScriptSettings {
-    std::string sweep;           ///< sweep name
-    std::string sweep_dir;       ///< where the script and the Slurm output files live
-    std::string packings_dir;    ///< the packing cache of the runs
-    std::string rubble_binary;   ///< executable
-    std::string partition;       ///< may be empty
-    std::string time_limit;      ///< may be empty
-    int cpus_per_task = 1;       ///< CPUs and threads of a task
-    int max_parallel = 0;        ///< 0 = no throttle
-    int signal_seconds = 300;    ///< USR1 before the time limit [s]
+    std::string sweep;              ///< sweep name
+    std::string sweep_dir;          ///< where the script and the Slurm output files live
+    std::string packings_dir;       ///< the packing cache of the runs
+    std::string rubble_binary;      ///< executable
+    std::string partition;          ///< may be empty
+    std::string time_limit;         ///< may be empty
+    int cpus_per_task = 1;          ///< CPUs and threads of a task
+    int max_parallel = 0;           ///< 0 = no throttle
+    int signal_seconds = 300;       ///< USR1 before the time limit [s]
     std::vector<std::string> extra; ///< further #SBATCH options
 };
 
@@ -65,4 +65,4 @@ std::string parse_sbatch_job_id(const std::string& output);
 /// submits it and records the job. Returns the exit status (0 also when nothing is left).
 int submit_slurm(const SlurmSubmitOptions& o);
 
-}  // namespace rubble
+} // namespace rubble

@@ -31,8 +31,9 @@ struct TempDir {
     fs::path dir;
     TempDir() {
         const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-        dir = fs::path(::testing::TempDir()) / (std::string("rubble_unit_slurm_") + info->test_suite_name() +
-                                                "_" + info->name() + "_" + std::to_string(::getpid()));
+        dir = fs::path(::testing::TempDir()) /
+              (std::string("rubble_unit_slurm_") + info->test_suite_name() + "_" + info->name() +
+               "_" + std::to_string(::getpid()));
         fs::remove_all(dir);
         fs::create_directories(dir);
     }
@@ -132,7 +133,8 @@ TEST(SlurmScript, BadSettingsAreRefusedNamingTheOptionAndTheValue) {
     s = settings();
     s.time_limit = "5";
     s.signal_seconds = 300;
-    EXPECT_THAT(invalid_message(s), HasSubstr("--signal-seconds: 300 s is not shorter than --time 5 (300 s)"));
+    EXPECT_THAT(invalid_message(s),
+                HasSubstr("--signal-seconds: 300 s is not shorter than --time 5 (300 s)"));
     s = settings();
     s.signal_seconds = 0;
     EXPECT_EQ(invalid_message(s), "--signal-seconds: must be in [1, 65535], got 0");
@@ -144,14 +146,17 @@ TEST(SlurmScript, BadSettingsAreRefusedNamingTheOptionAndTheValue) {
     EXPECT_THAT(invalid_message(s), HasSubstr("--sbatch-option: must be one line"));
     s = settings();
     s.extra = {"account=x"};
-    EXPECT_THAT(invalid_message(s), HasSubstr("--sbatch-option: must be an sbatch option starting with '-', got 'account=x'"));
+    EXPECT_THAT(
+        invalid_message(s),
+        HasSubstr("--sbatch-option: must be an sbatch option starting with '-', got 'account=x'"));
 }
 
 TEST(SbatchOutput, JobIdWithOrWithoutClusterAndNoneRefused) {
     EXPECT_EQ(parse_sbatch_job_id("1234\n"), "1234");
     EXPECT_EQ(parse_sbatch_job_id("1234;cluster\n"), "1234");
     EXPECT_THROW(parse_sbatch_job_id(""), std::runtime_error);
-    EXPECT_THROW(parse_sbatch_job_id("sbatch: error: Batch job submission failed\n"), std::runtime_error);
+    EXPECT_THROW(parse_sbatch_job_id("sbatch: error: Batch job submission failed\n"),
+                 std::runtime_error);
 }
 
 // --- collect
@@ -171,16 +176,21 @@ struct CollectFixture {
     }
     void add(const std::vector<std::string>& ids) {
         std::vector<PlannedRun> p;
-        for (const auto& id : ids) p.push_back(planned(id));
+        for (const auto& id : ids)
+            p.push_back(planned(id));
         db.add_sweep("s", json{{"name", "s"}}.dump(), p);
-        for (const auto& id : ids) make_dirs(runs + "/" + id);
+        for (const auto& id : ids)
+            make_dirs(runs + "/" + id);
     }
     void write(const std::string& id, const std::string& name, const std::string& text) {
         write_file_atomic(runs + "/" + id + "/" + name, text);
     }
     void complete(const std::string& id, double spin) {
         write(id, "result.json",
-              json{{"status", "completed"}, {"run_id", id}, {"critical_spin", spin}, {"state_digest", "d" + id}}
+              json{{"status", "completed"},
+                   {"run_id", id},
+                   {"critical_spin", spin},
+                   {"state_digest", "d" + id}}
                   .dump());
         write(id, "holds.csv",
               "hold,time,imposed_spin,measured_spin,a1,a2,a3,eps,mass_fraction,fragments,kinetic,"
@@ -190,7 +200,8 @@ struct CollectFixture {
     }
     RunStatus status_of(const std::string& id) {
         for (const auto& r : db.sweep_status("s").runs)
-            if (r.run_id == id) return r;
+            if (r.run_id == id)
+                return r;
         return {};
     }
 };
@@ -199,8 +210,10 @@ TEST(Collect, CompletedErrorAndFailedTasksAreRecordedAndUnfinishedRunsLeftPendin
     CollectFixture f;
     f.add({"done1", "error1", "crash1", "running1"});
     f.complete("done1", 1.25);
-    f.write("error1", "result.json",
-            json{{"status", "error"}, {"run_id", "error1"}, {"error", "overlap 0.2 > 0.1 at step 7"}}.dump());
+    f.write(
+        "error1", "result.json",
+        json{{"status", "error"}, {"run_id", "error1"}, {"error", "overlap 0.2 > 0.1 at step 7"}}
+            .dump());
     f.write("crash1", kTaskFailureFile, "slurm task 3_2: rubble run exited with status 137");
     f.write("running1", "run.log", "hold 3 ...\n");
 
@@ -245,10 +258,13 @@ TEST(Collect, UnreadableResultsAreNamedAndTheOtherRunsStillCollected) {
     EXPECT_EQ(rep.collected, 1);
     ASSERT_EQ(rep.problems.size(), 3u);
     EXPECT_THAT(rep.problems[0], HasSubstr("bad_json/result.json: not JSON"));
-    EXPECT_THAT(rep.problems[1], HasSubstr("other_run/result.json: run_id: zzzz, but the directory is of run other_run"));
+    EXPECT_THAT(
+        rep.problems[1],
+        HasSubstr("other_run/result.json: run_id: zzzz, but the directory is of run other_run"));
     EXPECT_THAT(rep.problems[2], HasSubstr("bad_holds/holds.csv: line 2: not a number: 'one'"));
     EXPECT_EQ(f.status_of("good").status, "done");
-    for (const char* id : {"bad_json", "other_run", "bad_holds"}) EXPECT_EQ(f.status_of(id).status, "pending") << id;
+    for (const char* id : {"bad_json", "other_run", "bad_holds"})
+        EXPECT_EQ(f.status_of(id).status, "pending") << id;
 }
 
 TEST(Collect, RunUnderALiveLocalLeaseIsNotMarkedFailedFromItsDirectory) {
@@ -261,5 +277,5 @@ TEST(Collect, RunUnderALiveLocalLeaseIsNotMarkedFailedFromItsDirectory) {
     EXPECT_EQ(f.status_of("leased").status, "running");
 }
 
-}  // namespace
-}  // namespace rubble
+} // namespace
+} // namespace rubble
