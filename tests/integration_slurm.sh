@@ -6,7 +6,8 @@
 #   2. one of its tasks cancelled part-way (scancel) and the sweep submitted again: only
 #      that run is submitted, it resumes from its checkpoint and ends with the same digest;
 #   3. a run longer than its time limit (--time 1, USR1 59 s before it) checkpoints on the
-#      signal, requeues itself (at least once), resumes and completes.
+#      signal, requeues itself (at least once), resumes and completes;
+# and a task whose run exits with an error is collected as a failed run with its text.
 # The long run of 3 is submitted first and runs beside 1 and 2 (the node has the machine's
 # CPUs), so the test takes about as long as that run plus its requeues.
 #
@@ -94,6 +95,25 @@ long_job=$(job_of "$out")
 long_dir=$(head -n 1 "$work/slurm/sweeps/time_limit/job-$long_job.runs")
 grep -q -- '--signal=B:USR1@59' "$work/slurm/sweeps/time_limit/job-$long_job.sbatch" ||
     fail "the script asks for no USR1 before the time limit"
+
+# A task whose run fails without a result: submitted held (--sbatch-option), its scene
+# broken, released; collect (by status) records the run as failed with the task's text.
+sed -e 's/"time_limit"/"broken"/' -e 's/"core_radius": \[0.5\]/"core_radius": [0.6]/' \
+    "$work/long.json" > "$work/broken.json"
+out=$("$rubble" sweep submit "$work/broken.json" --db "$slurm_db" --slurm --time 5 \
+    --signal-seconds 60 --sbatch-option=--hold)
+broken_job=$(job_of "$out")
+[ -n "$broken_job" ] || fail "no job id in: $out"
+broken_dir=$(head -n 1 "$work/slurm/sweeps/broken/job-$broken_job.runs")
+echo '{"particles": ' > "$broken_dir/scene.json"
+scontrol release "$broken_job"
+wait_until 60 "the broken task" job_gone "$broken_job"
+status=$("$rubble" sweep status --db "$slurm_db" --sweep broken)
+echo "$status"
+grep -q "done 0, running 0, failed 1, pending 0" <<< "$status" &&
+    grep -q "error: slurm task ${broken_job}_0 .*rubble run exited with status 1" <<< "$status" ||
+    fail "the failed task is not recorded as a failed run"
+say "a task that failed: run recorded as failed with its exit status"
 
 # 1. the local reference while the long run starts
 say "demo sweep, locally (--jobs 2)"
