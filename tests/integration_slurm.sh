@@ -196,7 +196,9 @@ say "demo on Slurm: critical spins and digests equal the local ones"
 wait_until 420 "the time-limited run" job_gone "$long_job"
 grep "slurm task" "$long_dir/run.log"
 grep -q "checkpointed before the time limit; requeueing" "$long_dir/run.log" ||
-    fail "the time-limited run was never requeued on the time-limit signal"
+    fail "the time-limited run was never requeued on the time-limit signal (it took" \
+        "$(sed -n 's/.*"wall_seconds": \([0-9.]*\).*/\1/p' "$long_dir/result.json") s; it must" \
+        "outlast Slurm's 30 s time-limit check: give long.json more holds on a faster machine)"
 grep -q "restart 1" "$long_dir/run.log" || fail "the requeued task did not start again"
 grep -q "resuming from" "$long_dir/run.log" || fail "the requeued run did not resume from a checkpoint"
 grep -q '"status": "completed"' "$long_dir/result.json" || fail "the time-limited run did not complete"
