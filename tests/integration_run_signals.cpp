@@ -1,0 +1,107 @@
+// A signal that comes while `rubble run` prepares its packing (issue 9: Slurm's USR1 before
+// the time limit can come at any time, the first task of a sweep prepares the packing):
+// the run is not killed (SIGUSR1's default action); it finishes the preparation, caches
+// the packing, stops at its first chunk with a checkpoint and exits 75.
+#include "engine/checkpoint.hpp"
+
+#include <gtest/gtest.h>
+
+#include <fcntl.h>
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <filesystem>
+#include <fstream>
+#include <sstream>
+#include <string>
+#include <thread>
+#include <vector>
+
+namespace rubble {
+namespace {
+
+namespace fs = std::filesystem;
+
+std::string read_all(const std::string& path) {
+    std::ifstream in(path);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+}
+
+/// The step in a checkpoint's name (checkpoints/ckpt-<step>.h5).
+std::uint64_t step_of(const std::string& path) {
+    const std::string name = fs::path(path).stem().string();
+    return std::stoull(name.substr(name.find('-') + 1));
+}
+
+TEST(RunSignals, SignalDuringPackingPreparationStopsAtTheFirstChunkWithThePackingCached) {
+    const fs::path dir =
+        fs::path(::testing::TempDir()) / ("rubble_run_signals_" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const std::string scene = (dir / "scene.json").string(), out = (dir / "run").string(),
+                      packings = (dir / "packings").string(), log = (dir / "out.log").string();
+    std::ofstream(scene) << R"({"particles": 200, "cohesion": {"shell": 0.1},
+        "spinup": {"omega0": 1.2, "d_omega": 0.03, "hold_time": 0.4},
+        "stop": {"holds_after_failure": 1},
+        "preparation": {"collapse_time": 5, "compaction_time": 1.5, "relax_time": 0.5}})";
+    for (const int sig : {SIGUSR1, SIGTERM}) {
+        fs::remove_all(out);
+        fs::remove_all(packings);
+        const pid_t pid = ::fork();
+        ASSERT_GE(pid, 0);
+        if (pid == 0) {
+            const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+            ::dup2(fd, 1);
+            ::dup2(fd, 2);
+            std::vector<std::string> args{RUBBLE_BINARY, "run",    scene,       "--out", out,
+                                          "--packings",  packings, "--threads", "1"};
+            std::vector<char*> argv;
+            for (auto& a : args)
+                argv.push_back(a.data());
+            argv.push_back(nullptr);
+            ::execv(RUBBLE_BINARY, argv.data());
+            ::_exit(127);
+        }
+        // The lock beside the packing is taken just before the preparation starts.
+        const auto t0 = std::chrono::steady_clock::now();
+        bool preparing = false;
+        while (!preparing && std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60)) {
+            if (fs::exists(packings))
+                for (const auto& e : fs::directory_iterator(packings))
+                    if (e.path().extension() == ".lock")
+                        preparing = true;
+            if (!preparing)
+                std::this_thread::sleep_for(std::chrono::milliseconds(1));
+        }
+        ASSERT_TRUE(preparing) << "no packing lock within 60 s";
+        ::kill(pid, sig);
+        int status = 0;
+        ::waitpid(pid, &status, 0);
+        const std::string text = read_all(log);
+        ASSERT_TRUE(WIFEXITED(status))
+            << "signal " << sig << ": killed, wait status " << status << "\n"
+            << text;
+        EXPECT_EQ(WEXITSTATUS(status), 75) << text;
+        EXPECT_NE(text.find("packing: filling fraction"), std::string::npos)
+            << "preparation not finished:\n"
+            << text;
+        EXPECT_NE(text.find("signal at step"), std::string::npos) << text;
+        const auto ck = list_checkpoints(out + "/checkpoints");
+        ASSERT_EQ(ck.size(), 1u) << text;
+        EXPECT_LE(step_of(ck.front()), 200u) << "not stopped at the first chunk: " << ck.front();
+        bool cached = false;
+        for (const auto& e : fs::directory_iterator(packings))
+            if (e.path().extension() == ".h5")
+                cached = true;
+        EXPECT_TRUE(cached) << "the packing was not cached";
+    }
+    if (!::testing::Test::HasFailure())
+        fs::remove_all(dir);
+}
+
+} // namespace
+} // namespace rubble
