@@ -2,6 +2,7 @@
 
 #include "engine/diagnostics.hpp"
 #include "pipeline/bench.hpp"
+#include "pipeline/commands_slurm.hpp"
 #include "engine/timestep.hpp"
 #include "pipeline/run.hpp"
 #include "pipeline/scene.hpp"
@@ -189,14 +190,15 @@ void register_commands(CLI::App& app) {
     sst->add_option("--db", status_db, "results database")->required();
     sst->add_option("--sweep", status_sweep, "one sweep (default: all)");
     actions()[sst] = [] {
-        if (!std::filesystem::exists(status_db))
-            throw std::invalid_argument("--db: no database at " + status_db);
+        // results batch tasks left in run directories first (they never write the database)
+        const int problems = collect_and_report(status_db, status_sweep, true);
         Database db(status_db);
         std::vector<std::string> names = status_sweep.empty() ? db.sweeps() : std::vector<std::string>{status_sweep};
         for (const auto& n : names) {
             const SweepStatus s = db.sweep_status(n);
             std::printf("sweep %s: %zu runs: done %d, running %d, failed %d, pending %d\n", n.c_str(),
                         s.runs.size(), s.done, s.running, s.failed, s.pending);
+            std::printf("%s", batch_jobs_text(status_db, n).c_str());
             for (const auto& r : s.runs) {
                 std::printf("  %s  %-8s attempts %d%s%s\n", r.run_id.c_str(), r.status.c_str(), r.attempts,
                             r.lease_holder.empty() ? "" : ("  lease " + r.lease_holder).c_str(),
@@ -204,7 +206,7 @@ void register_commands(CLI::App& app) {
             }
         }
         if (names.empty()) std::printf("no sweeps in %s\n", status_db.c_str());
-        return 0;
+        return problems == 0 ? 0 : 1;
     };
 
     static std::string q_db, q_sweep, q_sql, q_format = "table";
@@ -233,6 +235,10 @@ void register_commands(CLI::App& app) {
         std::printf("%s", format_result(res, q_format).c_str());
         return 0;
     };
+
+    register_slurm_commands(sw, [](const CLI::App* sub, std::function<int()> f) {
+        actions()[sub] = std::move(f);
+    });
 
     register_bench_commands(app, [](const CLI::App* sub, std::function<int()> f) {
         actions()[sub] = std::move(f);
