@@ -67,6 +67,8 @@ file(GLOB RUBBLE_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline
 list(FILTER RUBBLE_PIPELINE_SOURCES EXCLUDE REGEX ".*/main\\.cpp$")
 add_library(rubble_pipeline STATIC ${RUBBLE_PIPELINE_SOURCES})
 target_link_libraries(rubble_pipeline PUBLIC rubble_engine rubble_db nlohmann_json::nlohmann_json CLI11::CLI11)
+# tools/plot_*.py of this source tree, the last place `rubble report` and `render` look
+target_compile_definitions(rubble_pipeline PRIVATE RUBBLE_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools")
 
 add_executable(rubble pipeline/main.cpp)
 target_link_libraries(rubble PRIVATE rubble_pipeline)

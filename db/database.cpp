@@ -855,6 +855,49 @@ bool Database::has_result(const std::string& run_id) const {
     return s.step();
 }
 
+std::optional<nlohmann::json> Database::result(const std::string& run_id) const {
+    const std::string what = "reading the result of run " + run_id;
+    Stmt s(*m_impl, "SELECT result FROM results WHERE run_id = ?1", what);
+    s.bind(1, run_id);
+    if (!s.step())
+        return std::nullopt;
+    try {
+        return nlohmann::json::parse(s.text(0));
+    } catch (const nlohmann::json::exception& e) {
+        throw DatabaseError("database " + m_impl->path + ": " + what + ": not JSON: " + e.what());
+    }
+}
+
+std::vector<HoldRow> Database::holds(const std::string& run_id) const {
+    Stmt s(*m_impl,
+           "SELECT hold, time, imposed_spin, measured_spin, a1, a2, a3, eps, mass_fraction, "
+           "fragments, kinetic, elastic, gravitational, max_overlap, contacts FROM holds "
+           "WHERE run_id = ?1 ORDER BY hold",
+           "reading the holds of run " + run_id);
+    s.bind(1, run_id);
+    std::vector<HoldRow> out;
+    while (s.step()) {
+        HoldRow h;
+        h.hold = s.integer(0);
+        h.time = s.real(1);
+        h.imposed_spin = s.real(2);
+        h.measured_spin = s.real(3);
+        h.a1 = s.real(4);
+        h.a2 = s.real(5);
+        h.a3 = s.real(6);
+        h.eps = s.real(7);
+        h.mass_fraction = s.real(8);
+        h.fragments = s.int64(9);
+        h.kinetic = s.real(10);
+        h.elastic = s.real(11);
+        h.gravitational = s.real(12);
+        h.max_overlap = s.real(13);
+        h.contacts = s.int64(14);
+        out.push_back(h);
+    }
+    return out;
+}
+
 QueryResult Database::critical_spins(const std::string& sweep) const {
     Stmt s(*m_impl,
            "SELECT * FROM critical_spins WHERE sweep = ?1 ORDER BY core_radius, core_cohesion, "

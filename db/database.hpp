@@ -173,6 +173,10 @@ public:
     SweepStatus sweep_status(const std::string& name) const;
     /// True if the run has a results row.
     bool has_result(const std::string& run_id) const;
+    /// The recorded result.json of a run, if it has a results row.
+    std::optional<nlohmann::json> result(const std::string& run_id) const;
+    /// The per-hold time series of a run, ordered by hold (empty if none recorded).
+    std::vector<HoldRow> holds(const std::string& run_id) const;
     /// The critical_spins view for one sweep, ordered by core_radius, core_cohesion (then
     /// interface_cohesion, shell_cohesion, run_id).
     QueryResult critical_spins(const std::string& sweep) const;

@@ -2,6 +2,7 @@
 
 #include <hdf5.h>
 
+#include <algorithm>
 #include <stdexcept>
 
 namespace rubble {
@@ -133,6 +134,29 @@ void H5File::read(const std::string& n, std::vector<std::uint8_t>& v) const { re
 void H5File::read(const std::string& n, std::vector<std::uint32_t>& v) const { read_vec(hid_t(m_id), m_path, n, v); }
 void H5File::read(const std::string& n, std::vector<std::uint64_t>& v) const { read_vec(hid_t(m_id), m_path, n, v); }
 void H5File::read(const std::string& n, std::vector<std::int32_t>& v) const { read_vec(hid_t(m_id), m_path, n, v); }
+
+void H5File::write(const std::string& n, const std::vector<float>& v, std::size_t cols) {
+    const std::size_t c = cols ? cols : 1;
+    if (v.size() % c != 0) fail(m_path, "dataset " + n + ": size not a multiple of its columns");
+    write_raw(hid_t(m_id), m_path, n, H5T_NATIVE_FLOAT, v.data(), v.size() / c, cols);
+}
+void H5File::read(const std::string& n, std::vector<float>& v, std::size_t cols) const {
+    read_raw(hid_t(m_id), m_path, n, H5T_NATIVE_FLOAT, cols, [&](std::size_t k) {
+        v.resize(k * (cols ? cols : 1));
+        return static_cast<void*>(v.data());
+    });
+}
+std::vector<std::uint64_t> H5File::shape(const std::string& n) const {
+    const hid_t ds = H5Dopen2(hid_t(m_id), n.c_str(), H5P_DEFAULT);
+    if (ds < 0) fail(m_path, "no dataset " + n);
+    const hid_t space = H5Dget_space(ds);
+    const int rank = H5Sget_simple_extent_ndims(space);
+    std::vector<hsize_t> dims(std::size_t(std::max(rank, 0)));
+    if (rank > 0) H5Sget_simple_extent_dims(space, dims.data(), nullptr);
+    H5Sclose(space);
+    H5Dclose(ds);
+    return std::vector<std::uint64_t>(dims.begin(), dims.end());
+}
 
 namespace {
 void put_attr(hid_t file, const std::string& path, const std::string& name, hid_t type,

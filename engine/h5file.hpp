@@ -33,12 +33,20 @@ public:
     void write(const std::string& name, const std::vector<std::uint64_t>& v); ///< N uint64
     void write(const std::string& name, const std::vector<std::int32_t>& v);  ///< N int32
 
+    /// N floats (cols = 0) or N x cols floats, row-major (display data: snapshots).
+    void write(const std::string& name, const std::vector<float>& v, std::size_t cols);
+
     void read(const std::string& name, std::vector<Vec3>& v) const;
     void read(const std::string& name, std::vector<double>& v) const;
     void read(const std::string& name, std::vector<std::uint8_t>& v) const;
     void read(const std::string& name, std::vector<std::uint32_t>& v) const;
     void read(const std::string& name, std::vector<std::uint64_t>& v) const;
     void read(const std::string& name, std::vector<std::int32_t>& v) const;
+
+    /// Reads floats of a dataset of cols columns (0: one-dimensional), row-major.
+    void read(const std::string& name, std::vector<float>& v, std::size_t cols) const;
+    /// Dimensions of a dataset (one entry per rank).
+    std::vector<std::uint64_t> shape(const std::string& name) const;
 
     /// Attributes on the root group.
     void set_attr(const std::string& name, const std::string& value);

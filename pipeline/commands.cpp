@@ -2,6 +2,7 @@
 
 #include "engine/diagnostics.hpp"
 #include "pipeline/bench.hpp"
+#include "pipeline/report.hpp"
 #include "engine/timestep.hpp"
 #include "pipeline/run.hpp"
 #include "pipeline/scene.hpp"
@@ -235,6 +236,9 @@ void register_commands(CLI::App& app) {
     };
 
     register_bench_commands(app, [](const CLI::App* sub, std::function<int()> f) {
+        actions()[sub] = std::move(f);
+    });
+    register_report_commands(app, [](const CLI::App* sub, std::function<int()> f) {
         actions()[sub] = std::move(f);
     });
 }

@@ -9,6 +9,7 @@
 #include "engine/tree_gravity.hpp"
 #include "pipeline/files.hpp"
 #include "pipeline/setup.hpp"
+#include "pipeline/snapshots.hpp"
 
 #include <rubble/version.hpp>
 
@@ -343,6 +344,8 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     PackingReport prep;
     const State packing = obtain_packing(s, packings, prep, o.quiet);
     RunSetup run = setup_run(s, packing);
+    if (!std::filesystem::exists(o.out_dir + "/" + snapshot_file(kInitialSnapshot)))
+        write_snapshot(o.out_dir, run.sim->state, kInitialSnapshot, run.sim->time, s.spinup.omega0);
     SpinUpState st;
     CheckpointMeta meta{scene_text, id, kVersion, kModelVersion, 0.0};
     for (const auto& path : ckpts) {
@@ -361,6 +364,8 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
             meta = CheckpointMeta{scene_text, id, kVersion, kModelVersion, 0.0};
         }
     }
+    // snapshots of holds past the checkpoint are written again (pipeline/snapshots.hpp)
+    drop_snapshots_after(o.out_dir, st.holds.empty() ? kInitialSnapshot : st.holds.back().hold);
     const double wall_before = meta.wall_seconds;
     Simulation& sim = *run.sim;
     if (!o.quiet)
@@ -409,6 +414,9 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
             const bool hold_end = st.holds.size() != before;
             if (hold_end) {
                 write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
+                write_snapshot(o.out_dir, sim.state, st.holds.back().hold, sim.time,
+                               st.holds.back().imposed_spin);
+                write_xdmf(o.out_dir);
                 if (!st.finished) checkpoint();
                 if (!o.quiet) {
                     const HoldRecord& h = st.holds.back();
@@ -445,6 +453,9 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     }
     write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
     write_holds_h5(o.out_dir + "/holds.h5", st.holds);
+    prune_snapshots(o.out_dir, kept_holds(st.holds, analyze_holds(st.holds, run.spin.failure),
+                                          s.output.snapshot_every));
+    write_xdmf(o.out_dir);
     const nlohmann::json r =
         make_result(s, run, st, prep, wall_before + elapsed(), ckpt_seconds, ckpt_count, error);
     write_file_atomic(result_path, r.dump(2) + "\n");

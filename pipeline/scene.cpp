@@ -158,6 +158,9 @@ constexpr Key kKeys[] = {
      "relaxation after the wall is removed [1/sqrt(pi rho G)]", kPacking},
     {RUBBLE_KEY(preparation.gravity_every), at_least(1),
      "steps between gravity evaluations during preparation", kPacking},
+
+    {RUBBLE_KEY(output.snapshot_every), at_least(0),
+     "keep the snapshot of every this many holds (besides the initial, critical, failure and last); 0 = those only"},
 };
 // clang-format on
 
@@ -234,6 +237,7 @@ static_assert(rows_in("time") == member_count<TimeSpec>(), "TimeSpec: add its ro
 static_assert(rows_in("escape") == member_count<EscapeSpec>(), "EscapeSpec: add its row to kKeys");
 static_assert(rows_in("preparation") == member_count<PreparationSpec>(),
               "PreparationSpec: add its row to kKeys");
+static_assert(rows_in("output") == member_count<OutputSpec>(), "OutputSpec: add its row to kKeys");
 
 // ---------------------------------------------------------------------------------------------
 // Formatting.

@@ -106,6 +106,13 @@ struct PreparationSpec {
     bool operator==(const PreparationSpec&) const = default; ///< every member equal
 };
 
+/// What a run writes besides its results (pipeline/snapshots.hpp).
+struct OutputSpec {
+    int snapshot_every = 1; ///< holds between kept snapshots; 0 = only the ones render needs
+
+    bool operator==(const OutputSpec&) const = default; ///< every member equal
+};
+
 /// Every parameter of a run.
 struct Scene {
     int particles = 3000;            ///< N
@@ -121,6 +128,7 @@ struct Scene {
     TimeSpec time;
     EscapeSpec escape;
     PreparationSpec preparation;
+    OutputSpec output;
 
     bool operator==(const Scene&) const = default; ///< every member equal
 };
