@@ -19,6 +19,7 @@ demo: build
 	@mkdir -p out/demo
 	@./$(BUILD)/rubble sweep run sweeps/demo.json --db out/demo/results.db --jobs 2
 	@./$(BUILD)/rubble query --db out/demo/results.db --sweep demo
+	@./$(BUILD)/rubble report --db out/demo/results.db --sweep demo --out out/demo/report
 
 test: build
 	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900

@@ -80,7 +80,7 @@ def spin_time(sweep, path):
         ax.set_xlabel(r"$t$ [$1/\sqrt{\pi\rho G}$]")
         if k % ncol == 0:
             ax.set_ylabel(r"spin $\omega_z$ [$\sqrt{\pi\rho G}$]")
-        ax.legend(fontsize=7, loc="lower right")
+        ax.legend(fontsize=7, loc="upper left")
         ax.grid(alpha=0.3)
     for k in range(n, nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
@@ -117,7 +117,8 @@ def strength(sweep, path):
         ax.set_xscale("log")
     ax.set_xlabel(r"core strength $\sigma_c$ (core-core) [$\pi\rho^2 G R^2$]")
     ax.set_ylabel(r"critical spin [$\sqrt{\pi\rho G}$]")
-    ax.set_title("Sweep %s: critical spin against core strength" % sweep["name"], fontsize=10)
+    ax.set_title("Sweep %s: critical spin against core strength\n(interface strengths as in the "
+                 "table of the report)" % sweep["name"], fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -154,6 +155,9 @@ def mass(sweep, path):
         if r["failure_hold"] is not None and r["failure_hold"] in h["hold"]:
             i = h["hold"].index(r["failure_hold"])
             ax.plot([h["time"][i]], [h["mass_fraction"][i]], "x", ms=8, color="C%d" % (k % 10))
+    lo = min((min(r["holds"]["mass_fraction"]) for r in sweep["runs"] if r["holds"]["time"]),
+             default=1.0)
+    ax.set_ylim(min(0.99, lo - 0.1 * (1.0 - lo)), 1.0 + 0.05 * max(0.01, 1.0 - lo))  # >= 1% range
     ax.set_xlabel(r"$t$ [$1/\sqrt{\pi\rho G}$]")
     ax.set_ylabel("main-body mass / initial mass")
     ax.set_title("Sweep %s: main-body mass fraction (x: first hold of failure)" % sweep["name"],
