@@ -67,6 +67,11 @@ void write_snapshot(const std::string& run_dir, const State& s, int hold, double
         f.write("radius", std::vector<float>(s.r.begin(), s.r.end()), 0);
         f.write("region", s.region);
         f.write("active", s.active);
+        if (hold == kInitialSnapshot) { // the Polyvertex connectivity of every grid
+            std::vector<std::uint32_t> index(s.size());
+            for (std::size_t i = 0; i < index.size(); ++i) index[i] = std::uint32_t(i);
+            f.write("index", index);
+        }
         f.set_attr("hold", double(hold));
         f.set_attr("time", time);
         f.set_attr("imposed_spin", imposed_spin);
@@ -160,7 +165,11 @@ void write_xdmf(const std::string& run_dir) {
           << "        <Information Name=\"hold\" Value=\"" << si.hold << "\"/>\n"
           << "        <Information Name=\"imposed_spin\" Value=\"" << si.imposed_spin << "\"/>\n"
           << "        <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" << n
-          << "\" NodesPerElement=\"1\"/>\n"
+          << "\" NodesPerElement=\"1\">\n"
+          << "          <DataItem Dimensions=\"" << n
+          << "\" NumberType=\"UInt\" Precision=\"4\" Format=\"HDF\">" << snapshot_file(kInitialSnapshot)
+          << ":/index</DataItem>\n"
+          << "        </Topology>\n"
           << "        <Geometry GeometryType=\"XYZ\">\n";
         item(n + " 3", "Float", 4, "position");
         o << "        </Geometry>\n";

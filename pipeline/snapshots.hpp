@@ -35,7 +35,8 @@ std::string snapshot_file(int hold);
 
 /// Writes the snapshot of the state (atomically: temporary file, then rename). Datasets:
 /// id (uint32), position, velocity, spin (float N x 3), radius (float), region, active
-/// (uint8); attributes hold, time, imposed_spin, particles.
+/// (uint8); attributes hold, time, imposed_spin, particles. The initial snapshot also holds
+/// index (uint32 0..N-1), the Polyvertex connectivity the XDMF grids of every time share.
 void write_snapshot(const std::string& run_dir, const State& s, int hold, double time,
                     double imposed_spin);
 

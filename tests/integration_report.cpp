@@ -91,8 +91,8 @@ Ran run(const std::vector<std::string>& args, const std::string& log_stem,
 }
 
 /// The sweep and its report, shared by the tests of the file. ctest runs every test in its
-/// own process (two at once with -j2), so they live in a directory named after the binary's
-/// build time, made under a file lock: the first process runs the sweep and the report, the
+/// own process (two at once with -j2), so they live in a directory named after the times of
+/// the binary and of tools/plot_report.py, made under a file lock: the first process runs the sweep and the report, the
 /// others find them done (`sweep run` of a finished sweep runs nothing).
 class Report : public ::testing::Test {
 protected:
@@ -100,7 +100,11 @@ protected:
     static bool ready;
 
     static void SetUpTestSuite() {
-        const auto built = fs::last_write_time(kBinary).time_since_epoch().count();
+        // the binary and the plotting script make the report
+        const auto built = fs::last_write_time(kBinary).time_since_epoch().count() ^
+                           fs::last_write_time(RUBBLE_SOURCE_DIR "/tools/plot_report.py")
+                               .time_since_epoch()
+                               .count();
         dir = root() + "/sweep-" + std::to_string(static_cast<unsigned long long>(built));
         db = dir + "/results.db";
         report = dir + "/report";
@@ -427,7 +431,7 @@ TEST_F(Report, XdmfParsesAndItsDatasetsHaveTheDeclaredShapes) {
         std::set<std::string> names;
         for (const Element* a : attrs) names.insert(a->attrs.at("Name"));
         EXPECT_EQ(names, (std::set<std::string>{"radius", "region", "active", "id", "velocity", "spin"}));
-        ASSERT_EQ(items.size(), 7u);
+        ASSERT_EQ(items.size(), 8u); // connectivity, geometry, six attributes
         for (const Element* it : items) {
             EXPECT_EQ(it->attrs.at("Format"), "HDF");
             std::string ref = it->text;
