@@ -313,6 +313,9 @@ std::string cell_text(const json& v) {
     return v.dump();
 }
 
+/// The figures of a sweep in the order index.html shows them.
+constexpr const char* kFigureOrder[] = {"spin_time", "strength", "radius", "mass"};
+
 const std::map<std::string, std::string>& captions() {
     static const std::map<std::string, std::string> c = {
         {"spin_time", "Spin against time for every run: the imposed staircase (grey), the measured "
@@ -348,10 +351,13 @@ std::string index_html(const json& data, const std::map<std::string, std::string
         o << "<h2>Sweep " << esc(name) << "</h2>\n";
         if (!sw["description"].get<std::string>().empty())
             o << "<p>" << esc(sw["description"]) << "</p>\n";
-        for (const auto& [kind, file] : sw["figures"].items())
-            o << "<figure>\n<a href=\"" << esc(file.get<std::string>()) << "\"><img src=\""
-              << esc(file.get<std::string>()) << "\" alt=\"" << esc(kind) << "\"></a>\n<figcaption>"
-              << esc(captions().at(kind)) << "</figcaption>\n</figure>\n";
+        for (const char* kind : kFigureOrder) {
+            if (!sw["figures"].contains(kind)) continue;
+            const std::string file = sw["figures"][kind];
+            o << "<figure>\n<a href=\"" << esc(file) << "\"><img src=\"" << esc(file) << "\" alt=\""
+              << esc(kind) << "\"></a>\n<figcaption>" << esc(captions().at(kind))
+              << "</figcaption>\n</figure>\n";
+        }
         o << "<h3>Critical spins</h3>\n<p><a href=\"" << esc(spin_csv.at(name))
           << "\">CSV</a></p>\n<table>\n<tr><th>run</th><th>R_b</th><th>shell</th><th>interface</th>"
              "<th>core</th><th>N</th><th>status</th><th>critical spin</th><th>critical hold</th>"
