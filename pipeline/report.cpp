@@ -33,18 +33,23 @@ using nlohmann::json;
 
 std::string find_tool(const std::string& name) {
     std::vector<fs::path> places;
-    if (const char* env = std::getenv("RUBBLE_TOOLS_DIR"); env && *env) places.emplace_back(env);
+    if (const char* env = std::getenv("RUBBLE_TOOLS_DIR"); env && *env)
+        places.emplace_back(env);
     std::error_code ec;
     const fs::path exe = fs::canonical("/proc/self/exe", ec);
-    if (!ec) places.push_back(exe.parent_path().parent_path() / "tools");
-    if (std::string(RUBBLE_TOOLS_DIR).size()) places.emplace_back(RUBBLE_TOOLS_DIR);
+    if (!ec)
+        places.push_back(exe.parent_path().parent_path() / "tools");
+    if (std::string(RUBBLE_TOOLS_DIR).size())
+        places.emplace_back(RUBBLE_TOOLS_DIR);
     std::string looked;
     for (const fs::path& p : places) {
-        if (fs::is_regular_file(p / name)) return (p / name).string();
+        if (fs::is_regular_file(p / name))
+            return (p / name).string();
         looked += (looked.empty() ? "" : ", ") + p.string();
     }
-    throw std::runtime_error("cannot find tools/" + name + " (looked in " + looked +
-                             "); set RUBBLE_TOOLS_DIR to the tools directory of the rubble sources");
+    throw std::runtime_error(
+        "cannot find tools/" + name + " (looked in " + looked +
+        "); set RUBBLE_TOOLS_DIR to the tools directory of the rubble sources");
 }
 
 namespace {
@@ -53,10 +58,12 @@ namespace {
 int quiet_status(const std::vector<std::string>& args) {
     std::vector<char*> argv;
     std::vector<std::string> a = args;
-    for (auto& x : a) argv.push_back(x.data());
+    for (auto& x : a)
+        argv.push_back(x.data());
     argv.push_back(nullptr);
     const pid_t pid = ::fork();
-    if (pid < 0) return 127;
+    if (pid < 0)
+        return 127;
     if (pid == 0) {
         const int null = ::open("/dev/null", O_WRONLY);
         ::dup2(null, 1);
@@ -66,7 +73,8 @@ int quiet_status(const std::vector<std::string>& args) {
     }
     int status = 0;
     while (::waitpid(pid, &status, 0) < 0)
-        if (errno != EINTR) return 127;
+        if (errno != EINTR)
+            return 127;
     return WIFEXITED(status) ? WEXITSTATUS(status) : 128;
 }
 
@@ -84,19 +92,24 @@ std::string find_python(const std::vector<std::string>& modules) {
     std::istringstream dirs(path ? path : "");
     std::string d;
     auto consider = [&](const std::string& p) {
-        if (::access(p.c_str(), X_OK) == 0 && std::find(found.begin(), found.end(), p) == found.end())
+        if (::access(p.c_str(), X_OK) == 0 &&
+            std::find(found.begin(), found.end(), p) == found.end())
             found.push_back(p);
     };
-    while (std::getline(dirs, d, ':')) consider((d.empty() ? std::string(".") : d) + "/python3");
+    while (std::getline(dirs, d, ':'))
+        consider((d.empty() ? std::string(".") : d) + "/python3");
     consider("/usr/bin/python3");
     if (found.empty())
-        throw std::runtime_error("python3 not found on the PATH; install the Debian packages python3, "
-                                 "python3-matplotlib, python3-numpy and python3-h5py (tools/install-deps "
-                                 "does), or set RUBBLE_PYTHON");
+        throw std::runtime_error(
+            "python3 not found on the PATH; install the Debian packages python3, "
+            "python3-matplotlib, python3-numpy and python3-h5py (tools/install-deps "
+            "does), or set RUBBLE_PYTHON");
     std::string imports = "import ";
-    for (std::size_t k = 0; k < modules.size(); ++k) imports += (k ? ", " : "") + modules[k];
+    for (std::size_t k = 0; k < modules.size(); ++k)
+        imports += (k ? ", " : "") + modules[k];
     for (const std::string& p : found)
-        if (quiet_status({p, "-c", imports}) == 0) return p;
+        if (quiet_status({p, "-c", imports}) == 0)
+            return p;
     return found.front();
 }
 
@@ -107,23 +120,26 @@ void run_python(const std::string& script, const std::vector<std::string>& args)
     std::vector<std::string> a{python, script};
     a.insert(a.end(), args.begin(), args.end());
     std::vector<char*> argv;
-    for (auto& s : a) argv.push_back(s.data());
+    for (auto& s : a)
+        argv.push_back(s.data());
     argv.push_back(nullptr);
     std::fflush(stdout);
     const pid_t pid = ::fork();
-    if (pid < 0) throw std::runtime_error("cannot fork to run " + script);
+    if (pid < 0)
+        throw std::runtime_error("cannot fork to run " + script);
     if (pid == 0) {
         ::execv(python.c_str(), argv.data());
         ::_exit(127);
     }
     int status = 0;
     while (::waitpid(pid, &status, 0) < 0)
-        if (errno != EINTR) throw std::runtime_error("waiting for " + script + " failed");
+        if (errno != EINTR)
+            throw std::runtime_error("waiting for " + script + " failed");
     if (!WIFEXITED(status) || WEXITSTATUS(status) != 0) {
         const int code = WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-        throw std::runtime_error(python + " " + script + " failed (status " + std::to_string(code) +
-                                 (code == 3 ? "; python3 modules are missing, see above)"
-                                            : "; see its message above)"));
+        throw std::runtime_error(
+            python + " " + script + " failed (status " + std::to_string(code) +
+            (code == 3 ? "; python3 modules are missing, see above)" : "; see its message above)"));
     }
 }
 
@@ -133,11 +149,14 @@ namespace {
 
 json column(const QueryResult& q, const std::vector<json>& row, const std::string& name) {
     const auto it = std::find(q.columns.begin(), q.columns.end(), name);
-    if (it == q.columns.end()) throw std::logic_error("critical_spins has no column " + name);
+    if (it == q.columns.end())
+        throw std::logic_error("critical_spins has no column " + name);
     return row[std::size_t(it - q.columns.begin())];
 }
 
-double number(const json& v) { return v.is_number() ? v.get<double>() : 0.0; }
+double number(const json& v) {
+    return v.is_number() ? v.get<double>() : 0.0;
+}
 
 std::string fmt(double v) {
     std::ostringstream o;
@@ -175,8 +194,8 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
             json r;
             const std::string id = column(q, row, "run_id").get<std::string>();
             r["run_id"] = id;
-            for (const char* c : {"core_radius", "shell_cohesion", "interface_cohesion",
-                                  "core_cohesion"})
+            for (const char* c :
+                 {"core_radius", "shell_cohesion", "interface_cohesion", "core_cohesion"})
                 r[c] = number(column(q, row, c));
             r["particles"] = column(q, row, "particles");
             r["status"] = column(q, row, "status");
@@ -200,8 +219,8 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
                         drucker_prager_spin(r["shell_cohesion"].get<double>(),
                                             scene.at("contact").at("friction_angle").get<double>());
             }
-            json h = {{"hold", json::array()},         {"time", json::array()},
-                      {"imposed_spin", json::array()}, {"measured_spin", json::array()},
+            json h = {{"hold", json::array()},          {"time", json::array()},
+                      {"imposed_spin", json::array()},  {"measured_spin", json::array()},
                       {"mass_fraction", json::array()}, {"eps", json::array()}};
             for (const HoldRow& x : db.holds(id)) {
                 h["hold"].push_back(x.hold);
@@ -227,10 +246,14 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
             }
         }
         json fig = json::object();
-        if (any_holds) fig["spin_time"] = name + "_spin_time.png";
-        if (strengths.size() >= 2) fig["strength"] = name + "_critical_vs_strength.png";
-        if (radii.size() >= 2) fig["radius"] = name + "_critical_vs_radius.png";
-        if (any_holds) fig["mass"] = name + "_mass_fraction.png";
+        if (any_holds)
+            fig["spin_time"] = name + "_spin_time.png";
+        if (strengths.size() >= 2)
+            fig["strength"] = name + "_critical_vs_strength.png";
+        if (radii.size() >= 2)
+            fig["radius"] = name + "_critical_vs_radius.png";
+        if (any_holds)
+            fig["mass"] = name + "_mass_fraction.png";
         sw["figures"] = fig;
 
         // Ellipticity at critical spin: strengths by core radius.
@@ -238,12 +261,15 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
         std::set<double> cols;
         std::map<std::pair<Strengths, double>, std::vector<double>> cells;
         for (const json& r : sw["runs"]) {
-            if (!r["eps_at_critical"].is_number()) continue;
-            const Strengths k{r["shell_cohesion"].get<double>(), r["interface_cohesion"].get<double>(),
+            if (!r["eps_at_critical"].is_number())
+                continue;
+            const Strengths k{r["shell_cohesion"].get<double>(),
+                              r["interface_cohesion"].get<double>(),
                               r["core_cohesion"].get<double>()};
             rows.insert(k);
             cols.insert(r["core_radius"].get<double>());
-            cells[{k, r["core_radius"].get<double>()}].push_back(r["eps_at_critical"].get<double>());
+            cells[{k, r["core_radius"].get<double>()}].push_back(
+                r["eps_at_critical"].get<double>());
         }
         json t;
         t["core_radius"] = json(std::vector<double>(cols.begin(), cols.end()));
@@ -269,7 +295,8 @@ std::string eps_table_csv(const json& sw) {
     const json& t = sw.at("eps_table");
     std::ostringstream o;
     o << "shell_cohesion,interface_cohesion,core_cohesion";
-    for (const json& c : t["core_radius"]) o << ",R_b=" << c.dump();
+    for (const json& c : t["core_radius"])
+        o << ",R_b=" << c.dump();
     o << "\n";
     for (const json& row : t["rows"]) {
         o << row["shell_cohesion"].dump() << ',' << row["interface_cohesion"].dump() << ','
@@ -277,7 +304,8 @@ std::string eps_table_csv(const json& sw) {
         for (const json& cell : row["eps"]) {
             o << ',';
             // several runs with the same strengths and radius (other parameters differ)
-            for (std::size_t k = 0; k < cell.size(); ++k) o << (k ? ";" : "") << cell[k].dump();
+            for (std::size_t k = 0; k < cell.size(); ++k)
+                o << (k ? ";" : "") << cell[k].dump();
         }
         o << "\n";
     }
@@ -292,24 +320,35 @@ std::string esc(const std::string& s) {
     std::string o;
     for (char c : s) {
         switch (c) {
-        case '&': o += "&amp;"; break;
-        case '<': o += "&lt;"; break;
-        case '>': o += "&gt;"; break;
-        case '"': o += "&quot;"; break;
-        default: o += c;
+        case '&':
+            o += "&amp;";
+            break;
+        case '<':
+            o += "&lt;";
+            break;
+        case '>':
+            o += "&gt;";
+            break;
+        case '"':
+            o += "&quot;";
+            break;
+        default:
+            o += c;
         }
     }
     return o;
 }
 
 std::string cell_text(const json& v) {
-    if (v.is_null()) return "";
+    if (v.is_null())
+        return "";
     if (v.is_number_float()) {
         char buf[32];
         std::snprintf(buf, sizeof buf, "%.5g", v.get<double>());
         return buf;
     }
-    if (v.is_string()) return v.get<std::string>();
+    if (v.is_string())
+        return v.get<std::string>();
     return v.dump();
 }
 
@@ -318,9 +357,10 @@ constexpr const char* kFigureOrder[] = {"spin_time", "strength", "radius", "mass
 
 const std::map<std::string, std::string>& captions() {
     static const std::map<std::string, std::string> c = {
-        {"spin_time", "Spin against time for every run: the imposed staircase (grey), the measured "
-                      "spin of the main body at each hold end (blue), the critical spin (red star and "
-                      "dashed line) and the first hold of failure (dotted)."},
+        {"spin_time",
+         "Spin against time for every run: the imposed staircase (grey), the measured "
+         "spin of the main body at each hold end (blue), the critical spin (red star and "
+         "dashed line) and the first hold of failure (dotted)."},
         {"strength", "Critical spin against core strength (core-core cohesion), one line per core "
                      "radius; the homogeneous runs (dashed) and the Drucker-Prager spin of a "
                      "homogeneous sphere of the same strength (MODEL.md 11, dotted)."},
@@ -352,7 +392,8 @@ std::string index_html(const json& data, const std::map<std::string, std::string
         if (!sw["description"].get<std::string>().empty())
             o << "<p>" << esc(sw["description"]) << "</p>\n";
         for (const char* kind : kFigureOrder) {
-            if (!sw["figures"].contains(kind)) continue;
+            if (!sw["figures"].contains(kind))
+                continue;
             const std::string file = sw["figures"][kind];
             o << "<figure>\n<a href=\"" << esc(file) << "\"><img src=\"" << esc(file) << "\" alt=\""
               << esc(kind) << "\"></a>\n<figcaption>" << esc(captions().at(kind))
@@ -365,19 +406,21 @@ std::string index_html(const json& data, const std::map<std::string, std::string
              "<th>final mass fraction</th><th>Drucker-Prager</th></tr>\n";
         for (const json& r : sw["runs"]) {
             o << "<tr>";
-            for (const char* c : {"run_id", "core_radius", "shell_cohesion", "interface_cohesion",
-                                  "core_cohesion", "particles", "status", "critical_spin",
-                                  "critical_hold", "eps_at_critical", "failure_hold", "failure_mode",
-                                  "final_mass_fraction", "drucker_prager_spin"})
+            for (const char* c :
+                 {"run_id", "core_radius", "shell_cohesion", "interface_cohesion", "core_cohesion",
+                  "particles", "status", "critical_spin", "critical_hold", "eps_at_critical",
+                  "failure_hold", "failure_mode", "final_mass_fraction", "drucker_prager_spin"})
                 o << "<td>" << esc(cell_text(r[c])) << "</td>";
             o << "</tr>\n";
         }
         o << "</table>\n<h3>Ellipticity at critical spin</h3>\n<p>Rows: strengths (shell, "
              "interface, core); columns: core radius R_b (0: homogeneous). <a href=\""
-          << esc(eps_csv.at(name)) << "\">CSV</a></p>\n<table>\n<tr><th>shell</th><th>interface</th>"
-                                      "<th>core</th>";
+          << esc(eps_csv.at(name))
+          << "\">CSV</a></p>\n<table>\n<tr><th>shell</th><th>interface</th>"
+             "<th>core</th>";
         const json& t = sw["eps_table"];
-        for (const json& c : t["core_radius"]) o << "<th>R_b = " << cell_text(c) << "</th>";
+        for (const json& c : t["core_radius"])
+            o << "<th>R_b = " << cell_text(c) << "</th>";
         o << "</tr>\n";
         for (const json& row : t["rows"]) {
             o << "<tr><td>" << cell_text(row["shell_cohesion"]) << "</td><td>"
@@ -385,7 +428,8 @@ std::string index_html(const json& data, const std::map<std::string, std::string
               << cell_text(row["core_cohesion"]) << "</td>";
             for (const json& cell : row["eps"]) {
                 std::string s;
-                for (const json& v : cell) s += (s.empty() ? "" : "; ") + cell_text(v);
+                for (const json& v : cell)
+                    s += (s.empty() ? "" : "; ") + cell_text(v);
                 o << "<td>" << s << "</td>";
             }
             o << "</tr>\n";
@@ -399,17 +443,21 @@ std::string index_html(const json& data, const std::map<std::string, std::string
 } // namespace
 
 std::vector<std::string> write_report(const ReportOptions& o) {
-    if (!fs::exists(o.db_path)) throw std::invalid_argument("--db: no database at " + o.db_path);
-    if (o.out_dir.empty()) throw std::invalid_argument("--out: an output directory is needed");
+    if (!fs::exists(o.db_path))
+        throw std::invalid_argument("--db: no database at " + o.db_path);
+    if (o.out_dir.empty())
+        throw std::invalid_argument("--out: an output directory is needed");
     const std::string script = find_tool("plot_report.py");
     Database db(o.db_path);
     std::vector<std::string> names = db.sweeps();
     if (!o.sweep.empty()) {
         if (std::find(names.begin(), names.end(), o.sweep) == names.end())
-            throw std::invalid_argument("--sweep: no sweep named '" + o.sweep + "' in " + o.db_path);
+            throw std::invalid_argument("--sweep: no sweep named '" + o.sweep + "' in " +
+                                        o.db_path);
         names = {o.sweep};
     }
-    if (names.empty()) throw std::invalid_argument("--db: no sweeps in " + o.db_path);
+    if (names.empty())
+        throw std::invalid_argument("--db: no sweeps in " + o.db_path);
     const json data = report_data(db, names);
     make_dirs(o.out_dir);
     std::vector<std::string> files;
@@ -445,12 +493,14 @@ std::vector<std::string> write_render(const RenderOptions& o) {
     if (!fs::exists(result_path))
         throw std::invalid_argument("RUN_DIR: no result.json in " + o.run_dir +
                                     " (render needs a finished run)");
-    if (o.out_dir.empty()) throw std::invalid_argument("--out: an output directory is needed");
+    if (o.out_dir.empty())
+        throw std::invalid_argument("--out: an output directory is needed");
     const std::string script = find_tool("plot_render.py");
     const json res = json::parse(read_file(result_path));
     const auto snaps = list_snapshots(o.run_dir);
     std::map<int, SnapshotInfo> by_hold;
-    for (const auto& s : snaps) by_hold[s.hold] = s;
+    for (const auto& s : snaps)
+        by_hold[s.hold] = s;
     if (!by_hold.count(kInitialSnapshot) || by_hold.size() < 2)
         throw std::invalid_argument("RUN_DIR: " + o.run_dir +
                                     " has no snapshot series (snapshots/initial.h5 and hold "
@@ -493,7 +543,8 @@ std::vector<std::string> write_render(const RenderOptions& o) {
                                      failure >= 0 ? "the failure hold (failure at the first hold)"
                                                   : "the last hold (no failure)");
     json outputs = json::array();
-    for (const json& s : spec["sections"]) outputs.push_back("section_" + s["name"].get<std::string>() + ".png");
+    for (const json& s : spec["sections"])
+        outputs.push_back("section_" + s["name"].get<std::string>() + ".png");
     outputs.push_back("displacement.png");
     spec["outputs"] = outputs;
     make_dirs(o.out_dir);
@@ -510,8 +561,8 @@ std::vector<std::string> write_render(const RenderOptions& o) {
 
 // --- command line ----------------------------------------------------------------------------
 
-void register_report_commands(CLI::App& app,
-                              const std::function<void(const CLI::App*, std::function<int()>)>& add) {
+void register_report_commands(
+    CLI::App& app, const std::function<void(const CLI::App*, std::function<int()>)>& add) {
     static ReportOptions ro;
     auto* rep = app.add_subcommand("report", "figures and tables of the sweeps of a database "
                                              "(PNG, CSV, index.html)");
@@ -520,8 +571,8 @@ void register_report_commands(CLI::App& app,
     rep->add_option("--out", ro.out_dir, "output directory")->required();
     add(rep, [] {
         const auto files = write_report(ro);
-        std::printf("report: %zu files in %s; open %s/index.html\n", files.size(), ro.out_dir.c_str(),
-                    ro.out_dir.c_str());
+        std::printf("report: %zu files in %s; open %s/index.html\n", files.size(),
+                    ro.out_dir.c_str(), ro.out_dir.c_str());
         return 0;
     });
 
@@ -533,7 +584,8 @@ void register_report_commands(CLI::App& app,
     add(ren, [] {
         const auto files = write_render(rr);
         std::printf("render: %zu files in %s\n", files.size(), rr.out_dir.c_str());
-        for (const auto& f : files) std::printf("  %s\n", f.c_str());
+        for (const auto& f : files)
+            std::printf("  %s\n", f.c_str());
         return 0;
     });
 }

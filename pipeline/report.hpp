@@ -55,7 +55,7 @@ std::string find_tool(const std::string& name);
 void run_python(const std::string& script, const std::vector<std::string>& args);
 
 /// Adds `report` and `render` to the command line.
-void register_report_commands(CLI::App& app,
-                              const std::function<void(const CLI::App*, std::function<int()>)>& add);
+void register_report_commands(
+    CLI::App& app, const std::function<void(const CLI::App*, std::function<int()>)>& add);
 
 } // namespace rubble

@@ -23,7 +23,8 @@ std::vector<float> flat(const std::vector<Vec3>& v) {
     std::vector<float> out;
     out.reserve(3 * v.size());
     for (const Vec3& a : v)
-        for (int k = 0; k < 3; ++k) out.push_back(float(a[k]));
+        for (int k = 0; k < 3; ++k)
+            out.push_back(float(a[k]));
     return out;
 }
 
@@ -33,7 +34,8 @@ bool hold_of(const std::string& name, int& hold) {
         hold = kInitialSnapshot;
         return true;
     }
-    if (name.size() != 13 || name.rfind("hold-", 0) != 0 || name.substr(10) != ".h5") return false;
+    if (name.size() != 13 || name.rfind("hold-", 0) != 0 || name.substr(10) != ".h5")
+        return false;
     const std::string digits = name.substr(5, 5);
     if (!std::all_of(digits.begin(), digits.end(), [](char c) { return c >= '0' && c <= '9'; }))
         return false;
@@ -44,7 +46,8 @@ bool hold_of(const std::string& name, int& hold) {
 } // namespace
 
 std::string snapshot_file(int hold) {
-    if (hold == kInitialSnapshot) return std::string(kDir) + "/initial.h5";
+    if (hold == kInitialSnapshot)
+        return std::string(kDir) + "/initial.h5";
     if (hold < 0 || hold > 99999)
         throw std::invalid_argument("snapshot_file: hold must be in [0, 99999], got " +
                                     std::to_string(hold));
@@ -69,7 +72,8 @@ void write_snapshot(const std::string& run_dir, const State& s, int hold, double
         f.write("active", s.active);
         if (hold == kInitialSnapshot) { // the Polyvertex connectivity of every grid
             std::vector<std::uint32_t> index(s.size());
-            for (std::size_t i = 0; i < index.size(); ++i) index[i] = std::uint32_t(i);
+            for (std::size_t i = 0; i < index.size(); ++i)
+                index[i] = std::uint32_t(i);
             f.write("index", index);
         }
         f.set_attr("hold", double(hold));
@@ -85,10 +89,12 @@ void write_snapshot(const std::string& run_dir, const State& s, int hold, double
 std::vector<SnapshotInfo> list_snapshots(const std::string& run_dir) {
     std::vector<SnapshotInfo> out;
     const fs::path dir = fs::path(run_dir) / kDir;
-    if (!fs::is_directory(dir)) return out;
+    if (!fs::is_directory(dir))
+        return out;
     for (const auto& e : fs::directory_iterator(dir)) {
         int hold = 0;
-        if (!e.is_regular_file() || !hold_of(e.path().filename().string(), hold)) continue;
+        if (!e.is_regular_file() || !hold_of(e.path().filename().string(), hold))
+            continue;
         const H5File f(e.path().string(), H5File::Mode::Read);
         SnapshotInfo si;
         si.file = snapshot_file(hold);
@@ -105,7 +111,8 @@ std::vector<SnapshotInfo> list_snapshots(const std::string& run_dir) {
 
 void drop_snapshots_after(const std::string& run_dir, int last_hold) {
     const fs::path dir = fs::path(run_dir) / kDir;
-    if (!fs::is_directory(dir)) return;
+    if (!fs::is_directory(dir))
+        return;
     std::vector<fs::path> gone;
     for (const auto& e : fs::directory_iterator(dir)) {
         const std::string name = e.path().filename().string();
@@ -113,28 +120,35 @@ void drop_snapshots_after(const std::string& run_dir, int last_hold) {
         if (name.find(".tmp.") != std::string::npos || (hold_of(name, hold) && hold > last_hold))
             gone.push_back(e.path());
     }
-    for (const auto& p : gone) fs::remove(p);
+    for (const auto& p : gone)
+        fs::remove(p);
 }
 
-std::vector<int> kept_holds(const std::vector<HoldRecord>& holds, const CriticalSpin& cs, int every) {
+std::vector<int> kept_holds(const std::vector<HoldRecord>& holds, const CriticalSpin& cs,
+                            int every) {
     std::set<int> keep;
-    if (holds.empty()) return {};
+    if (holds.empty())
+        return {};
     keep.insert(holds.back().hold);
-    if (cs.critical_hold >= 0) keep.insert(cs.critical_hold);
+    if (cs.critical_hold >= 0)
+        keep.insert(cs.critical_hold);
     if (cs.failure_hold >= 0) {
         keep.insert(cs.failure_hold);
-        if (cs.failure_hold > holds.front().hold) keep.insert(cs.failure_hold - 1);
+        if (cs.failure_hold > holds.front().hold)
+            keep.insert(cs.failure_hold - 1);
     }
     if (every > 0)
         for (const HoldRecord& h : holds)
-            if (h.hold % every == 0) keep.insert(h.hold);
+            if (h.hold % every == 0)
+                keep.insert(h.hold);
     return {keep.begin(), keep.end()};
 }
 
 void prune_snapshots(const std::string& run_dir, const std::vector<int>& keep) {
     const std::set<int> k(keep.begin(), keep.end());
     for (const SnapshotInfo& si : list_snapshots(run_dir))
-        if (si.hold != kInitialSnapshot && !k.count(si.hold)) fs::remove(fs::path(run_dir) / si.file);
+        if (si.hold != kInitialSnapshot && !k.count(si.hold))
+            fs::remove(fs::path(run_dir) / si.file);
 }
 
 void write_xdmf(const std::string& run_dir) {
@@ -159,7 +173,8 @@ void write_xdmf(const std::string& run_dir) {
             o << "        </Attribute>\n";
         };
         o << "      <Grid Name=\""
-          << (si.hold == kInitialSnapshot ? std::string("initial") : "hold " + std::to_string(si.hold))
+          << (si.hold == kInitialSnapshot ? std::string("initial")
+                                          : "hold " + std::to_string(si.hold))
           << "\" GridType=\"Uniform\">\n"
           << "        <Time Value=\"" << si.time << "\"/>\n"
           << "        <Information Name=\"hold\" Value=\"" << si.hold << "\"/>\n"
@@ -167,8 +182,8 @@ void write_xdmf(const std::string& run_dir) {
           << "        <Topology TopologyType=\"Polyvertex\" NumberOfElements=\"" << n
           << "\" NodesPerElement=\"1\">\n"
           << "          <DataItem Dimensions=\"" << n
-          << "\" NumberType=\"UInt\" Precision=\"4\" Format=\"HDF\">" << snapshot_file(kInitialSnapshot)
-          << ":/index</DataItem>\n"
+          << "\" NumberType=\"UInt\" Precision=\"4\" Format=\"HDF\">"
+          << snapshot_file(kInitialSnapshot) << ":/index</DataItem>\n"
           << "        </Topology>\n"
           << "        <Geometry GeometryType=\"XYZ\">\n";
         item(n + " 3", "Float", 4, "position");

@@ -22,11 +22,11 @@
 
 #include <algorithm>
 #include <cctype>
-#include <functional>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <functional>
 #include <map>
 #include <set>
 #include <sstream>
@@ -59,7 +59,9 @@ const json kSweep = json::parse(R"({
     "extra": [{"core_radius": 0.0, "cohesion.interface": 0.1, "cohesion.core": 0.1}]
 })");
 
-std::string root() { return kBinary + "-test-runs/report"; }
+std::string root() {
+    return kBinary + "-test-runs/report";
+}
 
 /// Runs a command (argv[0] a path), stdout and stderr to files; returns the exit status.
 struct Ran {
@@ -74,9 +76,11 @@ Ran run(const std::vector<std::string>& args, const std::string& log_stem,
         const int e = ::open((log_stem + ".err").c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
         ::dup2(o, 1);
         ::dup2(e, 2);
-        for (const auto& [k, v] : env) ::setenv(k.c_str(), v.c_str(), 1);
+        for (const auto& [k, v] : env)
+            ::setenv(k.c_str(), v.c_str(), 1);
         std::vector<char*> argv;
-        for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+        for (const auto& a : args)
+            argv.push_back(const_cast<char*>(a.c_str()));
         argv.push_back(nullptr);
         ::execv(argv[0], argv.data());
         ::_exit(127);
@@ -92,8 +96,8 @@ Ran run(const std::vector<std::string>& args, const std::string& log_stem,
 
 /// The sweep and its report, shared by the tests of the file. ctest runs every test in its
 /// own process (two at once with -j2), so they live in a directory named after the times of
-/// the binary and of tools/plot_report.py, made under a file lock: the first process runs the sweep and the report, the
-/// others find them done (`sweep run` of a finished sweep runs nothing).
+/// the binary and of tools/plot_report.py, made under a file lock: the first process runs the sweep
+/// and the report, the others find them done (`sweep run` of a finished sweep runs nothing).
 class Report : public ::testing::Test {
 protected:
     static std::string dir, db, report, scratch;
@@ -141,7 +145,8 @@ protected:
         ready = true;
     }
     static void TearDownTestSuite() {
-        if (!::testing::Test::HasFailure()) fs::remove_all(scratch);
+        if (!::testing::Test::HasFailure())
+            fs::remove_all(scratch);
     }
     void SetUp() override { ASSERT_TRUE(ready) << "the sweep or its report failed (see above)"; }
 };
@@ -152,17 +157,23 @@ bool Report::ready = false;
 std::string png_problem(const std::string& path) {
     const std::string b = read_file(path);
     const std::string sig("\x89PNG\r\n\x1a\n", 8);
-    if (b.size() < 33 || b.compare(0, 8, sig) != 0) return "no PNG signature";
-    if (b.compare(12, 4, "IHDR") != 0) return "first chunk is not IHDR";
+    if (b.size() < 33 || b.compare(0, 8, sig) != 0)
+        return "no PNG signature";
+    if (b.compare(12, 4, "IHDR") != 0)
+        return "first chunk is not IHDR";
     auto be32 = [&](std::size_t at) {
-        return (std::uint32_t(std::uint8_t(b[at])) << 24) | (std::uint32_t(std::uint8_t(b[at + 1])) << 16) |
-               (std::uint32_t(std::uint8_t(b[at + 2])) << 8) | std::uint32_t(std::uint8_t(b[at + 3]));
+        return (std::uint32_t(std::uint8_t(b[at])) << 24) |
+               (std::uint32_t(std::uint8_t(b[at + 1])) << 16) |
+               (std::uint32_t(std::uint8_t(b[at + 2])) << 8) |
+               std::uint32_t(std::uint8_t(b[at + 3]));
     };
     const std::uint32_t w = be32(16), h = be32(20);
     if (w < 300 || w > 5000 || h < 200 || h > 5000)
         return "size " + std::to_string(w) + " x " + std::to_string(h) + " out of range";
-    if (b.size() < 10000) return "only " + std::to_string(b.size()) + " bytes";
-    if (b.compare(b.size() - 8, 4, "IEND") != 0) return "no IEND chunk at the end";
+    if (b.size() < 10000)
+        return "only " + std::to_string(b.size()) + " bytes";
+    if (b.compare(b.size() - 8, 4, "IEND") != 0)
+        return "no IEND chunk at the end";
     return "";
 }
 
@@ -174,8 +185,10 @@ std::vector<std::vector<std::string>> read_csv(const std::string& path) {
         std::vector<std::string> cells;
         std::string c;
         std::istringstream ls(line);
-        while (std::getline(ls, c, ',')) cells.push_back(c);
-        if (!line.empty() && line.back() == ',') cells.push_back("");
+        while (std::getline(ls, c, ','))
+            cells.push_back(c);
+        if (!line.empty() && line.back() == ',')
+            cells.push_back("");
         rows.push_back(cells);
     }
     return rows;
@@ -233,7 +246,8 @@ TEST_F(Report, CsvFilesMatchTheDatabase) {
     EXPECT_EQ(radius_col.size(), 3u); // 0 (homogeneous), 0.5, 0.7
     std::size_t cells = 0;
     for (std::size_t r = 1; r < eps.size(); ++r)
-        for (std::size_t c = 3; c < eps[r].size(); ++c) cells += !eps[r][c].empty();
+        for (std::size_t c = 3; c < eps[r].size(); ++c)
+            cells += !eps[r][c].empty();
     EXPECT_EQ(cells, q.rows.size());
     for (const auto& row : q.rows) {
         const double sh = row[col("shell_cohesion")], in = row[col("interface_cohesion")],
@@ -297,17 +311,19 @@ TEST_F(Report, MissingPythonModulesDatabaseAndSweepAreNamed) {
     const std::string fake = scratch + "/fake_python_path/matplotlib";
     fs::create_directories(fake);
     std::ofstream(fake + "/__init__.py") << "raise ImportError('hidden by the test')\n";
-    const Ran m = run({kBinary, "report", "--db", db, "--out", scratch + "/nompl"}, scratch + "/nompl",
-                      {{"PYTHONPATH", scratch + "/fake_python_path"}});
+    const Ran m = run({kBinary, "report", "--db", db, "--out", scratch + "/nompl"},
+                      scratch + "/nompl", {{"PYTHONPATH", scratch + "/fake_python_path"}});
     EXPECT_EQ(m.code, 1);
     EXPECT_NE(m.err.find("module(s) missing: matplotlib"), std::string::npos) << m.err;
     EXPECT_NE(m.err.find("python3-matplotlib"), std::string::npos) << m.err;
 
-    const Ran n = run({kBinary, "report", "--db", dir + "/none.db", "--out", scratch + "/r2"}, scratch + "/nodb");
+    const Ran n = run({kBinary, "report", "--db", dir + "/none.db", "--out", scratch + "/r2"},
+                      scratch + "/nodb");
     EXPECT_EQ(n.code, 1);
     EXPECT_NE(n.err.find("--db: no database at " + dir + "/none.db"), std::string::npos) << n.err;
-    const Ran s = run({kBinary, "report", "--db", db, "--sweep", "nosuch", "--out", scratch + "/r3"},
-                      scratch + "/nosweep");
+    const Ran s =
+        run({kBinary, "report", "--db", db, "--sweep", "nosuch", "--out", scratch + "/r3"},
+            scratch + "/nosweep");
     EXPECT_EQ(s.code, 1);
     EXPECT_NE(s.err.find("--sweep: no sweep named 'nosuch'"), std::string::npos) << s.err;
     const Ran p = run({kBinary, "render", dir, "--out", scratch + "/r4"}, scratch + "/norun");
@@ -332,19 +348,23 @@ Element parse_xml(const std::string& s) {
         throw std::runtime_error("XML at offset " + std::to_string(p) + ": " + why);
     };
     auto skip_ws = [&] {
-        while (p < s.size() && std::isspace(static_cast<unsigned char>(s[p]))) ++p;
+        while (p < s.size() && std::isspace(static_cast<unsigned char>(s[p])))
+            ++p;
     };
     std::function<Element()> element = [&]() -> Element {
-        if (s[p] != '<') fail("expected '<'");
+        if (s[p] != '<')
+            fail("expected '<'");
         ++p;
         Element e;
         while (p < s.size() && !std::isspace(static_cast<unsigned char>(s[p])) && s[p] != '>' &&
                s[p] != '/')
             e.name += s[p++];
-        if (e.name.empty()) fail("empty tag name");
+        if (e.name.empty())
+            fail("empty tag name");
         while (true) {
             skip_ws();
-            if (p >= s.size()) fail("unterminated tag " + e.name);
+            if (p >= s.size())
+                fail("unterminated tag " + e.name);
             if (s.compare(p, 2, "/>") == 0) {
                 p += 2;
                 return e;
@@ -357,19 +377,24 @@ Element parse_xml(const std::string& s) {
             while (p < s.size() && s[p] != '=' && !std::isspace(static_cast<unsigned char>(s[p])))
                 key += s[p++];
             skip_ws();
-            if (p >= s.size() || s[p] != '=') fail("attribute " + key + " without '='");
+            if (p >= s.size() || s[p] != '=')
+                fail("attribute " + key + " without '='");
             ++p;
             skip_ws();
-            if (s[p] != '"') fail("attribute " + key + " not quoted");
+            if (s[p] != '"')
+                fail("attribute " + key + " not quoted");
             const std::size_t end = s.find('"', p + 1);
-            if (end == std::string::npos) fail("unterminated attribute " + key);
-            if (e.attrs.count(key)) fail("attribute " + key + " given twice");
+            if (end == std::string::npos)
+                fail("unterminated attribute " + key);
+            if (e.attrs.count(key))
+                fail("attribute " + key + " given twice");
             e.attrs[key] = s.substr(p + 1, end - p - 1);
             p = end + 1;
         }
         while (true) {
             const std::size_t lt = s.find('<', p);
-            if (lt == std::string::npos) fail("unclosed element " + e.name);
+            if (lt == std::string::npos)
+                fail("unclosed element " + e.name);
             e.text += s.substr(p, lt - p);
             p = lt;
             if (s.compare(p, 2, "</") == 0) {
@@ -383,17 +408,21 @@ Element parse_xml(const std::string& s) {
         }
     };
     skip_ws();
-    if (s.compare(p, 5, "<?xml") == 0) p = s.find("?>", p) + 2;
+    if (s.compare(p, 5, "<?xml") == 0)
+        p = s.find("?>", p) + 2;
     skip_ws();
     Element root = element();
     skip_ws();
-    if (p != s.size()) fail("content after the root element");
+    if (p != s.size())
+        fail("content after the root element");
     return root;
 }
 
 void collect(const Element& e, const std::string& name, std::vector<const Element*>& out) {
-    if (e.name == name) out.push_back(&e);
-    for (const Element& c : e.children) collect(c, name, out);
+    if (e.name == name)
+        out.push_back(&e);
+    for (const Element& c : e.children)
+        collect(c, name, out);
 }
 
 TEST_F(Report, XdmfParsesAndItsDatasetsHaveTheDeclaredShapes) {
@@ -429,8 +458,10 @@ TEST_F(Report, XdmfParsesAndItsDatasetsHaveTheDeclaredShapes) {
         const std::uint64_t n = std::stoull(topo[0]->attrs.at("NumberOfElements"));
         EXPECT_EQ(n, std::uint64_t(res["scene"]["particles"].get<int>()));
         std::set<std::string> names;
-        for (const Element* a : attrs) names.insert(a->attrs.at("Name"));
-        EXPECT_EQ(names, (std::set<std::string>{"radius", "region", "active", "id", "velocity", "spin"}));
+        for (const Element* a : attrs)
+            names.insert(a->attrs.at("Name"));
+        EXPECT_EQ(names,
+                  (std::set<std::string>{"radius", "region", "active", "id", "velocity", "spin"}));
         ASSERT_EQ(items.size(), 8u); // connectivity, geometry, six attributes
         for (const Element* it : items) {
             EXPECT_EQ(it->attrs.at("Format"), "HDF");
@@ -443,7 +474,8 @@ TEST_F(Report, XdmfParsesAndItsDatasetsHaveTheDeclaredShapes) {
             const H5File f(run_dir + "/" + file, H5File::Mode::Read);
             std::vector<std::uint64_t> dims;
             std::istringstream ds(it->attrs.at("Dimensions"));
-            for (std::uint64_t v; ds >> v;) dims.push_back(v);
+            for (std::uint64_t v; ds >> v;)
+                dims.push_back(v);
             EXPECT_EQ(f.shape(dataset), dims) << ref;
             EXPECT_EQ(dims[0], n) << ref;
             if (it->attrs.at("NumberType") == "Float") {
@@ -457,7 +489,8 @@ TEST_F(Report, XdmfParsesAndItsDatasetsHaveTheDeclaredShapes) {
     EXPECT_EQ(files.size(), snaps.size());
     // what render needs is there: the start, the critical hold, the hold before failure, the end
     std::set<int> holds;
-    for (const auto& s : snaps) holds.insert(s.hold);
+    for (const auto& s : snaps)
+        holds.insert(s.hold);
     EXPECT_TRUE(holds.count(kInitialSnapshot));
     EXPECT_TRUE(holds.count(res["critical_hold"].get<int>()));
     if (res["failure_hold"].get<int>() > 0) {
@@ -473,7 +506,8 @@ std::map<std::string, std::vector<float>> snapshot_contents(const std::string& r
     std::map<std::string, std::vector<float>> out;
     for (const auto& s : list_snapshots(run_dir)) {
         const H5File f(run_dir + "/" + s.file, H5File::Mode::Read);
-        for (const char* d : {"position", "velocity", "spin"}) f.read(d, out[s.file + ":" + d], 3);
+        for (const char* d : {"position", "velocity", "spin"})
+            f.read(d, out[s.file + ":" + d], 3);
         f.read("radius", out[s.file + ":radius"], 0);
         for (const char* d : {"region", "active"}) {
             std::vector<std::uint8_t> v;
@@ -515,12 +549,15 @@ TEST(Snapshots, ResumedRunEndsWithTheSnapshotSeriesOfAnUninterruptedRun) {
     ASSERT_GE(holds, 4);
     const auto expected = snapshot_contents(o.out_dir);
     std::set<int> kept;
-    for (const auto& s : list_snapshots(o.out_dir)) kept.insert(s.hold);
+    for (const auto& s : list_snapshots(o.out_dir))
+        kept.insert(s.hold);
     std::set<int> want{kInitialSnapshot, whole.result["critical_hold"].get<int>(), holds - 1};
-    for (int h = 0; h < holds; h += 3) want.insert(h);
+    for (int h = 0; h < holds; h += 3)
+        want.insert(h);
     if (whole.result["failure_hold"].get<int>() >= 0) {
         want.insert(whole.result["failure_hold"].get<int>());
-        if (whole.result["failure_hold"].get<int>() > 0) want.insert(whole.result["failure_hold"].get<int>() - 1);
+        if (whole.result["failure_hold"].get<int>() > 0)
+            want.insert(whole.result["failure_hold"].get<int>() - 1);
     }
     EXPECT_EQ(kept, want);
     EXPECT_LT(kept.size(), std::size_t(holds) + 1) << "nothing pruned: choose a longer run";
@@ -552,7 +589,8 @@ TEST(Snapshots, ResumedRunEndsWithTheSnapshotSeriesOfAnUninterruptedRun) {
 
 TEST(Snapshots, KeptHoldsAreTheCriticalFailureLastAndEveryKth) {
     std::vector<HoldRecord> holds(10);
-    for (int k = 0; k < 10; ++k) holds[std::size_t(k)].hold = k;
+    for (int k = 0; k < 10; ++k)
+        holds[std::size_t(k)].hold = k;
     CriticalSpin cs;
     cs.critical_hold = 5;
     cs.failure_hold = 7;

@@ -47,9 +47,10 @@ TEST(DatabaseRead, ResultAndHoldsComeBackAsRecorded) {
     Database db((tmp.dir / "r.db").string());
     db.add_sweep("s", R"({"name":"s"})", {planned("a"), planned("b")});
     ASSERT_TRUE(db.claim_run("s", "w", 60, 3).has_value());
-    const json result = {{"status", "completed"}, {"run_id", "a"},       {"critical_spin", 1.25},
-                         {"critical_hold", 4},      {"failure_hold", 5},  {"eps_at_critical", 0.07},
-                         {"scene", {{"particles", 200}}}};
+    const json result = {
+        {"status", "completed"},        {"run_id", "a"},     {"critical_spin", 1.25},
+        {"critical_hold", 4},           {"failure_hold", 5}, {"eps_at_critical", 0.07},
+        {"scene", {{"particles", 200}}}};
     std::vector<HoldRow> holds;
     for (int k = 2; k >= 0; --k) { // recorded out of order: read back in hold order
         HoldRow h;
