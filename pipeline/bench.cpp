@@ -3,6 +3,9 @@
 #include "engine/analytic.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/gravity.hpp"
+#include "engine/grains.hpp"
+#include "engine/random.hpp"
+#include "engine/timestep.hpp"
 #include "pipeline/run.hpp"
 #include "pipeline/setup.hpp"
 
@@ -67,10 +70,20 @@ int bench_step(const StepBenchOptions& o) {
     if (o.ball > 0) {
         ContactSettings cs = contact_settings(sc);
         cs.sigma_yy = contact_tensile_strength(sc.cohesion.shell, sc.contact.friction_angle, 0.63);
-        sim = make_ball(o.ball, o.seed, cs, false);
+        // equal grains on a lattice pressed 0.2 % into each other, about as deep as the
+        // study's central contacts: every grain starts in contact with its 12 neighbours
+        GrainSpec spec;
+        spec.count = o.ball;
+        spec.size_ratio = 1.0;
+        Rng rng(o.seed);
+        State st = lattice_ball(spec, -0.002, rng);
+        const ContactParams p = calibrated_contact(st, cs);
+        const double dt = calibrated_time_step(st, p, cs);
+        const double skin = 0.3 * packing_scales(st).mean_radius;
+        sim = std::make_unique<Simulation>(std::move(st), p, nullptr, dt, skin);
         sim->gravity = make_gravity(sc);
         sim->gravity_every = gravity_every(sc, sim->dt);
-        std::printf("bench step: dense lattice ball of %zu grains, the scene's contact law (%s) "
+        std::printf("bench step: lattice ball of %zu equal grains pressed 0.2 %%, the scene's contact law (%s) "
                     "and gravity (%s every %d steps)\n",
                     o.ball, o.scene.c_str(), sim->gravity->name().c_str(), sim->gravity_every);
     } else {

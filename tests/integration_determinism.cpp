@@ -5,6 +5,7 @@
 #include "engine/grains.hpp"
 #include "engine/random.hpp"
 #include "engine/timestep.hpp"
+#include "engine/tree_gravity.hpp"
 #include "pipeline/setup.hpp"
 
 #include <gtest/gtest.h>
@@ -159,4 +160,32 @@ TEST(Determinism, ReorderAndRebuildKeepsEveryContactRecordBitForBit) {
     }
     EXPECT_LT(worst, 1e-9);
     EXPECT_EQ(a->neighbors.contacts().size(), b->neighbors.contacts().size());
+}
+
+TEST(Determinism, TreeGravityAtItsCadenceOnOneAndTwoThreadsGivesTheSameStateDigest) {
+    // The defaults of a run: tree gravity, evaluated every K steps, on a ball large enough
+    // that the tree walk, the pair loop and the gather all run in parallel.
+    std::uint64_t digest[2] = {0, 0};
+    std::uint64_t builds[2] = {0, 0};
+    for (int t = 1; t <= 2; ++t) {
+        Threads threads(t);
+        GrainSpec spec;
+        spec.count = 4500;
+        Rng rng(8);
+        State s = lattice_ball(spec, -0.002, rng);
+        ContactSettings cs;
+        cs.sigma_yy = 0.05;
+        const ContactParams p = calibrated_contact(s, cs);
+        const double dt = calibrated_time_step(s, p, cs);
+        const double rbar = packing_scales(s).mean_radius;
+        Simulation sim(std::move(s), p, std::make_unique<TreeGravity>(kG, 0.5), dt, 1e-3 * rbar);
+        sim.gravity_every = 7;
+        stir(sim, 9);
+        sim.advance(70);
+        digest[t - 1] = state_digest(sim);
+        builds[t - 1] = sim.neighbors.builds;
+    }
+    EXPECT_GT(builds[0], 1u);
+    EXPECT_EQ(builds[0], builds[1]);
+    EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]));
 }

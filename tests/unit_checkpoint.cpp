@@ -335,7 +335,7 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         bool gravity_valid;
         ContactStats stats;
         std::vector<Vec3> f_grav;
-        std::vector<Vec3> m_pair_f, m_pair_ti, m_pair_tj; // scratch of the pair loop
+        std::vector<PairForce> m_pair; // scratch of the pair loop
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))
         << "Simulation has a member the checkpoint list may not cover";
