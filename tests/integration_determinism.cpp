@@ -48,6 +48,23 @@ std::unique_ptr<Simulation> stirred_ball(std::size_t n, std::uint64_t seed) {
     return sim;
 }
 
+/// n grains (radii ratio size_ratio) on a lattice pressed 0.2 % into each other, cohesion
+/// 0.05, a skin so thin that the list is rebuilt every few steps.
+std::unique_ptr<Simulation> pressed_ball(std::size_t n, double size_ratio, std::uint64_t seed,
+                                         std::unique_ptr<Gravity> gravity) {
+    GrainSpec spec;
+    spec.count = n;
+    spec.size_ratio = size_ratio;
+    Rng rng(seed);
+    State s = lattice_ball(spec, -0.002, rng);
+    ContactSettings cs;
+    cs.sigma_yy = 0.05;
+    const ContactParams p = calibrated_contact(s, cs);
+    const double dt = calibrated_time_step(s, p, cs);
+    const double rbar = packing_scales(s).mean_radius;
+    return std::make_unique<Simulation>(std::move(s), p, std::move(gravity), dt, 1e-3 * rbar);
+}
+
 bool same_history(const History& a, const History& b) {
     return std::memcmp(a.s.data(), b.s.data(), 3 * sizeof(double)) == 0 &&
            std::memcmp(a.M.data(), b.M.data(), 3 * sizeof(double)) == 0 &&
@@ -87,17 +104,8 @@ TEST(Determinism, LargeBallOnOneAndTwoThreadsGivesTheSameStateDigest) {
     std::size_t pairs = 0, contacts = 0;
     for (int t = 1; t <= 2; ++t) {
         Threads threads(t);
-        GrainSpec spec;
-        spec.count = 4500;
-        spec.size_ratio = 1.0;
-        Rng rng(4);
-        State s = lattice_ball(spec, -0.002, rng);
-        ContactSettings cs;
-        cs.sigma_yy = 0.05;
-        const ContactParams p = calibrated_contact(s, cs);
-        const double dt = calibrated_time_step(s, p, cs);
-        const double rbar = packing_scales(s).mean_radius;
-        Simulation sim(std::move(s), p, std::make_unique<DirectGravity>(kG), dt, 1e-3 * rbar);
+        auto owner = pressed_ball(4500, 1.0, 4, std::make_unique<DirectGravity>(kG));
+        Simulation& sim = *owner;
         stir(sim, 5);
         sim.advance(60);
         digest[t - 1] = state_digest(sim);
@@ -169,16 +177,8 @@ TEST(Determinism, TreeGravityAtItsCadenceOnOneAndTwoThreadsGivesTheSameStateDige
     std::uint64_t builds[2] = {0, 0};
     for (int t = 1; t <= 2; ++t) {
         Threads threads(t);
-        GrainSpec spec;
-        spec.count = 4500;
-        Rng rng(8);
-        State s = lattice_ball(spec, -0.002, rng);
-        ContactSettings cs;
-        cs.sigma_yy = 0.05;
-        const ContactParams p = calibrated_contact(s, cs);
-        const double dt = calibrated_time_step(s, p, cs);
-        const double rbar = packing_scales(s).mean_radius;
-        Simulation sim(std::move(s), p, std::make_unique<TreeGravity>(kG, 0.5), dt, 1e-3 * rbar);
+        auto owner = pressed_ball(4500, 1.4, 8, std::make_unique<TreeGravity>(kG, 0.5));
+        Simulation& sim = *owner;
         sim.gravity_every = 7;
         stir(sim, 9);
         sim.advance(70);
