@@ -109,6 +109,7 @@ void register_bench_commands(CLI::App& app,
     st->add_option("--threads", so.threads, "thread counts to time")->capture_default_str();
     bind(st, [] { return bench_step(so); });
     register_gravity_bench(b, bind);
+    register_accuracy_bench(b, bind);
 }
 
 } // namespace rubble

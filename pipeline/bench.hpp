@@ -15,4 +15,8 @@ void register_bench_commands(CLI::App& app,
 void register_gravity_bench(CLI::App* bench,
                             const std::function<void(const CLI::App*, std::function<int()>)>& bind);
 
+/// Adds `bench accuracy` (pipeline/bench_accuracy.cpp): the work-precision benchmark.
+void register_accuracy_bench(CLI::App* bench,
+                             const std::function<void(const CLI::App*, std::function<int()>)>& bind);
+
 }  // namespace rubble
