@@ -47,7 +47,7 @@ def main():
             for r, x, y in zip(sel, xs, ys):
                 if knob not in ("reference", "default"):
                     ax.annotate(r["value"], (x, y), textcoords="offset points", xytext=(4, 3), fontsize=7)
-        knobbed = [r for r in reduced if r["knob"] != "seed (packing)"]
+        knobbed = [r for r in reduced if r["knob"] not in ("seed (packing)", "noise floor")]
         pts = [(float(r["cpu_seconds"]), abs(float(r[col]))) for r in knobbed]
         idx = front(pts)
         ax.step([pts[i][0] for i in idx], [pts[i][1] for i in idx], where="post", color="k",

@@ -24,6 +24,7 @@
 #include <filesystem>
 #include <fstream>
 #include <map>
+#include <set>
 #include <sstream>
 #include <string>
 #include <sys/wait.h>
@@ -104,6 +105,12 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
     for (int seed : {2, 3})
         c.push_back({"seed_" + std::to_string(seed), "seed (packing)", std::to_string(seed),
                      {{"seed", seed}}});
+    // Not a knob either: the defaults with T_hold moved by 0.03 % (dt moves with it, the
+    // steps per hold stay): a change far too small to matter numerically or physically,
+    // so the difference from `default` is the noise floor of the critical spin on one
+    // packing (the creep to failure is chaotic: any perturbation gives another trajectory).
+    for (double v : {1.9495, 1.9505})
+        c.push_back({"jitter_" + fmt(v), "noise floor", fmt(v), {{"spinup", {{"hold_time", v}}}}});
     if (o.check3000) {
         // The study's size: the defaults against the reduced study's most accurate
         // affordable setting (stiffer contacts, more steps per contact, gravity every step).
@@ -173,6 +180,10 @@ int run_worker(const std::string& case_path) {
     r["series"] = {{"imposed_spin", imposed}, {"measured_spin", measured}, {"eps", eps}};
     const bool finite = std::isfinite(cs.critical_spin) && std::isfinite(cs.eps_at_critical);
     if (!finite) r["status"] = "non-finite result";
+    // A run that fails in its first hold started above its critical spin: its peak is only
+    // the spin of what was left, not a critical spin.
+    if (finite && error.empty() && cs.failed && cs.failure_hold == 0)
+        r["status"] = "failed in its first hold";
     const std::string out = case_path.substr(0, case_path.size() - std::string(".case.json").size()) +
                             ".result.json";
     write_file_atomic(out, r.dump(1) + "\n");
@@ -220,14 +231,6 @@ int bench_accuracy(const AccuracyOptions& o) {
         o.packings.empty() ? work + "/packings" : std::filesystem::absolute(o.packings).string();
     make_dirs(work + "/cases");
     std::vector<Case> cases = make_cases(o);
-    if (!o.only.empty()) {
-        std::vector<Case> kept;
-        for (const Case& c : cases)
-            if (c.knob == "reference" ||
-                std::find(o.only.begin(), o.only.end(), c.name) != o.only.end())
-                kept.push_back(c);
-        cases = kept;
-    }
     std::printf("bench accuracy: homogeneous aggregate of cohesion %g, N = %d (and N = 3000: %s), "
                 "spin-up from %g unless the case moves omega0; %zu cases, %d jobs; work %s\n",
                 o.cohesion, o.particles, o.check3000 ? "yes" : "no", o.omega0, cases.size(), o.jobs,
@@ -236,6 +239,7 @@ int bench_accuracy(const AccuracyOptions& o) {
     // Write the case files; prepare each group's packing here, once, before the workers.
     std::vector<std::string> pending;
     std::map<std::string, double> cost;
+    std::set<std::string> prepared; // packing keys already obtained
     for (const Case& c : cases) {
         nlohmann::json base = base_scene(o, c.group);
         if (c.patch.contains("seed")) base["seed"] = c.patch["seed"];
@@ -254,6 +258,8 @@ int bench_accuracy(const AccuracyOptions& o) {
             if (old.at("scene") == cf.at("scene") && old.at("packing_scene") == cf.at("packing_scene"))
                 continue; // done before, same case
         }
+        if (!o.only.empty() && std::find(o.only.begin(), o.only.end(), c.name) == o.only.end())
+            continue; // not asked for; its result, if any, is still in the table
         if (o.list) {
             std::printf("  %-18s %s\n", c.name.c_str(), c.patch.dump().c_str());
             continue;
@@ -265,8 +271,10 @@ int bench_accuracy(const AccuracyOptions& o) {
         pending.push_back(path);
         cost[path] = holds * s.spinup.hold_time * s.time.steps_per_contact *
                      std::pow(s.contact.overlap, -0.6) * grav * double(s.particles);
-        PackingReport rep;
-        obtain_packing(ps, packings, rep, false);
+        if (prepared.insert(packing_key(ps)).second) {
+            PackingReport rep;
+            obtain_packing(ps, packings, rep, false);
+        }
     }
     if (o.list) return 0;
     // Most expensive first (the reference), so the last job does not run alone for long.
@@ -322,12 +330,12 @@ int bench_accuracy(const AccuracyOptions& o) {
     // Pareto front (reduced group): no other case both cheaper (CPU) and more accurate.
     for (Row& a : rows) {
         if (!std::isfinite(a.err_spin) || a.r.at("group") != "reduced" ||
-            a.r.at("knob") == "seed (packing)")
+            a.r.at("knob") == "seed (packing)" || a.r.at("knob") == "noise floor")
             continue;
         a.pareto = true;
         for (const Row& b : rows) {
             if (&a == &b || !std::isfinite(b.err_spin) || b.r.at("group") != "reduced" ||
-                b.r.at("knob") == "seed (packing)")
+                b.r.at("knob") == "seed (packing)" || b.r.at("knob") == "noise floor")
                 continue;
             const double ta = a.r.at("cpu_seconds"), tb = b.r.at("cpu_seconds");
             const double ea = std::abs(a.err_spin), eb = std::abs(b.err_spin);
@@ -400,7 +408,7 @@ void register_accuracy_bench(CLI::App* bench,
     a->add_option("--omega0", ao.omega0, "spin-up start of every case but the omega0 scan")->capture_default_str();
     a->add_option("--cohesion", ao.cohesion, "homogeneous cohesive strength")->capture_default_str();
     a->add_option("--jobs", ao.jobs, "worker processes at once (one thread each)")->capture_default_str();
-    a->add_option("--only", ao.only, "run only these cases (and the reference)");
+    a->add_option("--only", ao.only, "run only these cases (the table shows every case with a result)");
     a->add_flag("--check3000", ao.check3000, "also the N = 3000 pair: defaults and an accurate setting");
     a->add_flag("--list", ao.list, "print the cases still to run and stop");
     a->add_option("--plot", ao.plot, "plot script (\"\" = no plot)")->capture_default_str();
