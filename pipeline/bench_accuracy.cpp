@@ -72,17 +72,21 @@ double cpu_seconds() {
     return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
 }
 
-/// The reference's knobs: converged in every one the benchmark moves (see bench/README.md).
-nlohmann::json reference_patch(double omega0) {
+/// The reference's numerical knobs, each at the accurate end of its scan at once; the
+/// protocol (T_hold) is the study's unless hold_time says otherwise.
+nlohmann::json reference_patch(double omega0, double hold_time) {
     return {{"time", {{"steps_per_contact", 60}}},
             {"contact", {{"overlap", 0.0005}}},
             {"gravity", {{"method", "direct"}, {"every", 1}}},
-            {"spinup", {{"hold_time", 3.9}, {"omega0", omega0}}}};
+            {"spinup", {{"hold_time", hold_time}, {"omega0", omega0}}}};
 }
 
 std::vector<Case> make_cases(const AccuracyOptions& o) {
     std::vector<Case> c;
-    c.push_back({"reference", "reference", "-", reference_patch(o.omega0)});
+    // The reference: converged numerics, the study's protocol (T_hold 1.95).
+    c.push_back({"reference_1.95", "reference", "-", reference_patch(o.omega0, 1.95)});
+    // The same numerics with a slower spin-up (T_hold 3.9): the protocol's own effect.
+    c.push_back({"reference", "reference, slow spin-up", "hold 3.9", reference_patch(o.omega0, 3.9)});
     c.push_back({"default", "default", "-", nlohmann::json::object()});
     for (double v : {10.0, 15.0, 20.0, 45.0, 60.0})
         c.push_back({"spc_" + fmt(v), "time.steps_per_contact", fmt(v),
@@ -136,6 +140,15 @@ nlohmann::json base_scene(const AccuracyOptions& o, const std::string& group) {
 int run_worker(const std::string& case_path) {
     omp_set_num_threads(1);
     const nlohmann::json c = nlohmann::json::parse(read_file(case_path));
+    const std::string out = case_path.substr(0, case_path.size() - std::string(".case.json").size()) +
+                            ".result.json";
+    if (std::filesystem::exists(out)) { // another benchmark process ran it meanwhile
+        const nlohmann::json old = nlohmann::json::parse(read_file(out));
+        if (old.at("scene") == c.at("scene") && old.at("packing_scene") == c.at("packing_scene")) {
+            std::printf("%-18s already done\n", c.at("name").get<std::string>().c_str());
+            return 0;
+        }
+    }
     const Scene s = parse_scene(c.at("scene"));
     const Scene ps = parse_scene(c.at("packing_scene"));
     PackingReport rep;
@@ -184,8 +197,6 @@ int run_worker(const std::string& case_path) {
     // the spin of what was left, not a critical spin.
     if (finite && error.empty() && cs.failed && cs.failure_hold == 0)
         r["status"] = "failed in its first hold";
-    const std::string out = case_path.substr(0, case_path.size() - std::string(".case.json").size()) +
-                            ".result.json";
     write_file_atomic(out, r.dump(1) + "\n");
     std::printf("%-18s %s: critical spin %.5f at hold %d, eps %.4f, failure hold %d, %llu steps, "
                 "wall %.1f s, cpu %.1f s%s%s\n",
@@ -311,6 +322,10 @@ int bench_accuracy(const AccuracyOptions& o) {
         if (!std::filesystem::exists(res)) continue;
         Row row;
         row.r = nlohmann::json::parse(read_file(res));
+        // labels from the case list (the result file keeps those it was run under)
+        row.r["name"] = c.name;
+        row.r["knob"] = c.knob;
+        row.r["value"] = c.value;
         if (c.knob == "reference") refs[c.group] = row.r;
         rows.push_back(row);
     }
