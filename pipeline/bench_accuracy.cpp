@@ -91,7 +91,7 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
     for (double v : {10.0, 15.0, 20.0, 45.0, 60.0})
         c.push_back({"spc_" + fmt(v), "time.steps_per_contact", fmt(v),
                      {{"time", {{"steps_per_contact", v}}}}});
-    for (double v : {0.0005, 0.001, 0.005, 0.01})
+    for (double v : {0.00025, 0.0005, 0.001, 0.005, 0.01})
         c.push_back({"overlap_" + fmt(v), "contact.overlap", fmt(v), {{"contact", {{"overlap", v}}}}});
     for (double v : {0.5, 0.8})
         c.push_back({"tree_" + fmt(v), "gravity.theta (tree)", fmt(v),
