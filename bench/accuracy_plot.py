@@ -29,6 +29,8 @@ def main():
     src, png = sys.argv[1], sys.argv[2]
     rows = [r for r in csv.DictReader(open(src)) if r["status"] == "completed" and r["error"] != "-"]
     reduced = [r for r in rows if r["group"] == "reduced"]
+    if not reduced:
+        sys.exit("accuracy_plot.py: no completed case with an error against a reference in " + src)
     knobs = []
     for r in reduced:
         if r["knob"] not in knobs:

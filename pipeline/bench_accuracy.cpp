@@ -113,7 +113,7 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
     // steps per hold stay): a change far too small to matter numerically or physically,
     // so the difference from `default` is the noise floor of the critical spin on one
     // packing (the creep to failure is chaotic: any perturbation gives another trajectory).
-    for (double v : {1.9495, 1.9505})
+    for (double v : {1.9485, 1.949, 1.9495, 1.9505, 1.951, 1.9515})
         c.push_back({"jitter_" + fmt(v), "noise floor", fmt(v), {{"spinup", {{"hold_time", v}}}}});
     if (o.check3000) {
         // The study's size: the defaults against the reduced study's most accurate
