@@ -391,6 +391,25 @@ int bench_accuracy(const AccuracyOptions& o) {
             << fmt(r.at("eps_at_critical"), 8) << ',' << num(row.err_eps, 8) << ','
             << (row.pareto ? 1 : 0) << '\n';
     }
+    // The noise floor: spread of the critical spin over the default and its jittered copies.
+    std::vector<double> floor_spins;
+    for (const Row& row : rows)
+        if (row.r.at("status") == "completed" && row.r.at("group") == "reduced" &&
+            (row.r.at("knob") == "noise floor" || row.r.at("knob") == "default"))
+            floor_spins.push_back(row.r.at("critical_spin").get<double>());
+    if (floor_spins.size() >= 2) {
+        double mean = 0.0, var = 0.0;
+        for (double w : floor_spins) mean += w;
+        mean /= double(floor_spins.size());
+        for (double w : floor_spins) var += (w - mean) * (w - mean);
+        const double sd = std::sqrt(var / double(floor_spins.size() - 1));
+        const auto [lo, hi] = std::minmax_element(floor_spins.begin(), floor_spins.end());
+        md << "\nNoise floor (default and its " << floor_spins.size() - 1
+           << " jittered copies): critical spin mean " << fmt(mean, 6) << ", standard deviation "
+           << fmt(sd, 3) << " (" << fmt(sd / d_omega, 3) << " d_omega, " << fmt(100.0 * sd / mean, 3)
+           << " %), range " << fmt(*lo, 6) << " to " << fmt(*hi, 6) << " ("
+           << fmt((*hi - *lo) / d_omega, 3) << " d_omega).\n";
+    }
     write_file_atomic(work + "/accuracy.md", md.str());
     write_file_atomic(work + "/accuracy.csv", csv.str());
     std::printf("%s", md.str().c_str());
