@@ -73,7 +73,7 @@ struct GravitySpec {
     std::string method = "direct";   ///< "direct" or "tree"
     double theta = 0.5;              ///< tree opening angle
     int every = 0;                   ///< steps between evaluations; 0 = chosen from `interval`
-    double interval = 0.01;          ///< target time between evaluations when every = 0
+    double interval = 0.003;         ///< target time between evaluations when every = 0 (docs/defaults.md)
 
     bool operator==(const GravitySpec&) const = default; ///< every member equal
 };
