@@ -86,7 +86,7 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
     // The reference: converged numerics, the study's protocol (T_hold 1.95).
     c.push_back({"reference_1.95", "reference", "-", reference_patch(o.omega0, 1.95)});
     // The same numerics with a slower spin-up (T_hold 3.9): the protocol's own effect.
-    c.push_back({"reference", "reference, slow spin-up", "hold 3.9", reference_patch(o.omega0, 3.9)});
+    c.push_back({"reference", "reference (slow spin-up)", "hold 3.9", reference_patch(o.omega0, 3.9)});
     c.push_back({"default", "default", "-", nlohmann::json::object()});
     for (double v : {10.0, 15.0, 20.0, 45.0, 60.0})
         c.push_back({"spc_" + fmt(v), "time.steps_per_contact", fmt(v),
@@ -97,13 +97,18 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
         c.push_back({"tree_" + fmt(v), "gravity.theta (tree)", fmt(v),
                      {{"gravity", {{"method", "tree"}, {"theta", v}}}}});
     c.push_back({"gevery_1", "gravity.every", "1", {{"gravity", {{"every", 1}}}}});
-    for (double v : {0.003, 0.03, 0.1})
+    for (double v : {0.003, 0.01, 0.03, 0.1}) // 0.01: the default until the benchmark moved it
         c.push_back({"ginterval_" + fmt(v), "gravity.interval", fmt(v),
                      {{"gravity", {{"interval", v}}}}});
     for (double v : {0.0, 0.5, 0.8, 1.0})
         c.push_back({"omega0_" + fmt(v), "spinup.omega0", fmt(v), {{"spinup", {{"omega0", v}}}}});
     for (double v : {0.5, 1.0, 3.9})
         c.push_back({"hold_" + fmt(v), "spinup.hold_time", fmt(v), {{"spinup", {{"hold_time", v}}}}});
+    // Two knobs at once, where single knobs interact (gravity cadence and stiffness).
+    c.push_back({"combo_g0.003_ov0.0005", "combination", "interval 0.003 + overlap 0.0005",
+                 {{"gravity", {{"interval", 0.003}}}, {"contact", {{"overlap", 0.0005}}}}});
+    c.push_back({"combo_g1_ov0.0005", "combination", "every 1 + overlap 0.0005",
+                 {{"gravity", {{"every", 1}}}, {"contact", {{"overlap", 0.0005}}}}});
     // Not a knob: other packings of the same scene (the seed), for the scale of the
     // aggregate-to-aggregate scatter the numerical errors compare with.
     for (int seed : {2, 3})
