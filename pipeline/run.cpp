@@ -120,7 +120,7 @@ int gravity_every(const Scene& s, double dt) {
     if (s.gravity.every > 0) return s.gravity.every;
     const double tau = gravity_interval(s.gravity.accuracy, s.spinup.max_spin);
     const double k = std::min(tau / dt, s.gravity.kick_limit * s.time.steps_per_contact);
-    return std::max(1, int(std::floor(k)));
+    return std::max(1, int(std::floor(k * (1.0 + 1e-12)))); // 1/3 of 30 steps is 10, not 9
 }
 
 RunSetup setup_run(const Scene& s, State st) {

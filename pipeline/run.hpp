@@ -63,11 +63,11 @@ double gravity_interval(double accuracy, double max_spin);
 /// Steps between gravity evaluations: gravity.every if set, else the largest K with
 /// K dt <= gravity_interval(gravity.accuracy, spinup.max_spin) and K <=
 /// gravity.kick_limit * time.steps_per_contact (dt is the Hertz duration of the smallest
-/// pair over steps_per_contact), at least 1. The second bound is the resonance of impulse
-/// kicks with the contact oscillation: on a 300-grain aggregate, kicks 2 contact durations
-/// apart (K = 61) make the spin lag the staircase by 3-10 % of an increment more per hold
-/// and fail 2 holds early, while kicks half a duration apart (K = 15) follow K = 1 within
-/// the run-to-run spread (bench/RESULTS.md, "Gravity cadence").
+/// pair over steps_per_contact), at least 1. The second bound is the excitation of the
+/// contact oscillation by the impulse kicks, which makes bodies fail lower the coarser the
+/// kicks: on 300-grain aggregates 2 contact durations (K = 61) fail 2 increments low, 1.2
+/// durations (K = 35) 4 d_omega low, while 1/3 (K = 10) and 1/2 (K = 15) stay within the
+/// run-to-run spread of K = 1 (bench/RESULTS.md "Gravity cadence", docs/defaults.md).
 int gravity_every(const Scene& s, double dt);
 
 

@@ -139,7 +139,7 @@ constexpr Key kKeys[] = {
      "Omega = max(spinup.max_spin, sqrt(4/3))"},
     {RUBBLE_KEY(gravity.kick_limit), open_closed(0, 100),
      "when every = 0: kicks at most this many Hertz durations of the smallest pair apart "
-     "(impulse kicks resonate with the contact oscillation beyond about half of one)"},
+     "(impulse kicks excite the contact oscillation; docs/defaults.md)"},
 
     {RUBBLE_KEY(time.steps_per_contact), at_least(5), "Hertz duration of the smallest pair over dt",
      kPacking},
