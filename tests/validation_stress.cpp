@@ -294,6 +294,9 @@ TEST(Projectiles, GrainsShotInRunWhenHertzPredictsTheOverlapBelowTheGuardAndStop
                             Shot{30, 0.002}, Shot{3, 0.0005}, Shot{10, 0.0005}}) {
         Scene s = base;
         s.contact.overlap = shot.overlap;
+        // direct summation: its pair forces are equal and opposite bit for bit, so momentum
+        // is conserved to round-off (the tree's is to its force error, about 1e-5)
+        s.gravity.method = "direct";
         RunSetup run = setup_run(s, packing);
         Simulation& sim = *run.sim;
         State& st = sim.state;
