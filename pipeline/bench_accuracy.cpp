@@ -178,12 +178,7 @@ int run_worker(const std::string& case_path) {
     nlohmann::json r = c;
     r["status"] = error.empty() ? "completed" : "error";
     if (!error.empty()) r["error"] = error;
-    r["failed"] = cs.failed;
-    r["failure_mode"] = cs.failure_mode;
-    r["critical_spin"] = cs.critical_spin;
-    r["critical_hold"] = cs.critical_hold;
-    r["eps_at_critical"] = cs.eps_at_critical;
-    r["failure_hold"] = cs.failure_hold;
+    r.update(critical_spin_json(cs));
     r["holds"] = st.holds.size();
     r["steps"] = run.sim->step_count;
     r["wall_seconds"] = wall;

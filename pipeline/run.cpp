@@ -239,6 +239,19 @@ private:
     struct sigaction m_old[3];
 };
 
+} // namespace
+
+nlohmann::json critical_spin_json(const CriticalSpin& cs) {
+    return {{"failed", cs.failed},
+            {"failure_mode", cs.failure_mode},
+            {"critical_spin", cs.critical_spin},
+            {"critical_hold", cs.critical_hold},
+            {"eps_at_critical", cs.eps_at_critical},
+            {"failure_hold", cs.failure_hold}};
+}
+
+namespace {
+
 nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpState& st,
                            const PackingReport& prep, double wall, double ckpt_seconds,
                            int ckpt_count, const std::string& error) {
@@ -249,12 +262,7 @@ nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpStat
     r["status"] = error.empty() ? "completed" : "error";
     if (!error.empty()) r["error"] = error;
     r["stop_reason"] = st.stop_reason;
-    r["failed"] = cs.failed;
-    r["failure_mode"] = cs.failure_mode;
-    r["critical_spin"] = cs.critical_spin;
-    r["critical_hold"] = cs.critical_hold;
-    r["eps_at_critical"] = cs.eps_at_critical;
-    r["failure_hold"] = cs.failure_hold;
+    r.update(critical_spin_json(cs));
     r["final_mass_fraction"] = c.mass_fraction;
     r["fragments"] = c.fragments;
     r["fragment_clusters"] = c.clusters;

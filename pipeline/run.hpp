@@ -50,6 +50,10 @@ std::string run_id(const Scene& s);
 State obtain_packing(const Scene& s, const std::string& packings_dir, PackingReport& report,
                      bool quiet);
 
+/// The fields of result.json that analyze_holds gives (failed, failure_mode, critical_spin,
+/// critical_hold, eps_at_critical, failure_hold).
+nlohmann::json critical_spin_json(const CriticalSpin& cs);
+
 /// The contact settings of a scene (its contact and time keys).
 ContactSettings contact_settings(const Scene& s);
 
