@@ -41,6 +41,17 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     v("sim/forces_valid", sim.forces_valid);
     v("sim/gravity_valid", sim.gravity_valid);
     v("sim/f_grav", sim.f_grav);
+    std::uint8_t scheme = std::uint8_t(sim.gravity_scheme);
+    v("sim/gravity_scheme", scheme);
+    if constexpr (V::kLoads) {
+        if (scheme > std::uint8_t(GravityScheme::Corotating))
+            throw std::runtime_error("checkpoint: sim/gravity_scheme is " + std::to_string(int(scheme)) +
+                                     ", not 0 (impulse) or 1 (corotating)");
+        sim.gravity_scheme = GravityScheme(scheme);
+    }
+    v("sim/gravity_rotation", sim.gravity_rotation);
+    v("sim/gravity_spin", sim.gravity_spin);
+    v("sim/gravity_change", sim.gravity_change);
     v("sim/stats/contacts", sim.stats.contacts);
     v("sim/stats/max_overlap", sim.stats.max_overlap);
     v("sim/stats/max_i", sim.stats.max_i);
@@ -169,9 +180,10 @@ struct Save : ColumnSupport<Save> {
     void operator()(const std::string& n, const std::vector<std::uint64_t>& v) { f.write(n, v); }
     void operator()(const std::string& n, const std::vector<int>& v) { f.write(n, v); }
     void operator()(const std::string& n, const std::string& v) { f.set_attr(n, v); }
-    void operator()(const std::string& n, const std::array<double, 3>& v) {
+    template <std::size_t N> void operator()(const std::string& n, const std::array<double, N>& v) {
         f.write(n, std::vector<double>(v.begin(), v.end()));
     }
+    void operator()(const std::string& n, std::uint8_t v) { f.write(n, std::vector<std::uint8_t>{v}); }
     void operator()(const std::string& n, double v) { f.write(n, std::vector<double>{v}); }
     void operator()(const std::string& n, bool v) { f.write(n, std::vector<std::uint8_t>{v}); }
     void operator()(const std::string& n, int v) { f.write(n, std::vector<int>{v}); }
@@ -185,10 +197,11 @@ struct Load : ColumnSupport<Load> {
     explicit Load(const H5File& file) : f(file) {}
     template <class T> void operator()(const std::string& n, std::vector<T>& v) { f.read(n, v); }
     void operator()(const std::string& n, std::string& v) { v = f.attr_string(n); }
-    void operator()(const std::string& n, std::array<double, 3>& v) {
+    template <std::size_t N> void operator()(const std::string& n, std::array<double, N>& v) {
         std::vector<double> t;
         f.read(n, t);
-        if (t.size() != 3) throw std::runtime_error(f.path() + ": " + n + " must hold 3 values");
+        if (t.size() != N)
+            throw std::runtime_error(f.path() + ": " + n + " must hold " + std::to_string(N) + " values");
         std::copy(t.begin(), t.end(), v.begin());
     }
     template <class T> void scalar(const std::string& n, T& v) {
@@ -202,6 +215,7 @@ struct Load : ColumnSupport<Load> {
     void operator()(const std::string& n, int& v) { scalar(n, v); }
     void operator()(const std::string& n, std::uint32_t& v) { scalar(n, v); }
     void operator()(const std::string& n, std::uint64_t& v) { scalar(n, v); }
+    void operator()(const std::string& n, std::uint8_t& v) { scalar(n, v); }
 };
 
 void fsync_file(const std::string& path) {

@@ -1,5 +1,6 @@
 #include "engine/simulation.hpp"
 
+#include "engine/measure.hpp"
 #include "engine/timestep.hpp"
 
 #include <algorithm>
@@ -179,6 +180,38 @@ void Simulation::compute_forces() {
 void Simulation::compute_gravity() {
     if (gravity) gravity->forces(state, f_grav);
     gravity_valid = true;
+    if (gravity_scheme == GravityScheme::Corotating) {
+        gravity_rotation = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+        spin_frame();
+    }
+}
+
+namespace {
+using RowMat3 = Eigen::Matrix<double, 3, 3, Eigen::RowMajor>;
+Eigen::Map<const RowMat3> as_matrix(const std::array<double, 9>& a) {
+    return Eigen::Map<const RowMat3>(a.data());
+}
+
+// Rotation by the angle |w| dt about w (Rodrigues); the identity for w = 0.
+RowMat3 turn(const Vec3& w, double dt) {
+    const double angle = w.norm() * dt;
+    if (angle == 0.0) return RowMat3::Identity();
+    const Vec3 u = w / w.norm();
+    RowMat3 k;
+    k << 0.0, -u.z(), u.y(), u.z(), 0.0, -u.x(), -u.y(), u.x(), 0.0;
+    return RowMat3::Identity() + std::sin(angle) * k + (1.0 - std::cos(angle)) * (k * k);
+}
+} // namespace
+
+void Simulation::spin_frame() {
+    if (gravity_scheme != GravityScheme::Corotating) return;
+    const Vec3 w = measure_body(state, state.active).omega;
+    gravity_spin = {w.x(), w.y(), w.z()};
+}
+
+Vec3 Simulation::gravity_force(std::size_t i) const {
+    if (gravity_scheme == GravityScheme::Corotating) return as_matrix(gravity_rotation) * f_grav[i];
+    return f_grav[i];
 }
 
 namespace {
@@ -224,6 +257,10 @@ void Simulation::step() {
     if (gravity_every < 1) throw std::invalid_argument("gravity_every must be >= 1");
     if (!forces_valid) compute_forces();
     if (gravity && !gravity_valid) compute_gravity();
+    if (gravity && gravity_scheme == GravityScheme::Corotating) {
+        step_corotating();
+        return;
+    }
     const double h = 0.5 * dt;
     // Impulse multiple time stepping: gravity kicks K dt / 2 at both ends of a block of
     // K contact steps (Tuckerman, Berne & Martyna 1992); K = 1 is plain leapfrog.
@@ -254,6 +291,68 @@ void Simulation::step() {
         gravity_impulse(s, f_grav, tau_g);
     }
     // 6. guards.
+    if (guards.check_every > 0 && step_count % std::uint64_t(guards.check_every) == 0)
+        check_state();
+}
+
+void Simulation::step_corotating() {
+    State& s = state;
+    const std::size_t n = s.size();
+    const double h = 0.5 * dt;
+    // 1. half kick with the contact forces and the turned gravity of the current positions;
+    // 2. drift.
+    {
+        const RowMat3 R = as_matrix(gravity_rotation);
+#pragma omp parallel for if(n >= 20000) schedule(static)
+        for (std::size_t i = 0; i < n; ++i) {
+            if (!s.active[i]) continue;
+            s.v[i] += (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
+            s.w[i] += (h / s.inertia(i)) * s.tau[i];
+            s.x[i] += dt * s.v[i];
+        }
+    }
+    // The body has turned by its spin over dt.
+    {
+        const RowMat3 R = turn(Vec3(gravity_spin[0], gravity_spin[1], gravity_spin[2]), dt) *
+                          as_matrix(gravity_rotation);
+        std::copy(R.data(), R.data() + 9, gravity_rotation.begin());
+    }
+    // 3-4. neighbours if stale, then contact forces at the new positions.
+    compute_forces();
+    ++step_count;
+    time += dt;
+    // 5. at the end of an interval of K steps, gravity anew; the change from the held force
+    // it replaces is the error the hold had reached (one serial pass: the same on any
+    // thread count).
+    const bool evaluate = gravity_phase() == 0;
+    if (evaluate) {
+        std::vector<Vec3> held(n);
+        const RowMat3 R = as_matrix(gravity_rotation);
+        for (std::size_t i = 0; i < n; ++i) held[i] = R * f_grav[i];
+        gravity->forces(s, f_grav);
+        gravity_valid = true;
+        gravity_rotation = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+        double num = 0.0, den = 0.0;
+        for (std::size_t i = 0; i < n; ++i) {
+            if (!s.active[i]) continue;
+            num += (f_grav[i] - held[i]).squaredNorm();
+            den += f_grav[i].squaredNorm();
+        }
+        gravity_change = den > 0.0 ? std::sqrt(num / den) : 0.0;
+    }
+    // 6. second half kick.
+    {
+        const RowMat3 R = as_matrix(gravity_rotation);
+#pragma omp parallel for if(n >= 20000) schedule(static)
+        for (std::size_t i = 0; i < n; ++i) {
+            if (!s.active[i]) continue;
+            s.v[i] += (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
+            s.w[i] += (h / s.inertia(i)) * s.tau[i];
+        }
+    }
+    // The body's spin for the next interval, from the full-step velocities.
+    if (evaluate) spin_frame();
+    // 7. guards.
     if (guards.check_every > 0 && step_count % std::uint64_t(guards.check_every) == 0)
         check_state();
 }

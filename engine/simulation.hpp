@@ -7,6 +7,7 @@
 #include "engine/neighbor.hpp"
 #include "engine/state.hpp"
 
+#include <array>
 #include <cstdint>
 #include <memory>
 #include <stdexcept>
@@ -42,6 +43,19 @@ struct PreparationForces {
     double drag = 0.0;         ///< linear drag rate: f -= drag m v, tau -= drag I w [1/time]
 };
 
+/// How gravity enters the steps between two evaluations (MODEL.md section 4: evaluated
+/// less often than every step).
+enum class GravityScheme : std::uint8_t {
+    /// Impulse multiple time stepping (Tuckerman, Berne & Martyna 1992): kicks of K dt / 2
+    /// at both ends of a block of K contact steps; K = 1 is plain leapfrog.
+    Impulse = 0,
+    /// The last evaluation, turned with the body: every step applies R f_grav, where R is the
+    /// rotation at the body's spin I^{-1} L (all active grains, grain spins included) over
+    /// the time since the evaluation. A rigidly spinning body keeps its exact gravity, and no
+    /// kick excites the contact oscillation; what is held is only the body's deformation.
+    Corotating = 1,
+};
+
 /// Settings of the step guards.
 struct Guards {
     double max_overlap = 0.05; ///< stop when xi / min(r_i, r_j) exceeds this
@@ -63,29 +77,52 @@ public:
     double dt;                         ///< time step [1/sqrt(pi rho G)]
     std::uint64_t step_count = 0;      ///< steps taken
     double time = 0.0;                 ///< simulated time
-    int gravity_every = 1;             ///< K: gravity evaluated every K steps (impulse MTS)
+    int gravity_every = 1;             ///< K: gravity evaluated every K steps
+    GravityScheme gravity_scheme = GravityScheme::Impulse; ///< how gravity enters between evaluations
     bool forces_valid = false;         ///< state.f / state.tau hold the forces of the current x
     bool gravity_valid = false;        ///< f_grav holds gravity at the last block boundary
     ContactStats stats;                ///< of the last force evaluation
     std::vector<Vec3> f_grav;          ///< gravitational force of the last evaluation
+    /// Corotating scheme: rotation of the body since the last evaluation (row-major), at the
+    /// current positions' time; the force on slot i is R f_grav[i].
+    std::array<double, 9> gravity_rotation{1, 0, 0, 0, 1, 0, 0, 0, 1};
+    /// Corotating scheme: the spin I^{-1} L that turns R, set at each evaluation and after
+    /// every change of the velocities from outside the step (spin_frame()).
+    std::array<double, 3> gravity_spin{0, 0, 0};
+    /// Corotating scheme: rms over the active grains of |g_new - R g_old|, relative to the
+    /// rms |g_new|, at the last evaluation that ended a whole interval of K steps (the error
+    /// the held force had reached); 0 before the first.
+    double gravity_change = 0.0;
 
-    /// Advances by one step. Phases, in order: gravity impulse (K dt / 2, at the start of a
-    /// gravity block), half kick (forces of the last step), drift, neighbour-list check,
+    /// Advances by one step. Impulse scheme, in order: gravity impulse (K dt / 2, at the start
+    /// of a gravity block), half kick (forces of the last step), drift, neighbour-list check,
     /// forces (contacts, preparation forces), half kick, gravity evaluation and impulse
-    /// (K dt / 2, at the end of a block), guards. state.f holds the non-gravitational forces.
+    /// (K dt / 2, at the end of a block), guards. Corotating scheme: half kick (contact forces
+    /// and R f_grav), drift, R turned by the body's spin over dt, neighbour-list check,
+    /// contact forces, at the end of K steps gravity anew (R = 1, gravity_change measured),
+    /// half kick, the body's spin measured anew after an evaluation, guards.
+    /// state.f holds the non-gravitational forces.
     void step();
     /// Advances by n steps.
     void advance(std::uint64_t n);
     /// Evaluates contact (and preparation) forces and torques at the current positions.
     void compute_forces();
-    /// Evaluates gravity at the current positions into f_grav.
+    /// Evaluates gravity at the current positions into f_grav (corotating: R = 1 and the
+    /// body's spin measured anew).
     void compute_gravity();
+    /// Corotating scheme: measures the body's spin I^{-1} L anew; to be called whenever the
+    /// velocities were changed outside step() (a spin increment). No-op for impulse.
+    void spin_frame();
+    /// Gravitational force on slot i as the step applies it now: f_grav[i], turned by R in
+    /// the corotating scheme.
+    Vec3 gravity_force(std::size_t i) const;
     /// Position inside the current gravity block: step_count mod K.
     int gravity_phase() const { return int(step_count % std::uint64_t(gravity_every)); }
     /// Checks that the time step is below the stability limit; throws with the limit.
     void check_time_step() const;
 
 private:
+    void step_corotating();
     void contact_forces();
     void preparation_forces();
     void check_state() const;

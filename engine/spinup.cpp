@@ -56,6 +56,7 @@ void end_hold(Simulation& sim, const SpinUpParams& p, SpinUpState& st) {
         st.stop_reason = "max_spin";
     } else {
         spin_up(sim.state, c.main, c.body.com, p.d_omega);
+        sim.spin_frame(); // the corotating gravity turns at the new spin
         ++st.hold;
     }
     st.hold_step = 0;
@@ -76,6 +77,7 @@ std::uint64_t advance_spinup(Simulation& sim, const SpinUpParams& p, SpinUpState
         if (p.omega0 != 0.0) {
             const BodyCensus c = census(sim, st.initial_mass, p.bulk_density);
             spin_up(sim.state, c.main, c.body.com, p.omega0);
+            sim.spin_frame();
         }
         st.started = true;
     }

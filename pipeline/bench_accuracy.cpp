@@ -103,6 +103,11 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
     for (double v : {1.0 / 3.0, 1.0, 3.0, 10.0})
         c.push_back({"gkick_" + fmt(v), "gravity.kick_limit", fmt(v),
                      {{"gravity", {{"kick_limit", v}, {"accuracy", 0.01}}}}});
+    // The corotating scheme: the last evaluation held every step, turned with the body's
+    // spin, at fixed K (no kicks to excite the contacts).
+    for (int k : {10, 30, 100, 300, 1000})
+        c.push_back({"corot_" + std::to_string(k), "gravity.every (corotating)", std::to_string(k),
+                     {{"gravity", {{"scheme", "corotating"}, {"every", k}}}}});
     for (double v : {0.0, 0.5, 0.8, 1.0})
         c.push_back({"omega0_" + fmt(v), "spinup.omega0", fmt(v), {{"spinup", {{"omega0", v}}}}});
     for (double v : {0.5, 1.0, 3.9})

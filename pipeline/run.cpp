@@ -160,6 +160,8 @@ RunSetup setup_run(const Scene& s, State st) {
     rmean /= double(st.size());
     out.sim = std::make_unique<Simulation>(std::move(st), cp, make_gravity(s), dt, 0.3 * rmean);
     out.sim->gravity_every = every;
+    out.sim->gravity_scheme =
+        s.gravity.scheme == "corotating" ? GravityScheme::Corotating : GravityScheme::Impulse;
     out.sim->guards.max_overlap = s.time.max_overlap;
     out.sim->check_time_step();
     return out;

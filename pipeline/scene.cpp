@@ -80,6 +80,7 @@ struct Key {
 };
 
 constexpr std::string_view kGravityMethods[] = {"direct", "tree"};
+constexpr std::string_view kGravitySchemes[] = {"impulse", "corotating"};
 
 // The path is the member expression, so a row cannot name one key and read another.
 // clang-format off
@@ -132,6 +133,9 @@ constexpr Key kKeys[] = {
     {RUBBLE_KEY(gravity.method), unbounded(), "self-gravity by direct summation or a tree",
      kPacking, kGravityMethods},
     {RUBBLE_KEY(gravity.theta), open_closed(0, 1.5), "tree opening angle", kPacking},
+    {RUBBLE_KEY(gravity.scheme), unbounded(),
+     "between evaluations: impulse kicks at both ends of K steps, or the last evaluation held "
+     "every step and turned with the body's spin I^-1 L", kRun, kGravitySchemes},
     {RUBBLE_KEY(gravity.every), at_least(0),
      "steps between gravity evaluations; 0 = chosen from gravity.accuracy and gravity.kick_limit"},
     {RUBBLE_KEY(gravity.accuracy), open_closed(0, 0.01),

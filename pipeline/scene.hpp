@@ -71,6 +71,7 @@ struct ContactSpec {
 /// Self-gravity (MODEL.md section 4).
 struct GravitySpec {
     std::string method = "tree";     ///< "direct" or "tree"
+    std::string scheme = "impulse";  ///< between evaluations: "impulse" kicks or "corotating" hold
     double theta = 0.5;              ///< tree opening angle
     int every = 0;                   ///< steps between evaluations; 0 = chosen from `accuracy`
     double accuracy = 1e-4;          ///< impulse error bound when every = 0 (gravity_interval())

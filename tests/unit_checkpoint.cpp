@@ -110,6 +110,9 @@ std::unique_ptr<Simulation> poisoned_simulation() {
     sim->guards = Guards{7.0, 7};
     sim->prep = PreparationForces{7.0, 7.0, 7.0, 7.0};
     sim->neighbors.builds = 7;
+    sim->gravity_rotation.fill(7.0);
+    sim->gravity_spin.fill(7.0);
+    sim->gravity_change = 7.0;
     return sim;
 }
 
@@ -214,9 +217,13 @@ bool listed(const std::string& name) {
 
 } // namespace
 
-TEST(CheckpointRoundTrip, SavedAndLoadedStateIsEqualBitForBitAndStepsOnIdentically) {
+/// Saves the busy ball inside a gravity block, loads it into a poisoned simulation, and
+/// steps both on across a spin increment: the same bits all the way.
+void round_trip(GravityScheme scheme, const std::string& name) {
     Threads threads(1);
     auto a = busy_ball();
+    a->gravity_scheme = scheme;
+    a->gravity_valid = false; // the scheme's own state from the next step on
     const SpinUpParams p = busy_protocol();
     SpinUpState sa;
     // 3 holds, then into the second half of the fourth (spin samples taken), mid gravity block
@@ -234,13 +241,19 @@ TEST(CheckpointRoundTrip, SavedAndLoadedStateIsEqualBitForBitAndStepsOnIdentical
     ASSERT_GT(with_history, 50u) << "contacts must carry spring history";
     ASSERT_GT(a->neighbors.builds, 1u);
 
-    const std::string dir = scratch("round_trip");
+    if (scheme == GravityScheme::Corotating) {
+        ASSERT_GT(a->gravity_change, 0.0) << "an interval has ended and was measured";
+        ASSERT_NE(a->gravity_rotation[1], 0.0) << "the saved rotation is mid-interval, not 1";
+    }
+    const std::string dir = scratch(name);
     const std::string path = dir + "/" + checkpoint_name(a->step_count);
     CheckpointMeta meta{"{\"scene\": 1}", "0123456789abcdef", "9.9.9", "42", 12.5};
     save_checkpoint(path, *a, sa, meta);
     EXPECT_FALSE(fs::exists(path + ".tmp")) << "the temporary file is renamed away";
 
     auto b = poisoned_simulation();
+    b->gravity_scheme =
+        scheme == GravityScheme::Impulse ? GravityScheme::Corotating : GravityScheme::Impulse;
     SpinUpState sb = poisoned_protocol();
     CheckpointMeta mb;
     load_checkpoint(path, *b, sb, mb);
@@ -264,6 +277,14 @@ TEST(CheckpointRoundTrip, SavedAndLoadedStateIsEqualBitForBitAndStepsOnIdentical
     EXPECT_EQ(hex_digest(state_digest(*a)), hex_digest(state_digest(*b)));
     const std::vector<std::string> after = compare_checkpoint_fields(*a, sa, *b, sb);
     EXPECT_TRUE(after.empty()) << "first differing field: " << after.front();
+}
+
+TEST(CheckpointRoundTrip, SavedAndLoadedStateIsEqualBitForBitAndStepsOnIdentically) {
+    round_trip(GravityScheme::Impulse, "round_trip");
+}
+
+TEST(CheckpointRoundTrip, CorotatingGravityResumesMidIntervalBitForBit) {
+    round_trip(GravityScheme::Corotating, "round_trip_corotating");
 }
 
 TEST(CheckpointRoundTrip, ComparisonNamesTheFieldThatDiffers) {
@@ -303,7 +324,8 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
     // counted by the aggregate trick. Their public data members, each with where it is saved:
     const char* const sim_fields[] = {
         "sim/dt",           "sim/step_count",    "sim/time",  "sim/gravity_every",
-        "sim/forces_valid", "sim/gravity_valid", "sim/f_grav"};
+        "sim/forces_valid", "sim/gravity_valid", "sim/f_grav", "sim/gravity_scheme",
+        "sim/gravity_rotation", "sim/gravity_spin", "sim/gravity_change"};
     for (const char* n : sim_fields)
         EXPECT_TRUE(listed(n)) << n;
     // state -> state/*, contact -> contact/*, stats, guards, prep -> sim/<group>/* (counted
@@ -331,10 +353,14 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         std::uint64_t step_count;
         double time;
         int gravity_every;
+        GravityScheme gravity_scheme;
         bool forces_valid;
         bool gravity_valid;
         ContactStats stats;
         std::vector<Vec3> f_grav;
+        std::array<double, 9> gravity_rotation;
+        std::array<double, 3> gravity_spin;
+        double gravity_change;
         std::vector<PairForce> m_pair; // scratch of the pair loop
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))

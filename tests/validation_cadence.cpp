@@ -1,6 +1,7 @@
 // Gravity at its own cadence (MODEL.md section 4): the impulse error estimate behind
 // gravity.accuracy, checked on a two-body circular orbit integrated by the engine's
-// step with gravity kicks K contact steps apart.
+// step with gravity kicks K contact steps apart; and the corotating scheme, which on the
+// same orbit holds gravity exactly however long the interval.
 
 #include "engine/grains.hpp"
 #include "engine/gravity.hpp"
@@ -10,6 +11,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <memory>
 
 using namespace rubble;
@@ -22,7 +24,9 @@ namespace {
 /// effective strength of gravity, GM_eff / GM - 1, from Kepler's third law n^2 a^3 =
 /// G M_eff, with the mean motion n from the angle swept and the semi-major axis a from
 /// the extreme separations at the kicks (where the kicked orbit's vertices lie).
-double effective_gravity_excess(double omega, double tau, int K, double orbits) {
+double effective_gravity_excess(double omega, double tau, int K, double orbits,
+                                GravityScheme scheme = GravityScheme::Impulse,
+                                double* radial_range = nullptr) {
     const double G = kG, d = 1.0;
     const double M = omega * omega * d * d * d / G;
     const double x = omega * tau, dt = tau / K;
@@ -31,9 +35,11 @@ double effective_gravity_excess(double omega, double tau, int K, double orbits) 
     s.add(Vec3(-0.5 * d, 0.0, 0.0), 1e-3, 0.5 * M, 1);
     s.v[0] = Vec3(0.0, 0.5 * omega * d, 0.0);
     s.v[1] = -s.v[0];
+    s.w[0] = s.w[1] = Vec3(0.0, 0.0, omega); // locked: I^-1 L is the orbit's rate exactly
     ContactParams p;  // k_n = 0: no contacts, and no contact stability limit
     Simulation sim(std::move(s), p, std::make_unique<DirectGravity>(G), dt, 0.0);
     sim.gravity_every = K;
+    sim.gravity_scheme = scheme;
     const long blocks = long(std::ceil(orbits * 2.0 * M_PI / x));
     double rmin = d, rmax = d, angle = 0.0;
     Vec3 prev = sim.state.x[0] - sim.state.x[1];
@@ -45,6 +51,7 @@ double effective_gravity_excess(double omega, double tau, int K, double orbits) 
         angle += std::atan2(prev.cross(sep).z(), prev.dot(sep));
         prev = sep;
     }
+    if (radial_range) *radial_range = (rmax - rmin) / d;
     const double n = angle / sim.time, a = 0.5 * (rmin + rmax);
     return n * n * a * a * a / (G * M) - 1.0;
 }
@@ -97,4 +104,26 @@ TEST(GravityCadence, EveryFromSceneTakesTheTighterBoundAndHonoursAnExplicitValue
     EXPECT_EQ(gravity_every(s, dt), 7);
     s.gravity.every = 0;
     EXPECT_EQ(gravity_every(s, 1.0), 1) << "at least one step";
+}
+
+TEST(GravityCadence, CorotatingHoldKeepsARigidlyTurningOrbitExactAtAnyInterval) {
+    // A circular orbit turns rigidly, so gravity turned with I^-1 L is the exact force, and
+    // only the error of the fine step dt remains, the same order as leapfrog's own with
+    // gravity every step ((Omega dt)^2 / 12 = 2e-6 here), at an interval where the impulse
+    // scheme is far off: Omega tau = 0.5 (12 evaluations per orbit) with K = 100, where the
+    // impulse excess is about (0.5)^2 / 12 = 2e-2.
+    const double x = 0.5;
+    double r_every = 0.0, r_corot = 0.0, r_imp = 0.0;
+    const double every =
+        effective_gravity_excess(1.0, x / 100, 1, 3.0, GravityScheme::Impulse, &r_every);
+    const double corot =
+        effective_gravity_excess(1.0, x, 100, 3.0, GravityScheme::Corotating, &r_corot);
+    const double imp = effective_gravity_excess(1.0, x, 100, 3.0, GravityScheme::Impulse, &r_imp);
+    std::printf("every step:            excess %+.3e, radial range %.3e\n", every, r_every);
+    std::printf("corotating, K = 100:   excess %+.3e, radial range %.3e\n", corot, r_corot);
+    std::printf("impulse,    K = 100:   excess %+.3e, radial range %.3e\n", imp, r_imp);
+    EXPECT_LT(std::abs(corot - every), 1e-5);
+    EXPECT_LT(r_corot, 1e-4) << "the orbit stays circular";
+    EXPECT_GT(imp, 1e-2) << "the comparison: impulse kicks this far apart are far off";
+    EXPECT_GT(r_imp, 1e-2);
 }
