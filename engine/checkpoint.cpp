@@ -52,6 +52,9 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     v("sim/gravity_rotation", sim.gravity_rotation);
     v("sim/gravity_spin", sim.gravity_spin);
     v("sim/gravity_change", sim.gravity_change);
+    v("sim/gravity_next", sim.gravity_next);
+    v("sim/gravity_tolerance", sim.gravity_tolerance);
+    v("sim/gravity_max_every", sim.gravity_max_every);
     v("sim/stats/contacts", sim.stats.contacts);
     v("sim/stats/max_overlap", sim.stats.max_overlap);
     v("sim/stats/max_i", sim.stats.max_i);

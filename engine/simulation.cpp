@@ -182,6 +182,7 @@ void Simulation::compute_gravity() {
     gravity_valid = true;
     if (gravity_scheme == GravityScheme::Corotating) {
         gravity_rotation = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+        gravity_next = step_count + std::uint64_t(gravity_every);
         spin_frame();
     }
 }
@@ -323,8 +324,8 @@ void Simulation::step_corotating() {
     time += dt;
     // 5. at the end of an interval of K steps, gravity anew; the change from the held force
     // it replaces is the error the hold had reached (one serial pass: the same on any
-    // thread count).
-    const bool evaluate = gravity_phase() == 0;
+    // thread count), and with a tolerance it sets the next interval.
+    const bool evaluate = step_count >= gravity_next;
     if (evaluate) {
         std::vector<Vec3> held(n);
         const RowMat3 R = as_matrix(gravity_rotation);
@@ -339,6 +340,15 @@ void Simulation::step_corotating() {
             den += f_grav[i].squaredNorm();
         }
         gravity_change = den > 0.0 ? std::sqrt(num / den) : 0.0;
+        if (gravity_tolerance > 0.0) {
+            // the change grows with the interval: aim the next one at the tolerance, moving
+            // by at most a factor 2 per evaluation
+            double f = gravity_change > 0.0 ? gravity_tolerance / gravity_change : 2.0;
+            f = std::clamp(f, 0.5, 2.0);
+            const double k = std::floor(double(gravity_every) * f);
+            gravity_every = int(std::clamp(k, 1.0, double(std::max(1, gravity_max_every))));
+        }
+        gravity_next = step_count + std::uint64_t(gravity_every);
     }
     // 6. second half kick.
     {

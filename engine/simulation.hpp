@@ -93,6 +93,14 @@ public:
     /// rms |g_new|, at the last evaluation that ended a whole interval of K steps (the error
     /// the held force had reached); 0 before the first.
     double gravity_change = 0.0;
+    /// Corotating scheme: the step at which gravity is evaluated next.
+    std::uint64_t gravity_next = 0;
+    /// Corotating scheme: target of gravity_change. When positive, each evaluation sets the
+    /// next interval K from the last: K (tolerance / change), within a factor 2 of it and
+    /// within [1, gravity_max_every]. 0 keeps K fixed.
+    double gravity_tolerance = 0.0;
+    /// Corotating scheme: the longest interval the tolerance may reach, in steps.
+    int gravity_max_every = 1;
 
     /// Advances by one step. Impulse scheme, in order: gravity impulse (K dt / 2, at the start
     /// of a gravity block), half kick (forces of the last step), drift, neighbour-list check,
@@ -116,7 +124,7 @@ public:
     /// Gravitational force on slot i as the step applies it now: f_grav[i], turned by R in
     /// the corotating scheme.
     Vec3 gravity_force(std::size_t i) const;
-    /// Position inside the current gravity block: step_count mod K.
+    /// Position inside the current gravity block: step_count mod K (impulse scheme).
     int gravity_phase() const { return int(step_count % std::uint64_t(gravity_every)); }
     /// Checks that the time step is below the stability limit; throws with the limit.
     void check_time_step() const;

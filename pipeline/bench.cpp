@@ -83,22 +83,26 @@ int bench_step(const StepBenchOptions& o) {
         sim = std::make_unique<Simulation>(std::move(st), p, nullptr, dt, skin);
         sim->gravity = make_gravity(sc);
         sim->gravity_every = gravity_every(sc, sim->dt);
+        sim->gravity_scheme =
+            sc.gravity.scheme == "corotating" ? GravityScheme::Corotating : GravityScheme::Impulse;
         std::printf("bench step: lattice ball of %zu equal grains pressed 0.2 %%, the scene's contact law (%s) "
-                    "and gravity (%s every %d steps)\n",
-                    o.ball, o.scene.c_str(), sim->gravity->name().c_str(), sim->gravity_every);
+                    "and gravity (%s every %d steps, %s)\n",
+                    o.ball, o.scene.c_str(), sim->gravity->name().c_str(), sim->gravity_every,
+                    sc.gravity.scheme.c_str());
     } else {
         PackingReport rep;
         RunSetup run = setup_run(sc, obtain_packing(sc, o.packings, rep, true));
         sim = std::move(run.sim);
         std::printf("bench step: prepared aggregate of %d grains (%s), contact terms: cohesion %s, "
-                    "friction %s, rolling %s; gravity %s every %d steps\n",
+                    "friction %s, rolling %s; gravity %s every %d steps, %s\n",
                     sc.particles, o.scene.c_str(), sim->contact.cohesion() ? "on" : "off",
                     sim->contact.friction() ? "on" : "off", sim->contact.rolling() ? "on" : "off",
-                    sim->gravity->name().c_str(), sim->gravity_every);
+                    sim->gravity->name().c_str(), sim->gravity_every, sc.gravity.scheme.c_str());
     }
     // spin it near the study's failure range so contacts are loaded as in a run
     std::vector<std::uint8_t> all(sim->state.size(), 1);
     spin_up(sim->state, all, Vec3::Zero(), 0.8);
+    sim->spin_frame();
     sim->advance(std::uint64_t(o.settle));
     const std::size_t n = sim->state.size();
     std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu, max overlap %.3g, dt %.4g\n",
@@ -131,6 +135,10 @@ int bench_step(const StepBenchOptions& o) {
                     1e3 * tc.wall, 1e3 * tg.wall, 1e3 * td.wall, 1e3 * tg.wall / s.gravity_every,
                     1e3 * tn.wall, builds, 1e3 * ts.wall, 1e3 * ts.cpu, ref / ts.wall);
     }
+    if (sim->gravity_scheme == GravityScheme::Corotating)
+        std::printf("corotating gravity: rms change from the held force over the last interval "
+                    "of %d steps %.3g\n",
+                    sim->gravity_every, sim->gravity_change);
     std::printf("contacts_ms: one contact force evaluation; gravity_ms: one evaluation of the "
                 "scene's gravity, direct_ms: of direct summation (the reference; 0 = not measured), "
                 "grav/step_ms: gravity_ms over the cadence; builds_ms: one neighbour-list build, "

@@ -88,6 +88,8 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
     // The same numerics with a slower spin-up (T_hold 3.9): the protocol's own effect.
     c.push_back({"reference", "reference (slow spin-up)", "hold 3.9", reference_patch(o.omega0, 3.9)});
     c.push_back({"default", "default", "-", nlohmann::json::object()});
+    // The impulse scheme at its own defaults (kicks a third of a contact apart, K = 10).
+    c.push_back({"impulse", "gravity.scheme", "impulse", {{"gravity", {{"scheme", "impulse"}}}}});
     for (double v : {10.0, 15.0, 20.0, 45.0, 60.0})
         c.push_back({"spc_" + fmt(v), "time.steps_per_contact", fmt(v),
                      {{"time", {{"steps_per_contact", v}}}}});
@@ -101,13 +103,17 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
     // bench/RESULTS.md ran the same cadences as gravity.interval 0.003, 0.01, 0.03, 0.1
     // (K = 10, 35, 106, 356 at N = 300): kick_limit 1/3 is K = 10, the default.
     for (double v : {1.0 / 3.0, 1.0, 3.0, 10.0})
-        c.push_back({"gkick_" + fmt(v), "gravity.kick_limit", fmt(v),
-                     {{"gravity", {{"kick_limit", v}, {"accuracy", 0.01}}}}});
+        c.push_back({"gkick_" + fmt(v), "gravity.kick_limit (impulse)", fmt(v),
+                     {{"gravity", {{"scheme", "impulse"}, {"kick_limit", v}, {"accuracy", 0.01}}}}});
     // The corotating scheme: the last evaluation held every step, turned with the body's
     // spin, at fixed K (no kicks to excite the contacts).
     for (int k : {10, 30, 100, 300, 1000})
         c.push_back({"corot_" + std::to_string(k), "gravity.every (corotating)", std::to_string(k),
                      {{"gravity", {{"scheme", "corotating"}, {"every", k}}}}});
+    // ... and with the interval set by gravity.tolerance (up to gravity.max_interval 0.1).
+    for (double v : {1e-4, 3e-4, 1e-3})
+        c.push_back({"corot_tol_" + fmt(v), "gravity.tolerance (corotating)", fmt(v),
+                     {{"gravity", {{"scheme", "corotating"}, {"tolerance", v}}}}});
     for (double v : {0.0, 0.5, 0.8, 1.0})
         c.push_back({"omega0_" + fmt(v), "spinup.omega0", fmt(v), {{"spinup", {{"omega0", v}}}}});
     for (double v : {0.5, 1.0, 3.9})

@@ -148,9 +148,13 @@ RunSetup setup_run(const Scene& s, State st) {
     out.spin.failure.d_omega = s.spinup.d_omega;
     out.spin.removal_radius = s.escape.removal_radius;
     out.spin.G = kG;
-    // A hold is a whole number of gravity blocks and of spin-sample intervals; dt is
-    // shortened so that it lasts exactly T_hold.
-    const std::uint64_t unit = 2 * std::uint64_t(s.spinup.samples) * std::uint64_t(every);
+    // A hold is a whole number of spin-sample intervals and, for the impulse scheme (whose
+    // spin increments must fall between blocks), of gravity blocks; dt is shortened so that
+    // it lasts exactly T_hold. The corotating hold turns at the new spin from the increment
+    // on, wherever it falls in an interval.
+    const bool corotating = s.gravity.scheme == "corotating";
+    const std::uint64_t unit =
+        2 * std::uint64_t(s.spinup.samples) * (corotating ? 1u : std::uint64_t(every));
     const std::uint64_t blocks = std::max<std::uint64_t>(
         1, std::uint64_t(std::ceil(s.spinup.hold_time / dt / double(unit))));
     out.spin.hold_steps = blocks * unit;
@@ -160,8 +164,14 @@ RunSetup setup_run(const Scene& s, State st) {
     rmean /= double(st.size());
     out.sim = std::make_unique<Simulation>(std::move(st), cp, make_gravity(s), dt, 0.3 * rmean);
     out.sim->gravity_every = every;
-    out.sim->gravity_scheme =
-        s.gravity.scheme == "corotating" ? GravityScheme::Corotating : GravityScheme::Impulse;
+    out.sim->gravity_scheme = corotating ? GravityScheme::Corotating : GravityScheme::Impulse;
+    if (out.sim->gravity_scheme == GravityScheme::Corotating && s.gravity.every == 0) {
+        // the interval follows the measured change of gravity; it starts at the impulse
+        // bound and may grow to max_interval
+        out.sim->gravity_tolerance = s.gravity.tolerance;
+        out.sim->gravity_max_every =
+            std::max(every, int(std::floor(s.gravity.max_interval / dt * (1.0 + 1e-12))));
+    }
     out.sim->guards.max_overlap = s.time.max_overlap;
     out.sim->check_time_step();
     return out;
@@ -288,7 +298,9 @@ nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpStat
     r["engine"] = {{"k_n", sim.contact.k_n},
                    {"gamma_n", sim.contact.gamma_n},
                    {"dt", sim.dt},
+                   {"gravity_scheme", s.gravity.scheme},
                    {"gravity_every", sim.gravity_every},
+                   {"gravity_change", sim.gravity_change},
                    {"hold_steps", run.spin.hold_steps},
                    {"sigma_yy", sim.contact.sigma_yy}};
     r["packing"] = {{"key", packing_key(s)},
@@ -391,10 +403,12 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     Simulation& sim = *run.sim;
     if (!o.quiet)
         std::printf("run %s: N %d, R_b %.3g, cohesion shell %.3g interface %.3g core %.3g; "
-                    "dt %.4g, %llu steps per hold, gravity %s every %d steps, %d threads\n",
+                    "dt %.4g, %llu steps per hold, gravity %s %s every %d steps%s, %d threads\n",
                     id.c_str(), s.particles, s.core_radius, s.cohesion.shell, s.cohesion.interface,
                     s.cohesion.core, sim.dt, static_cast<unsigned long long>(run.spin.hold_steps),
-                    s.gravity.method.c_str(), sim.gravity_every, omp_get_max_threads());
+                    s.gravity.method.c_str(), s.gravity.scheme.c_str(), sim.gravity_every,
+                    sim.gravity_tolerance > 0.0 ? " at first (then from gravity.tolerance)" : "",
+                    omp_get_max_threads());
     write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
 
     double ckpt_seconds = 0.0;
@@ -446,11 +460,15 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
                     const int left =
                         cs.failed ? std::max(0, cs.failure_hold + s.stop.holds_after_failure - h.hold)
                                   : int(std::floor((s.spinup.max_spin - h.imposed_spin) / s.spinup.d_omega));
+                    char grav[64] = "";
+                    if (sim.gravity_scheme == GravityScheme::Corotating)
+                        std::snprintf(grav, sizeof grav, "  gravity every %d (change %.2g)",
+                                      sim.gravity_every, sim.gravity_change);
                     std::printf("hold %4d  spin %.5f (imposed %.5f)  eps %.4f  mass %.4f  frag %zu  "
-                                "elapsed %s  remaining %s%s\n",
+                                "elapsed %s  remaining %s%s%s\n",
                                 h.hold, h.measured_spin, h.imposed_spin, h.eps, h.mass_fraction,
                                 h.fragments, format_hms(wall_before + elapsed()).c_str(),
-                                cs.failed ? "" : "<= ", format_hms(per_hold * left).c_str());
+                                cs.failed ? "" : "<= ", format_hms(per_hold * left).c_str(), grav);
                     std::fflush(stdout);
                 }
             }

@@ -144,6 +144,11 @@ constexpr Key kKeys[] = {
     {RUBBLE_KEY(gravity.kick_limit), open_closed(0, 100),
      "when every = 0: kicks at most this many Hertz durations of the smallest pair apart "
      "(impulse kicks excite the contact oscillation; docs/defaults.md)"},
+    {RUBBLE_KEY(gravity.tolerance), open_closed(0, 0.1),
+     "corotating, every = 0: each interval is set so that gravity changes by about this (rms, "
+     "relative) from the held force over it"},
+    {RUBBLE_KEY(gravity.max_interval), above(0),
+     "corotating, every = 0: the longest interval between evaluations [1/sqrt(pi rho G)]"},
 
     {RUBBLE_KEY(time.steps_per_contact), at_least(5), "Hertz duration of the smallest pair over dt",
      kPacking},

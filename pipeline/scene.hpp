@@ -71,11 +71,13 @@ struct ContactSpec {
 /// Self-gravity (MODEL.md section 4).
 struct GravitySpec {
     std::string method = "tree";     ///< "direct" or "tree"
-    std::string scheme = "impulse";  ///< between evaluations: "impulse" kicks or "corotating" hold
+    std::string scheme = "corotating"; ///< between evaluations: "corotating" hold or "impulse" kicks
     double theta = 0.5;              ///< tree opening angle
     int every = 0;                   ///< steps between evaluations; 0 = chosen from `accuracy`
     double accuracy = 1e-4;          ///< impulse error bound when every = 0 (gravity_interval())
     double kick_limit = 1.0 / 3.0;   ///< kicks at most this many contact durations apart when every = 0
+    double tolerance = 3e-4;         ///< corotating, every = 0: target change of gravity over an interval
+    double max_interval = 0.1;       ///< corotating, every = 0: longest interval [1/sqrt(pi rho G)]
 
     bool operator==(const GravitySpec&) const = default; ///< every member equal
 };

@@ -170,9 +170,10 @@ TEST(Determinism, ReorderAndRebuildKeepsEveryContactRecordBitForBit) {
     EXPECT_EQ(a->neighbors.contacts().size(), b->neighbors.contacts().size());
 }
 
-TEST(Determinism, TreeGravityAtItsCadenceOnOneAndTwoThreadsGivesTheSameStateDigest) {
-    // The defaults of a run: tree gravity, evaluated every K steps, on a ball large enough
-    // that the tree walk, the pair loop and the gather all run in parallel.
+namespace {
+/// Tree gravity every K = 7 steps in the given scheme, on a ball large enough that the tree
+/// walk, the pair loop and the gather all run in parallel: the digests of 1 and 2 threads.
+void tree_at_cadence_on_one_and_two_threads(GravityScheme scheme) {
     std::uint64_t digest[2] = {0, 0};
     std::uint64_t builds[2] = {0, 0};
     for (int t = 1; t <= 2; ++t) {
@@ -180,6 +181,7 @@ TEST(Determinism, TreeGravityAtItsCadenceOnOneAndTwoThreadsGivesTheSameStateDige
         auto owner = pressed_ball(4500, 1.4, 8, std::make_unique<TreeGravity>(kG, 0.5));
         Simulation& sim = *owner;
         sim.gravity_every = 7;
+        sim.gravity_scheme = scheme;
         stir(sim, 9);
         sim.advance(70);
         digest[t - 1] = state_digest(sim);
@@ -188,4 +190,15 @@ TEST(Determinism, TreeGravityAtItsCadenceOnOneAndTwoThreadsGivesTheSameStateDige
     EXPECT_GT(builds[0], 1u);
     EXPECT_EQ(builds[0], builds[1]);
     EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]));
+}
+} // namespace
+
+TEST(Determinism, TreeGravityAtItsCadenceOnOneAndTwoThreadsGivesTheSameStateDigest) {
+    // The impulse scheme's kicks.
+    tree_at_cadence_on_one_and_two_threads(GravityScheme::Impulse);
+}
+
+TEST(Determinism, CorotatingTreeGravityOnOneAndTwoThreadsGivesTheSameStateDigest) {
+    // The corotating hold: the spin I^-1 L and the change are serial sums.
+    tree_at_cadence_on_one_and_two_threads(GravityScheme::Corotating);
 }

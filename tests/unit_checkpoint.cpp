@@ -113,6 +113,9 @@ std::unique_ptr<Simulation> poisoned_simulation() {
     sim->gravity_rotation.fill(7.0);
     sim->gravity_spin.fill(7.0);
     sim->gravity_change = 7.0;
+    sim->gravity_next = 7;
+    sim->gravity_tolerance = 7.0;
+    sim->gravity_max_every = 7;
     return sim;
 }
 
@@ -224,6 +227,10 @@ void round_trip(GravityScheme scheme, const std::string& name) {
     auto a = busy_ball();
     a->gravity_scheme = scheme;
     a->gravity_valid = false; // the scheme's own state from the next step on
+    if (scheme == GravityScheme::Corotating) {
+        a->gravity_tolerance = 1e-4; // intervals that move
+        a->gravity_max_every = 20;
+    }
     const SpinUpParams p = busy_protocol();
     SpinUpState sa;
     // 3 holds, then into the second half of the fourth (spin samples taken), mid gravity block
@@ -231,7 +238,8 @@ void round_trip(GravityScheme scheme, const std::string& name) {
     ASSERT_EQ(sa.holds.size(), 3u);
     ASSERT_EQ(sa.hold_step, 37u);
     ASSERT_EQ(sa.spin_samples, 1);
-    ASSERT_NE(a->gravity_phase(), 0) << "the checkpoint must fall inside a gravity block";
+    if (scheme == GravityScheme::Impulse)
+        ASSERT_NE(a->gravity_phase(), 0) << "the checkpoint must fall inside a gravity block";
     std::printf("busy ball: %zu contacts, %zu pairs, %llu builds\n", a->stats.contacts,
                 a->neighbors.size(), static_cast<unsigned long long>(a->neighbors.builds));
     ASSERT_GT(a->stats.contacts, 100u);
@@ -244,6 +252,9 @@ void round_trip(GravityScheme scheme, const std::string& name) {
     if (scheme == GravityScheme::Corotating) {
         ASSERT_GT(a->gravity_change, 0.0) << "an interval has ended and was measured";
         ASSERT_NE(a->gravity_rotation[1], 0.0) << "the saved rotation is mid-interval, not 1";
+        ASSERT_GT(a->gravity_next, a->step_count);
+        ASSERT_NE(a->gravity_every, 3) << "the tolerance has moved the interval";
+        std::printf("corotating: interval %d steps, change %.3g\n", a->gravity_every, a->gravity_change);
     }
     const std::string dir = scratch(name);
     const std::string path = dir + "/" + checkpoint_name(a->step_count);
@@ -325,7 +336,8 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
     const char* const sim_fields[] = {
         "sim/dt",           "sim/step_count",    "sim/time",  "sim/gravity_every",
         "sim/forces_valid", "sim/gravity_valid", "sim/f_grav", "sim/gravity_scheme",
-        "sim/gravity_rotation", "sim/gravity_spin", "sim/gravity_change"};
+        "sim/gravity_rotation", "sim/gravity_spin", "sim/gravity_change", "sim/gravity_next",
+        "sim/gravity_tolerance", "sim/gravity_max_every"};
     for (const char* n : sim_fields)
         EXPECT_TRUE(listed(n)) << n;
     // state -> state/*, contact -> contact/*, stats, guards, prep -> sim/<group>/* (counted
@@ -361,6 +373,9 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         std::array<double, 9> gravity_rotation;
         std::array<double, 3> gravity_spin;
         double gravity_change;
+        std::uint64_t gravity_next;
+        double gravity_tolerance;
+        int gravity_max_every;
         std::vector<PairForce> m_pair; // scratch of the pair loop
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))

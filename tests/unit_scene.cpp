@@ -301,7 +301,7 @@ Scene every_value_changed() {
     s.failure = {0.25, 0.01};
     s.grains = {1.2, 0.6};
     s.contact = {0.001, 0.3, 0.4, 0.5, 0.2, 0.25, 30.0};
-    s.gravity = {"direct", "corotating", 0.6, 5, 0.002, 0.7};
+    s.gravity = {"direct", "corotating", 0.6, 5, 0.002, 0.7, 1e-3, 0.05};
     s.time = {40.0, 0.1};
     s.escape.removal_radius = 4.0;
     s.preparation = {3.0, 12.0, 0.4, 5.0, 1.0, 20};
