@@ -99,6 +99,12 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
         c.push_back({"tree_" + fmt(v), "gravity.theta (tree)", fmt(v),
                      {{"gravity", {{"method", "tree"}, {"theta", v}}}}});
     c.push_back({"gevery_1", "gravity.every", "1", {{"gravity", {{"every", 1}}}}});
+    // Direct summation at the defaults' other numerics: every step (plain leapfrog), and the
+    // default corotating cadence; they separate the tree's share from the cadence's.
+    c.push_back({"direct_every_1", "gravity.method direct, every step", "1",
+                 {{"gravity", {{"method", "direct"}, {"every", 1}, {"scheme", "impulse"}}}}});
+    c.push_back({"direct_corot", "gravity.method direct, corotating", "tolerance",
+                 {{"gravity", {{"method", "direct"}}}}});
     // Kicks this many contact durations apart (accuracy out of the way). The benchmark of
     // bench/RESULTS.md ran the same cadences as gravity.interval 0.003, 0.01, 0.03, 0.1
     // (K = 10, 35, 106, 356 at N = 300): kick_limit 1/3 is K = 10, the default.
@@ -135,6 +141,10 @@ std::vector<Case> make_cases(const AccuracyOptions& o) {
     // packing (the creep to failure is chaotic: any perturbation gives another trajectory).
     for (double v : {1.9485, 1.949, 1.9495, 1.9505, 1.951, 1.9515})
         c.push_back({"jitter_" + fmt(v), "noise floor", fmt(v), {{"spinup", {{"hold_time", v}}}}});
+    // The reference's own noise floor: the reference with T_hold moved like the jitters.
+    for (double v : {1.9495, 1.9505})
+        c.push_back({"refjitter_" + fmt(v), "noise floor (reference)", fmt(v),
+                     reference_patch(o.omega0, v)});
     if (o.check3000) {
         // The study's size: the defaults against the reduced study's most accurate
         // affordable setting (stiffer contacts, more steps per contact, gravity every step).

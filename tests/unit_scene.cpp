@@ -341,7 +341,7 @@ TEST(SceneJson, EveryKeyIsReadIntoTheFieldItIsWrittenFrom) {
     for (const auto& [pointer, v] : all) {
         std::vector<json> candidates;
         if (v.is_string()) {
-            candidates = {"tree", "direct"};
+            candidates = {"tree", "direct", "impulse", "corotating"};
         } else if (v.is_number_float()) {
             const double d = v.get<double>();
             candidates = {d * 1.01, d * 0.99, d + 0.01, d + 1};
