@@ -7,6 +7,7 @@
 // database holds. Small scenes (200 grains, short protocol): a run takes a second or two.
 #include "db/database.hpp"
 #include "engine/checkpoint.hpp"
+#include "pipeline/runner.hpp"
 #include "pipeline/sweep.hpp"
 
 #include <gmock/gmock.h>
@@ -589,20 +590,7 @@ TEST(SweepRunner, RunUnderAnExpiredForeignLeaseIsTakenOver) {
     const SweepPlan plan = load_sweep(spec);
     {
         Database d(db);
-        std::vector<PlannedRun> planned;
-        for (const auto& r : plan.runs) {
-            PlannedRun p;
-            p.run_id = r.run_id;
-            p.scene_json = to_json(r.scene).dump();
-            p.run_dir = tmp.file("runs/" + r.run_id);
-            p.core_radius = r.scene.core_radius;
-            p.shell_cohesion = r.scene.cohesion.shell;
-            p.interface_cohesion = r.scene.cohesion.interface;
-            p.core_cohesion = r.scene.cohesion.core;
-            p.particles = r.scene.particles;
-            planned.push_back(p);
-        }
-        d.add_sweep(plan.name, plan.spec.dump(), planned);
+        d.add_sweep(plan.name, plan.spec.dump(), planned_runs(plan, tmp.file("runs")));
         ASSERT_TRUE(d.claim_run(plan.name, "elsewhere.invalid:1:0", 3.0, 3).has_value());
     }
     const auto t0 = std::chrono::steady_clock::now();
