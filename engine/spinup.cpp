@@ -98,4 +98,13 @@ std::uint64_t advance_spinup(Simulation& sim, const SpinUpParams& p, SpinUpState
     return taken;
 }
 
+std::string spin_to_end(Simulation& sim, const SpinUpParams& p, SpinUpState& st) {
+    try {
+        while (!st.finished) advance_spinup(sim, p, st, p.hold_steps);
+    } catch (const SimulationError& e) {
+        return e.what();
+    }
+    return {};
+}
+
 }  // namespace rubble

@@ -52,4 +52,9 @@ void spin_up(State& s, const std::vector<std::uint8_t>& member, const Vec3& com,
 std::uint64_t advance_spinup(Simulation& sim, const SpinUpParams& p, SpinUpState& st,
                              std::uint64_t max_steps);
 
+/// Runs the protocol until it finishes, hold by hold, without checkpoints. Returns "" or,
+/// when the engine stopped the run (a SimulationError), its message; the holds measured
+/// until then stay in st.
+std::string spin_to_end(Simulation& sim, const SpinUpParams& p, SpinUpState& st);
+
 }  // namespace rubble

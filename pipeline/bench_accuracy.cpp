@@ -187,12 +187,7 @@ int run_worker(const std::string& case_path) {
     const double c0 = cpu_seconds();
     RunSetup run = setup_run(s, packing);
     SpinUpState st;
-    std::string error;
-    try {
-        while (!st.finished) advance_spinup(*run.sim, run.spin, st, run.spin.hold_steps);
-    } catch (const SimulationError& e) {
-        error = e.what();
-    }
+    const std::string error = spin_to_end(*run.sim, run.spin, st);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const double cpu = cpu_seconds() - c0;
     const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);

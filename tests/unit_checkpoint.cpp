@@ -238,8 +238,9 @@ void round_trip(GravityScheme scheme, const std::string& name) {
     ASSERT_EQ(sa.holds.size(), 3u);
     ASSERT_EQ(sa.hold_step, 37u);
     ASSERT_EQ(sa.spin_samples, 1);
-    if (scheme == GravityScheme::Impulse)
+    if (scheme == GravityScheme::Impulse) {
         ASSERT_NE(a->gravity_phase(), 0) << "the checkpoint must fall inside a gravity block";
+    }
     std::printf("busy ball: %zu contacts, %zu pairs, %llu builds\n", a->stats.contacts,
                 a->neighbors.size(), static_cast<unsigned long long>(a->neighbors.builds));
     ASSERT_GT(a->stats.contacts, 100u);

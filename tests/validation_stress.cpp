@@ -213,12 +213,7 @@ TEST(SpinFarBeyondFailure, AggregateSpunToThreeTimesItsLimitFailsWithFiniteResul
     PackingReport rep;
     RunSetup run = setup_run(s, obtain_packing(s, shared_packings(), rep, true));
     SpinUpState st;
-    std::string error;
-    try {
-        while (!st.finished) advance_spinup(*run.sim, run.spin, st, run.spin.hold_steps);
-    } catch (const SimulationError& e) {
-        error = e.what();
-    }
+    const std::string error = spin_to_end(*run.sim, run.spin, st);
     const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);
     const BodyCensus c = census(*run.sim, st.initial_mass);
     std::printf("spin 3.5: %s; %zu holds, failed %d (%s) at hold %d, critical spin %.4f, main "

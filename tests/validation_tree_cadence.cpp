@@ -63,7 +63,8 @@ Outcome spin_to_failure(const Scene& sc, const State& packing) {
     Counting* counter = counting.get();
     run.sim->gravity = std::move(counting);
     SpinUpState st;
-    while (!st.finished) advance_spinup(*run.sim, run.spin, st, 100000);
+    const std::string error = spin_to_end(*run.sim, run.spin, st);
+    EXPECT_EQ(error, "");
     Outcome o;
     o.critical = analyze_holds(st.holds, run.spin.failure);
     o.gravity_every = run.sim->gravity_every;
