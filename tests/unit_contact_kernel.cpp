@@ -1,0 +1,375 @@
+// The batched contact kernel (engine/contact_kernel.hpp) against the scalar reference
+// evaluate<>() (engine/contact_law.hpp): forces, torques and advanced histories equal bit
+// for bit, for every combination of terms, on random pairs that cover first contacts,
+// sticking and sliding springs, rolling springs below and at their limit, clamped and
+// unclamped normal forces. And the pair loop of Simulation::compute_forces() against a
+// scalar loop over the same list calling evaluate<>() (the pair loop before the kernel).
+
+#include "engine/contact_kernel.hpp"
+#include "engine/contact_law.hpp"
+#include "engine/neighbor.hpp"
+#include "engine/random.hpp"
+#include "engine/simulation.hpp"
+
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <numeric>
+#include <vector>
+
+using namespace rubble;
+
+namespace {
+
+/// Bitwise equality of two doubles (+0 and -0 differ, NaN equals the same NaN).
+bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+
+::testing::AssertionResult same_bits(const Vec3& a, const Vec3& b) {
+    for (int c = 0; c < 3; ++c)
+        if (!same_bits(a[c], b[c]))
+            return ::testing::AssertionFailure()
+                   << "component " << c << ": " << a[c] << " vs " << b[c] << " (" << a.transpose()
+                   << " vs " << b.transpose() << ")";
+    return ::testing::AssertionSuccess();
+}
+
+Vec3 random_unit(Rng& rng) {
+    for (;;) {
+        const Vec3 v(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+        const double n2 = v.squaredNorm();
+        if (n2 > 1e-4 && n2 <= 1.0) return v / std::sqrt(n2);
+    }
+}
+
+/// Random vector with a magnitude spread over several decades around `scale`.
+Vec3 random_vec(Rng& rng, double scale) {
+    return random_unit(rng) * scale * std::pow(10.0, rng.uniform(-3.0, 1.0));
+}
+
+/// One random closed pair as the pair loop sees it, with a history.
+struct RandomPair {
+    Vec3 xi, xj, vi, vj, wi, wj;
+    double ri, rj, mi, mj, sigma;
+    History h;
+};
+
+RandomPair random_pair(Rng& rng, const ContactParams& p) {
+    RandomPair q;
+    q.ri = rng.uniform(0.5, 1.5);
+    q.rj = rng.uniform(0.5, 1.5);
+    q.mi = q.ri * q.ri * q.ri * rng.uniform(0.8, 1.2);
+    q.mj = q.rj * q.rj * q.rj * rng.uniform(0.8, 1.2);
+    const Vec3 n = random_unit(rng);
+    const double xi = std::min(q.ri, q.rj) * std::pow(10.0, rng.uniform(-6.0, -1.3));
+    q.xj = Vec3(rng.uniform(-5, 5), rng.uniform(-5, 5), rng.uniform(-5, 5));
+    q.xi = q.xj + (q.ri + q.rj - xi) * n;
+    const double vs = std::sqrt(p.k_n) * 1e-3; // speeds from resting to impact-like
+    q.vi = random_vec(rng, vs);
+    q.vj = random_vec(rng, vs);
+    q.wi = random_vec(rng, vs);
+    q.wj = random_vec(rng, vs);
+    if (rng.uniform() < 0.1) q.vj = q.vi; // no relative motion
+    if (rng.uniform() < 0.1) q.wj = q.wi;
+    q.sigma = rng.uniform() < 0.2 ? 0.0 : rng.uniform(0.0, 1e-3) * p.k_n;
+    // history: none (first contact), or an earlier normal near n with springs in its
+    // tangent plane of sizes from far below to far above their limits
+    const double u = rng.uniform();
+    if (u < 0.15) {
+        q.h = History{};
+    } else {
+        const Vec3 nprev = u < 0.25 ? n : (n + random_vec(rng, 1e-3)).normalized();
+        q.h.n = nprev;
+        const double fscale = p.k_n * xi * std::sqrt(xi);
+        const double kt = p.kt_ratio * 1.5 * p.k_n * std::sqrt(xi);
+        Vec3 s = random_vec(rng, fscale / kt);
+        s -= s.dot(nprev) * nprev;
+        q.h.s = s;
+        q.h.M = random_vec(rng, fscale * std::min(q.ri, q.rj));
+        if (rng.uniform() < 0.05) q.h.s.setZero();
+        if (rng.uniform() < 0.05) q.h.M.setZero();
+        q.h.age = rng.uniform(1e-4, 1.0);
+    }
+    return q;
+}
+
+ContactParams random_params(Rng& rng, int terms) {
+    ContactParams p;
+    p.k_n = std::pow(10.0, rng.uniform(3.0, 7.0));
+    p.gamma_n = rng.uniform() < 0.1 ? 0.0 : std::sqrt(p.k_n) * rng.uniform(0.0, 2.0);
+    p.kt_ratio = rng.uniform(0.2, 1.0);
+    p.mu = (terms & 2) ? rng.uniform(0.1, 1.0) : 0.0;
+    p.mu_r = (terms & 1) ? rng.uniform(0.05, 1.0) : 0.0;
+    p.eta_r = rng.uniform(0.0, 1.0);
+    if (terms & 4) p.sigma_yy = {rng.uniform(0, 1) * p.k_n * 1e-3, 0.0, rng.uniform(0, 1) * p.k_n};
+    p.clamp_normal = rng.uniform() < 0.7;
+    return p;
+}
+
+/// Counts of the branches the random pairs took in the reference.
+struct Coverage {
+    int first = 0, sliding = 0, sticking = 0, rolling_full = 0, rolling_elastic = 0,
+        clamped = 0, attractive = 0;
+};
+
+template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Coverage& cov) {
+    Rng rng(seed);
+    const double dt = 1e-4;
+    for (int trial = 0; trial < 200; ++trial) {
+        const ContactParams p = random_params(rng, (kC ? 4 : 0) + (kF ? 2 : 0) + (kR ? 1 : 0));
+        ContactBatch B;
+        const std::size_t count = 1 + std::size_t(rng.next() % ContactBatch::N);
+        std::vector<RandomPair> pairs(count);
+        std::vector<ContactForce> ref(count);
+        std::vector<History> ref_h(count);
+        for (std::size_t b = 0; b < count; ++b) {
+            RandomPair& q = pairs[b];
+            q = random_pair(rng, p);
+            // the batch, filled as the pair loop fills it
+            const Vec3 d = q.xi - q.xj;
+            const double dist2 = d.squaredNorm();
+            const double rs = q.ri + q.rj;
+            ASSERT_LT(dist2, rs * rs);
+            B.dx[b] = d.x();
+            B.dy[b] = d.y();
+            B.dz[b] = d.z();
+            B.dist2[b] = dist2;
+            B.rs[b] = rs;
+            B.ri[b] = q.ri;
+            B.rj[b] = q.rj;
+            B.mi[b] = q.mi;
+            B.mj[b] = q.mj;
+            const Vec3 vrel = q.vi - q.vj;
+            B.vx[b] = vrel.x();
+            B.vy[b] = vrel.y();
+            B.vz[b] = vrel.z();
+            B.wix[b] = q.wi.x();
+            B.wiy[b] = q.wi.y();
+            B.wiz[b] = q.wi.z();
+            B.wjx[b] = q.wj.x();
+            B.wjy[b] = q.wj.y();
+            B.wjz[b] = q.wj.z();
+            B.sig[b] = q.sigma;
+            B.sx[b] = q.h.s.x();
+            B.sy[b] = q.h.s.y();
+            B.sz[b] = q.h.s.z();
+            B.Mx[b] = q.h.M.x();
+            B.My[b] = q.h.M.y();
+            B.Mz[b] = q.h.M.z();
+            B.hnx[b] = q.h.n.x();
+            B.hny[b] = q.h.n.y();
+            B.hnz[b] = q.h.n.z();
+            // the reference, with the geometry as the scalar pair loop made it
+            const double dist = std::sqrt(dist2);
+            Geometry g;
+            g.xi = rs - dist;
+            g.n = d / dist;
+            g.ri = q.ri;
+            g.rj = q.rj;
+            g.mi = q.mi;
+            g.mj = q.mj;
+            g.vi = q.vi;
+            g.vj = q.vj;
+            g.wi = q.wi;
+            g.wj = q.wj;
+            g.sigma_yy = q.sigma;
+            g.dt = dt;
+            ref_h[b] = q.h;
+            ref[b] = evaluate<kC, kF, kR>(g, p, ref_h[b]);
+            // coverage of the branches
+            if (q.h.n.squaredNorm() == 0.0) ++cov.first;
+            if (kF) {
+                const double kt = p.kt_ratio * 1.5 * p.k_n * std::sqrt(g.xi);
+                const Vec3 ft = -kt * ref_h[b].s;
+                const double flim = p.mu * std::abs(ref[b].fn);
+                if (ft.norm() >= flim * (1 - 1e-12)) ++cov.sliding;
+                else ++cov.sticking;
+            }
+            if (kR) {
+                const double Rr = q.ri * q.rj / (q.ri + q.rj);
+                if (ref_h[b].M.norm() >= p.mu_r * Rr * std::abs(ref[b].fn) * (1 - 1e-12))
+                    ++cov.rolling_full;
+                else ++cov.rolling_elastic;
+            }
+            const double fe = p.k_n * g.xi * std::sqrt(g.xi);
+            const double vn = (q.vi - q.vj).dot(g.n);
+            if (fe - p.gamma_n * vn < 0.0) ++cov.clamped;
+            if (ref[b].fn < 0.0) ++cov.attractive;
+            ref_h[b].age = q.h.age; // the kernel leaves the age to the caller
+        }
+        evaluate_batch<kC, kF, kR>(B, count, p, dt);
+        for (std::size_t b = 0; b < count; ++b) {
+            SCOPED_TRACE(::testing::Message() << "trial " << trial << " pair " << b);
+            const ContactForce& r = ref[b];
+            ASSERT_TRUE(same_bits(Vec3(B.Fx[b], B.Fy[b], B.Fz[b]), r.F));
+            ASSERT_TRUE(same_bits(Vec3(B.tix[b], B.tiy[b], B.tiz[b]), r.tau_i));
+            ASSERT_TRUE(same_bits(Vec3(B.tjx[b], B.tjy[b], B.tjz[b]), r.tau_j));
+            ASSERT_TRUE(same_bits(Vec3(B.hnx[b], B.hny[b], B.hnz[b]), ref_h[b].n));
+            if (kF) {
+                ASSERT_TRUE(same_bits(Vec3(B.sx[b], B.sy[b], B.sz[b]), ref_h[b].s));
+            }
+            if (kR) {
+                ASSERT_TRUE(same_bits(Vec3(B.Mx[b], B.My[b], B.Mz[b]), ref_h[b].M));
+            }
+            const double xi = (pairs[b].ri + pairs[b].rj) - std::sqrt(B.dist2[b]);
+            ASSERT_TRUE(same_bits(B.ov[b], xi / std::min(pairs[b].ri, pairs[b].rj)));
+        }
+    }
+}
+
+template <bool kC, bool kF, bool kR> void check_terms(std::uint64_t seed) {
+    Coverage cov;
+    compare_batches<kC, kF, kR>(seed, cov);
+    if (::testing::Test::HasFatalFailure()) return;
+    EXPECT_GT(cov.first, 100);
+    EXPECT_GT(cov.clamped, 100);
+    if (kC) {
+        EXPECT_GT(cov.attractive, 100);
+    }
+    if (kF) {
+        EXPECT_GT(cov.sliding, 100);
+        EXPECT_GT(cov.sticking, 100);
+    }
+    if (kR) {
+        EXPECT_GT(cov.rolling_full, 100);
+        EXPECT_GT(cov.rolling_elastic, 100);
+    }
+}
+
+} // namespace
+
+TEST(ContactKernel, BitwiseEqualToEvaluateWithNoTangentialTerms) { check_terms<false, false, false>(1); }
+TEST(ContactKernel, BitwiseEqualToEvaluateWithRolling) { check_terms<false, false, true>(2); }
+TEST(ContactKernel, BitwiseEqualToEvaluateWithFriction) { check_terms<false, true, false>(3); }
+TEST(ContactKernel, BitwiseEqualToEvaluateWithFrictionAndRolling) { check_terms<false, true, true>(4); }
+TEST(ContactKernel, BitwiseEqualToEvaluateWithCohesion) { check_terms<true, false, false>(5); }
+TEST(ContactKernel, BitwiseEqualToEvaluateWithCohesionAndRolling) { check_terms<true, false, true>(6); }
+TEST(ContactKernel, BitwiseEqualToEvaluateWithCohesionAndFriction) { check_terms<true, true, false>(7); }
+TEST(ContactKernel, BitwiseEqualToEvaluateWithAllTerms) { check_terms<true, true, true>(8); }
+
+namespace {
+
+/// The pair loop and gather as they were before the batched kernel: one pair at a time
+/// through evaluate<>(), open pairs' history cleared, forces summed per slot in pair order.
+template <bool kC, bool kF, bool kR>
+void reference_forces(const State& s, NeighborList& nl, const ContactParams& p, double dt,
+                      std::vector<Vec3>& f, std::vector<Vec3>& tau, std::size_t& contacts) {
+    const std::size_t np = nl.size();
+    std::vector<ContactForce> pf(np);
+    contacts = 0;
+    for (std::size_t k = 0; k < np; ++k) {
+        const std::uint32_t i = nl.pi[k], j = nl.pj[k];
+        const Vec3 d = s.x[i] - s.x[j];
+        const double dist2 = d.squaredNorm();
+        const double rs = s.r[i] + s.r[j];
+        pf[k].F.setZero();
+        pf[k].tau_i.setZero();
+        pf[k].tau_j.setZero();
+        if (dist2 >= rs * rs || !s.active[i] || !s.active[j]) {
+            if (nl.hist[k].age != 0.0) nl.hist[k] = History{};
+            continue;
+        }
+        const double dist = std::sqrt(dist2);
+        Geometry g;
+        g.xi = rs - dist;
+        g.n = d / dist;
+        g.ri = s.r[i];
+        g.rj = s.r[j];
+        g.mi = s.m[i];
+        g.mj = s.m[j];
+        g.vi = s.v[i];
+        g.vj = s.v[j];
+        g.wi = s.w[i];
+        g.wj = s.w[j];
+        g.sigma_yy = p.sigma_yy[std::size_t(region_pair(s.region[i], s.region[j]))];
+        g.dt = dt;
+        pf[k] = evaluate<kC, kF, kR>(g, p, nl.hist[k]);
+        ++contacts;
+    }
+    const std::size_t n = s.size();
+    f.assign(n, Vec3::Zero());
+    tau.assign(n, Vec3::Zero());
+    for (std::size_t i = 0; i < n; ++i) {
+        Vec3 fi = Vec3::Zero(), ti = Vec3::Zero();
+        for (std::uint32_t e = nl.offset[i]; e < nl.offset[i + 1]; ++e) {
+            const std::uint32_t code = nl.entry[e];
+            const ContactForce& c = pf[code >> 1];
+            if (code & 1u) {
+                fi -= c.F;
+                ti += c.tau_j;
+            } else {
+                fi += c.F;
+                ti += c.tau_i;
+            }
+        }
+        f[i] = fi;
+        tau[i] = ti;
+    }
+}
+
+/// A random loose clump: overlapping grains of two regions, some inactive.
+State random_clump(std::size_t n, Rng& rng) {
+    State s;
+    for (std::size_t i = 0; i < n; ++i) {
+        const Vec3 x(rng.uniform(0, 6), rng.uniform(0, 6), rng.uniform(0, 6));
+        const double r = rng.uniform(0.4, 0.6);
+        s.add(x, r, r * r * r, std::uint32_t((i * 7919) % n),
+              rng.uniform() < 0.5 ? Region::Shell : Region::Core);
+        s.v[i] = random_vec(rng, 1.0);
+        s.w[i] = random_vec(rng, 1.0);
+        if (i % 37 == 5) s.active[i] = 0;
+    }
+    return s;
+}
+
+template <bool kC, bool kF, bool kR> void check_pair_loop(std::uint64_t seed) {
+    Rng rng(seed);
+    ContactParams p;
+    p.k_n = 1e5;
+    p.gamma_n = 30.0;
+    p.mu = kF ? 0.6 : 0.0;
+    p.mu_r = kR ? 0.3 : 0.0;
+    if (kC) p.sigma_yy = {20.0, 40.0, 80.0};
+    State s = random_clump(300, rng);
+    const double dt = 1e-4;
+    Simulation sim(s, p, nullptr, dt, 0.1);
+    sim.guards.max_overlap = 1e9; // the random clump overlaps deeply
+    NeighborList ref(0.1);
+    for (int it = 0; it < 40; ++it) {
+        sim.compute_forces(); // builds the list when stale
+        if (ref.stale(sim.state)) ref.build(sim.state);
+        ASSERT_EQ(ref.pi, sim.neighbors.pi);
+        std::vector<Vec3> f, tau;
+        std::size_t contacts = 0;
+        reference_forces<kC, kF, kR>(sim.state, ref, p, dt, f, tau, contacts);
+        ASSERT_GT(contacts, 100u);
+        ASSERT_EQ(contacts, sim.stats.contacts);
+        for (std::size_t i = 0; i < sim.state.size(); ++i) {
+            SCOPED_TRACE(::testing::Message() << "evaluation " << it << " slot " << i);
+            ASSERT_TRUE(same_bits(sim.state.f[i], f[i]));
+            ASSERT_TRUE(same_bits(sim.state.tau[i], tau[i]));
+        }
+        for (std::size_t k = 0; k < ref.size(); ++k) {
+            SCOPED_TRACE(::testing::Message() << "evaluation " << it << " pair " << k);
+            const History &a = sim.neighbors.hist[k], &b = ref.hist[k];
+            ASSERT_TRUE(same_bits(a.s, b.s));
+            ASSERT_TRUE(same_bits(a.M, b.M));
+            ASSERT_TRUE(same_bits(a.n, b.n));
+            ASSERT_TRUE(same_bits(a.age, b.age));
+        }
+        // move on: grains drift and spin, some contacts open and others close
+        for (std::size_t i = 0; i < sim.state.size(); ++i) {
+            sim.state.x[i] += 0.01 * random_vec(rng, 1.0);
+            sim.state.v[i] += random_vec(rng, 0.3);
+            sim.state.w[i] += random_vec(rng, 0.3);
+        }
+    }
+}
+
+} // namespace
+
+TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithNoTangentialTerms) { check_pair_loop<false, false, false>(11); }
+TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithAllTerms) { check_pair_loop<true, true, true>(12); }
+TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithFrictionOnly) { check_pair_loop<false, true, false>(13); }
+TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithCohesionAndRolling) { check_pair_loop<true, false, true>(14); }
