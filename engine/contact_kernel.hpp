@@ -13,32 +13,64 @@
 #include <cmath>
 #include <cstdint>
 #include <cstddef>
+#include <vector>
 
 namespace rubble {
 
-/// One batch of closed contacts. The pair loop fills the inputs, evaluate_batch()
-/// computes the outputs and the new springs, the pair loop scatters them back.
+/// Where the kernel reads its inputs: the state's arrays, the list's pairs and their
+/// history, as flat arrays of doubles (a Vec3 is 3 doubles, a History 10).
+struct PairSource {
+    const std::uint32_t* pi;     ///< slot i of each pair
+    const std::uint32_t* pj;     ///< slot j of each pair
+    const double* x;             ///< positions, 3 per slot
+    const double* v;             ///< velocities, 3 per slot
+    const double* w;             ///< spins, 3 per slot
+    const double* r;             ///< radii
+    const double* m;             ///< masses
+    const double* hist;          ///< History of each pair: s, M, n, age (10 doubles)
+
+    /// The source of a state, a list's pairs and their histories.
+    static PairSource of(const State& s, const std::vector<std::uint32_t>& pi,
+                         const std::vector<std::uint32_t>& pj, const std::vector<History>& hist) {
+        static_assert(sizeof(Vec3) == 3 * sizeof(double), "Vec3 must be 3 packed doubles");
+        static_assert(sizeof(History) == 10 * sizeof(double) && offsetof(History, s) == 0 &&
+                          offsetof(History, M) == 24 && offsetof(History, n) == 48,
+                      "History must be s, M, n, age as 10 packed doubles");
+        return {pi.data(),
+                pj.data(),
+                reinterpret_cast<const double*>(s.x.data()),
+                reinterpret_cast<const double*>(s.v.data()),
+                reinterpret_cast<const double*>(s.w.data()),
+                s.r.data(),
+                s.m.data(),
+                reinterpret_cast<const double*>(hist.data())};
+    }
+};
+
+/// One batch of closed contacts: the region pair (given by the pair loop), the inputs
+/// as evaluate_batch() stages them from the source, and the results it leaves for the
+/// pair loop to scatter: forces, torques and the advanced history (without the age).
 struct ContactBatch {
-    static constexpr std::size_t N = 64; ///< contacts per batch
-    // --- inputs: geometry as the pair loop has it
-    alignas(64) double dx[N], dy[N], dz[N]; ///< x_i - x_j
-    alignas(64) double dist2[N];            ///< |x_i - x_j|^2 (< rs^2)
-    alignas(64) double rs[N];               ///< r_i + r_j
-    alignas(64) double ri[N], rj[N];        ///< radii
-    alignas(64) double mi[N], mj[N];        ///< masses (rolling only)
-    alignas(64) double vx[N], vy[N], vz[N]; ///< v_i - v_j
+    static constexpr std::size_t N = 128; ///< contacts per batch
+    alignas(64) std::int32_t rp[N];            ///< region_pair of the contact (cohesion only)
+    // inputs, staged by evaluate_batch() from the source
+    alignas(64) double dx[N], dy[N], dz[N];    ///< x_i - x_j
+    alignas(64) double ri[N], rj[N];           ///< radii
+    alignas(64) double mi[N], mj[N];           ///< masses (rolling only)
+    alignas(64) double vx[N], vy[N], vz[N];    ///< v_i - v_j
     alignas(64) double wix[N], wiy[N], wiz[N]; ///< spin of i (friction, rolling)
     alignas(64) double wjx[N], wjy[N], wjz[N]; ///< spin of j
-    alignas(64) double sig[N];              ///< tensile strength (cohesion only)
-    // --- history: read, and overwritten with the advanced history
+    alignas(64) double hsx[N], hsy[N], hsz[N]; ///< history s (friction only)
+    alignas(64) double hMx[N], hMy[N], hMz[N]; ///< history M (rolling only)
+    alignas(64) double hnx[N], hny[N], hnz[N]; ///< history n (friction, rolling)
+    // results
+    alignas(64) double Fx[N], Fy[N], Fz[N];    ///< force on i
+    alignas(64) double tix[N], tiy[N], tiz[N]; ///< torque on i
+    alignas(64) double tjx[N], tjy[N], tjz[N]; ///< torque on j
     alignas(64) double sx[N], sy[N], sz[N];    ///< tangential spring (friction only)
     alignas(64) double Mx[N], My[N], Mz[N];    ///< rolling spring (rolling only)
-    alignas(64) double hnx[N], hny[N], hnz[N]; ///< previous normal in, current normal out
-    // --- outputs
-    alignas(64) double Fx[N], Fy[N], Fz[N];       ///< force on i
-    alignas(64) double tix[N], tiy[N], tiz[N];    ///< torque on i
-    alignas(64) double tjx[N], tjy[N], tjz[N];    ///< torque on j
-    alignas(64) double ov[N];                     ///< xi / min(r_i, r_j)
+    alignas(64) double nx[N], ny[N], nz[N];    ///< normal, the history's new n
+    alignas(64) double ov[N];                  ///< xi / min(r_i, r_j)
 };
 
 /// c ? a : b, as a bit blend that uses both a and b. With a plain ?: GCC sinks the
@@ -51,21 +83,74 @@ struct ContactBatch {
                                  (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
-/// evaluate<kCohesion, kFriction, kRolling>() for contacts [0, count) of the batch, with
-/// the geometry xi = rs - sqrt(dist2), n = d / sqrt(dist2) of the pair loop. The age
-/// of the history is left to the caller (age += dt).
+/// evaluate<kCohesion, kFriction, kRolling>() for the closed pairs idx[0 .. count) of
+/// the source (count <= ContactBatch::N), with the geometry of the pair loop:
+/// d = x_i - x_j, xi = r_i + r_j - |d|, n = d / |d|. A scalar loop stages the inputs in
+/// B as a structure of arrays, the vector loop evaluates the law, results go to B. The
+/// history's age is left to the caller.
 template <bool kCohesion, bool kFriction, bool kRolling>
-void evaluate_batch(ContactBatch& B, std::size_t count, const ContactParams& p, double dt) {
+void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t count,
+                    ContactBatch& B, const ContactParams& p, double dt) {
     const double k_n = p.k_n, gamma_n = p.gamma_n, kt_ratio = p.kt_ratio, mu = p.mu;
     const double mu_r = p.mu_r, eta_r = p.eta_r;
+    const double sig0 = p.sigma_yy[0], sig1 = p.sigma_yy[1], sig2 = p.sigma_yy[2];
     const bool clamp = p.clamp_normal;
+    const double* X = src.x;
+    const double* V = src.v;
+    const double* W = src.w;
+    const double* H = src.hist;
+    const double* R = src.r;
+    const double* Ms = src.m;
+    const std::uint32_t* Pi = src.pi;
+    const std::uint32_t* Pj = src.pj;
+    // Stage the inputs as a structure of arrays (scalar loads and stores: cheaper here
+    // than the vector loop's emulated gathers).
+    for (std::size_t b = 0; b < count; ++b) {
+        const std::size_t k = idx[b];
+        const std::size_t i = Pi[k], j = Pj[k];
+        B.dx[b] = X[3 * i] - X[3 * j];
+        B.dy[b] = X[3 * i + 1] - X[3 * j + 1];
+        B.dz[b] = X[3 * i + 2] - X[3 * j + 2];
+        B.ri[b] = R[i];
+        B.rj[b] = R[j];
+        B.vx[b] = V[3 * i] - V[3 * j];
+        B.vy[b] = V[3 * i + 1] - V[3 * j + 1];
+        B.vz[b] = V[3 * i + 2] - V[3 * j + 2];
+        if constexpr (kFriction || kRolling) {
+            B.wix[b] = W[3 * i];
+            B.wiy[b] = W[3 * i + 1];
+            B.wiz[b] = W[3 * i + 2];
+            B.wjx[b] = W[3 * j];
+            B.wjy[b] = W[3 * j + 1];
+            B.wjz[b] = W[3 * j + 2];
+            const std::size_t hk = 10 * k; // the pair's History: s, M, n, age
+            B.hnx[b] = H[hk + 6];
+            B.hny[b] = H[hk + 7];
+            B.hnz[b] = H[hk + 8];
+            if constexpr (kFriction) {
+                B.hsx[b] = H[hk];
+                B.hsy[b] = H[hk + 1];
+                B.hsz[b] = H[hk + 2];
+            }
+            if constexpr (kRolling) {
+                B.mi[b] = Ms[i];
+                B.mj[b] = Ms[j];
+                B.hMx[b] = H[hk + 3];
+                B.hMy[b] = H[hk + 4];
+                B.hMz[b] = H[hk + 5];
+            }
+        }
+    }
 #pragma omp simd
     for (std::size_t b = 0; b < count; ++b) {
-        // geometry (the pair loop's)
-        const double dist = std::sqrt(B.dist2[b]);
-        const double xi = B.rs[b] - dist;
-        const double nx = B.dx[b] / dist, ny = B.dy[b] / dist, nz = B.dz[b] / dist;
+        // geometry, as the pair loop computes it
+        const double dx = B.dx[b], dy = B.dy[b], dz = B.dz[b];
+        const double dist2 = (dx * dx + dy * dy) + dz * dz;
         const double ri = B.ri[b], rj = B.rj[b];
+        const double rs = ri + rj;
+        const double dist = std::sqrt(dist2);
+        const double xi = rs - dist;
+        const double nx = dx / dist, ny = dy / dist, nz = dz / dist;
         B.ov[b] = xi / (rj < ri ? rj : ri); // std::min(ri, rj)
 
         const double sqrt_xi = std::sqrt(xi);
@@ -77,7 +162,9 @@ void evaluate_batch(ContactBatch& B, std::size_t count, const ContactParams& p, 
         fn = (clamp && fn < 0.0) ? 0.0 : fn;
         if constexpr (kCohesion) {
             const double ri2 = ri * ri, rj2 = rj * rj;
-            fn -= 2.0 * M_PI * ri2 * rj2 / (ri2 + rj2) * B.sig[b];
+            const std::int32_t rp = B.rp[b];
+            const double sig = rp == 0 ? sig0 : (rp == 1 ? sig1 : sig2);
+            fn -= 2.0 * M_PI * ri2 * rj2 / (ri2 + rj2) * sig;
         }
         double Fx = fn * nx, Fy = fn * ny, Fz = fn * nz;
         double tix = 0.0, tiy = 0.0, tiz = 0.0;
@@ -107,7 +194,7 @@ void evaluate_batch(ContactBatch& B, std::size_t count, const ContactParams& p, 
                 const double vcn = (vcx * nx + vcy * ny) + vcz * nz;
                 const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
                 // s = first ? 0 : rot(h.s)
-                const double hx = B.sx[b], hy = B.sy[b], hz = B.sz[b];
+                const double hx = B.hsx[b], hy = B.hsy[b], hz = B.hsz[b];
                 const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
                 const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
                 const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
@@ -155,7 +242,7 @@ void evaluate_batch(ContactBatch& B, std::size_t count, const ContactParams& p, 
                 const double Rr = ri * rj / (ri + rj);
                 const double kr = 2.25 * kn_sqrt_xi * mu_r * mu_r * Rr * Rr;
                 const double wrx = wix - wjx, wry = wiy - wjy, wrz = wiz - wjz;
-                const double hx = B.Mx[b], hy = B.My[b], hz = B.Mz[b];
+                const double hx = B.hMx[b], hy = B.hMy[b], hz = B.hMz[b];
                 const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
                 const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
                 const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
@@ -192,9 +279,9 @@ void evaluate_batch(ContactBatch& B, std::size_t count, const ContactParams& p, 
                 tjz = tjz - Mtz;
             }
         }
-        B.hnx[b] = nx;
-        B.hny[b] = ny;
-        B.hnz[b] = nz;
+        B.nx[b] = nx;
+        B.ny[b] = ny;
+        B.nz[b] = nz;
         B.Fx[b] = Fx;
         B.Fy[b] = Fy;
         B.Fz[b] = Fz;

@@ -37,15 +37,16 @@ void Simulation::check_time_step() const {
 namespace {
 
 // The pair loop runs over the list in blocks of ContactBatch::N pairs: a scalar pass
-// finds the closed contacts of the block (an open pair's history ends and its result
-// is zeroed) and gathers their geometry, velocities and history into a ContactBatch;
-// evaluate_batch() (contact_kernel.hpp, bit for bit evaluate<>()) runs the law over
-// it vectorised; a last pass scatters the forces and the advanced history back.
+// lists the closed contacts of the block without a branch (an open pair's history
+// ends and its result is zeroed); evaluate_batch() (contact_kernel.hpp, bit for bit
+// evaluate<>()) runs the law over them vectorised, gathering positions, velocities,
+// spins and history by index; a last pass scatters forces and history back.
 template <bool kCoh, bool kFric, bool kRoll>
 void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double dt,
                std::vector<PairForce>& out, ContactStats& st) {
     const std::size_t np = nl.size();
     constexpr std::size_t kB = ContactBatch::N;
+    static_assert(kB % 4 == 0, "a block pads its closed pairs to whole vectors of 4");
     const std::size_t nblocks = (np + kB - 1) / kB;
     std::size_t contacts = 0;
     double maxov = 0.0;
@@ -55,67 +56,42 @@ void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double 
         double my_max = 0.0;
         std::size_t my_p = 0;
         ContactBatch B;
-        std::uint32_t idx[kB];
+        const PairSource src = PairSource::of(s, nl.pi, nl.pj, nl.hist);
+        std::uint32_t idx[kB], open[kB]; // closed and open pairs of a block
 #pragma omp for schedule(static) reduction(+ : contacts)
         for (std::size_t blk = 0; blk < nblocks; ++blk) {
             const std::size_t k0 = blk * kB, k1 = std::min(np, k0 + kB);
-            std::size_t nb = 0;
+            // Branch-free compaction: the block's closed pairs to idx, its open ones to open.
+            std::size_t nb = 0, no = 0;
             for (std::size_t k = k0; k < k1; ++k) {
                 const std::uint32_t i = nl.pi[k], j = nl.pj[k];
                 const Vec3 d = s.x[i] - s.x[j];
                 const double dist2 = d.squaredNorm();
                 const double rs = s.r[i] + s.r[j];
-                if (dist2 >= rs * rs || !s.active[i] || !s.active[j]) {
-                    // the contact opened: its history ends (written only if there was one)
-                    if (nl.hist[k].age != 0.0) nl.hist[k] = History{};
-                    out[k].F.setZero();
-                    out[k].tau_i.setZero();
-                    out[k].tau_j.setZero();
-                    continue;
-                }
+                const bool closed = !(dist2 >= rs * rs) & (s.active[i] != 0) & (s.active[j] != 0);
                 idx[nb] = std::uint32_t(k);
-                B.dx[nb] = d.x();
-                B.dy[nb] = d.y();
-                B.dz[nb] = d.z();
-                B.dist2[nb] = dist2;
-                B.rs[nb] = rs;
-                B.ri[nb] = s.r[i];
-                B.rj[nb] = s.r[j];
-                const Vec3 vrel = s.v[i] - s.v[j];
-                B.vx[nb] = vrel.x();
-                B.vy[nb] = vrel.y();
-                B.vz[nb] = vrel.z();
-                if constexpr (kCoh)
-                    B.sig[nb] = p.sigma_yy[std::size_t(region_pair(s.region[i], s.region[j]))];
-                if constexpr (kFric || kRoll) {
-                    const Vec3& wi = s.w[i];
-                    const Vec3& wj = s.w[j];
-                    B.wix[nb] = wi.x();
-                    B.wiy[nb] = wi.y();
-                    B.wiz[nb] = wi.z();
-                    B.wjx[nb] = wj.x();
-                    B.wjy[nb] = wj.y();
-                    B.wjz[nb] = wj.z();
-                    const History& h = nl.hist[k];
-                    B.hnx[nb] = h.n.x();
-                    B.hny[nb] = h.n.y();
-                    B.hnz[nb] = h.n.z();
-                    if constexpr (kFric) {
-                        B.sx[nb] = h.s.x();
-                        B.sy[nb] = h.s.y();
-                        B.sz[nb] = h.s.z();
-                    }
-                    if constexpr (kRoll) {
-                        B.mi[nb] = s.m[i];
-                        B.mj[nb] = s.m[j];
-                        B.Mx[nb] = h.M.x();
-                        B.My[nb] = h.M.y();
-                        B.Mz[nb] = h.M.z();
-                    }
-                }
-                ++nb;
+                open[no] = std::uint32_t(k);
+                if constexpr (kCoh) B.rp[nb] = region_pair(s.region[i], s.region[j]);
+                nb += closed;
+                no += !closed;
             }
-            evaluate_batch<kCoh, kFric, kRoll>(B, nb, p, dt);
+            for (std::size_t o = 0; o < no; ++o) {
+                // the contact opened: its history ends (written only if there was one)
+                const std::size_t k = open[o];
+                if (nl.hist[k].age != 0.0) nl.hist[k] = History{};
+                out[k].F.setZero();
+                out[k].tau_i.setZero();
+                out[k].tau_j.setZero();
+            }
+            // pad to whole vectors with copies of the last closed pair (their results are
+            // not used), so that the kernel never runs its scalar remainder loop
+            std::size_t nv = nb;
+            if (nb > 0)
+                for (; nv % 4 != 0; ++nv) {
+                    idx[nv] = idx[nb - 1];
+                    if constexpr (kCoh) B.rp[nv] = B.rp[nb - 1];
+                }
+            evaluate_batch<kCoh, kFric, kRoll>(src, idx, nv, B, p, dt);
             for (std::size_t b = 0; b < nb; ++b) {
                 const std::size_t k = idx[b];
                 PairForce& o = out[k];
@@ -125,7 +101,7 @@ void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double 
                 History& h = nl.hist[k];
                 if constexpr (kFric) h.s = Vec3(B.sx[b], B.sy[b], B.sz[b]);
                 if constexpr (kRoll) h.M = Vec3(B.Mx[b], B.My[b], B.Mz[b]);
-                h.n = Vec3(B.hnx[b], B.hny[b], B.hnz[b]);
+                h.n = Vec3(B.nx[b], B.ny[b], B.nz[b]);
                 h.age += dt;
                 const double ov = B.ov[b];
                 if (ov > my_max || (ov == my_max && k < my_p)) {

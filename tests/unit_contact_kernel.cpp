@@ -72,7 +72,6 @@ RandomPair random_pair(Rng& rng, const ContactParams& p) {
     q.wj = random_vec(rng, vs);
     if (rng.uniform() < 0.1) q.vj = q.vi; // no relative motion
     if (rng.uniform() < 0.1) q.wj = q.wi;
-    q.sigma = rng.uniform() < 0.2 ? 0.0 : rng.uniform(0.0, 1e-3) * p.k_n;
     // history: none (first contact), or an earlier normal near n with springs in its
     // tangent plane of sizes from far below to far above their limits
     const double u = rng.uniform();
@@ -102,7 +101,9 @@ ContactParams random_params(Rng& rng, int terms) {
     p.mu = (terms & 2) ? rng.uniform(0.1, 1.0) : 0.0;
     p.mu_r = (terms & 1) ? rng.uniform(0.05, 1.0) : 0.0;
     p.eta_r = rng.uniform(0.0, 1.0);
-    if (terms & 4) p.sigma_yy = {rng.uniform(0, 1) * p.k_n * 1e-3, 0.0, rng.uniform(0, 1) * p.k_n};
+    if (terms & 4)
+        p.sigma_yy = {rng.uniform(0, 1) * p.k_n * 1e-3, rng.uniform() < 0.3 ? 0.0 : rng.uniform(0, 1) * p.k_n * 1e-2,
+                      rng.uniform(0, 1) * p.k_n};
     p.clamp_normal = rng.uniform() < 0.7;
     return p;
 }
@@ -118,48 +119,38 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
     const double dt = 1e-4;
     for (int trial = 0; trial < 200; ++trial) {
         const ContactParams p = random_params(rng, (kC ? 4 : 0) + (kF ? 2 : 0) + (kR ? 1 : 0));
-        ContactBatch B;
         const std::size_t count = 1 + std::size_t(rng.next() % ContactBatch::N);
+        // pair b is slots (2 b + 1, 2 b) at list index count - 1 - b (idx reversed, so
+        // that the kernel's index gathers are exercised)
+        State st;
+        ContactBatch B;
+        std::vector<std::uint32_t> pi(count), pj(count), idx(count);
+        std::vector<History> hist(count);
         std::vector<RandomPair> pairs(count);
         std::vector<ContactForce> ref(count);
         std::vector<History> ref_h(count);
         for (std::size_t b = 0; b < count; ++b) {
             RandomPair& q = pairs[b];
             q = random_pair(rng, p);
-            // the batch, filled as the pair loop fills it
+            const std::size_t k = count - 1 - b;
+            idx[b] = std::uint32_t(k);
+            pj[k] = std::uint32_t(st.add(q.xj, q.rj, q.mj, std::uint32_t(2 * b)));
+            pi[k] = std::uint32_t(st.add(q.xi, q.ri, q.mi, std::uint32_t(2 * b + 1)));
+            st.v[pi[k]] = q.vi;
+            st.v[pj[k]] = q.vj;
+            st.w[pi[k]] = q.wi;
+            st.w[pj[k]] = q.wj;
+            // the strength comes from the region pair: one of the three, or zero
+            const int rp = int(rng.next() % 3);
+            st.region[pi[k]] = std::uint8_t(rp == 2 ? 1 : 0);
+            st.region[pj[k]] = std::uint8_t(rp >= 1 ? 1 : 0);
+            q.sigma = p.sigma_yy[std::size_t(rp)];
+            B.rp[b] = region_pair(st.region[pi[k]], st.region[pj[k]]);
+            hist[k] = q.h;
             const Vec3 d = q.xi - q.xj;
             const double dist2 = d.squaredNorm();
             const double rs = q.ri + q.rj;
             ASSERT_LT(dist2, rs * rs);
-            B.dx[b] = d.x();
-            B.dy[b] = d.y();
-            B.dz[b] = d.z();
-            B.dist2[b] = dist2;
-            B.rs[b] = rs;
-            B.ri[b] = q.ri;
-            B.rj[b] = q.rj;
-            B.mi[b] = q.mi;
-            B.mj[b] = q.mj;
-            const Vec3 vrel = q.vi - q.vj;
-            B.vx[b] = vrel.x();
-            B.vy[b] = vrel.y();
-            B.vz[b] = vrel.z();
-            B.wix[b] = q.wi.x();
-            B.wiy[b] = q.wi.y();
-            B.wiz[b] = q.wi.z();
-            B.wjx[b] = q.wj.x();
-            B.wjy[b] = q.wj.y();
-            B.wjz[b] = q.wj.z();
-            B.sig[b] = q.sigma;
-            B.sx[b] = q.h.s.x();
-            B.sy[b] = q.h.s.y();
-            B.sz[b] = q.h.s.z();
-            B.Mx[b] = q.h.M.x();
-            B.My[b] = q.h.M.y();
-            B.Mz[b] = q.h.M.z();
-            B.hnx[b] = q.h.n.x();
-            B.hny[b] = q.h.n.y();
-            B.hnz[b] = q.h.n.z();
             // the reference, with the geometry as the scalar pair loop made it
             const double dist = std::sqrt(dist2);
             Geometry g;
@@ -198,21 +189,22 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
             if (ref[b].fn < 0.0) ++cov.attractive;
             ref_h[b].age = q.h.age; // the kernel leaves the age to the caller
         }
-        evaluate_batch<kC, kF, kR>(B, count, p, dt);
+        const PairSource src = PairSource::of(st, pi, pj, hist);
+        evaluate_batch<kC, kF, kR>(src, idx.data(), count, B, p, dt);
         for (std::size_t b = 0; b < count; ++b) {
             SCOPED_TRACE(::testing::Message() << "trial " << trial << " pair " << b);
             const ContactForce& r = ref[b];
             ASSERT_TRUE(same_bits(Vec3(B.Fx[b], B.Fy[b], B.Fz[b]), r.F));
             ASSERT_TRUE(same_bits(Vec3(B.tix[b], B.tiy[b], B.tiz[b]), r.tau_i));
             ASSERT_TRUE(same_bits(Vec3(B.tjx[b], B.tjy[b], B.tjz[b]), r.tau_j));
-            ASSERT_TRUE(same_bits(Vec3(B.hnx[b], B.hny[b], B.hnz[b]), ref_h[b].n));
+            ASSERT_TRUE(same_bits(Vec3(B.nx[b], B.ny[b], B.nz[b]), ref_h[b].n));
             if (kF) {
                 ASSERT_TRUE(same_bits(Vec3(B.sx[b], B.sy[b], B.sz[b]), ref_h[b].s));
             }
             if (kR) {
                 ASSERT_TRUE(same_bits(Vec3(B.Mx[b], B.My[b], B.Mz[b]), ref_h[b].M));
             }
-            const double xi = (pairs[b].ri + pairs[b].rj) - std::sqrt(B.dist2[b]);
+            const double xi = (pairs[b].ri + pairs[b].rj) - std::sqrt((pairs[b].xi - pairs[b].xj).squaredNorm());
             ASSERT_TRUE(same_bits(B.ov[b], xi / std::min(pairs[b].ri, pairs[b].rj)));
         }
     }
