@@ -60,16 +60,15 @@ struct ContactBatch {
     alignas(64) double vx[N], vy[N], vz[N];    ///< v_i - v_j
     alignas(64) double wix[N], wiy[N], wiz[N]; ///< spin of i (friction, rolling)
     alignas(64) double wjx[N], wjy[N], wjz[N]; ///< spin of j
-    alignas(64) double hsx[N], hsy[N], hsz[N]; ///< history s (friction only)
-    alignas(64) double hMx[N], hMy[N], hMz[N]; ///< history M (rolling only)
-    alignas(64) double hnx[N], hny[N], hnz[N]; ///< history n (friction, rolling)
+    // history: staged, and overwritten with the advanced history (in place, which keeps
+    // the batch small enough for the L1 cache)
+    alignas(64) double sx[N], sy[N], sz[N];    ///< tangential spring s (friction only)
+    alignas(64) double Mx[N], My[N], Mz[N];    ///< rolling spring M (rolling only)
+    alignas(64) double nx[N], ny[N], nz[N];    ///< normal: n_prev in, n out
     // results
     alignas(64) double Fx[N], Fy[N], Fz[N];    ///< force on i
     alignas(64) double tix[N], tiy[N], tiz[N]; ///< torque on i
     alignas(64) double tjx[N], tjy[N], tjz[N]; ///< torque on j
-    alignas(64) double sx[N], sy[N], sz[N];    ///< tangential spring (friction only)
-    alignas(64) double Mx[N], My[N], Mz[N];    ///< rolling spring (rolling only)
-    alignas(64) double nx[N], ny[N], nz[N];    ///< normal, the history's new n
     alignas(64) double ov[N];                  ///< xi / min(r_i, r_j)
 };
 
@@ -124,20 +123,20 @@ void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t
             B.wjy[b] = W[3 * j + 1];
             B.wjz[b] = W[3 * j + 2];
             const std::size_t hk = 10 * k; // the pair's History: s, M, n, age
-            B.hnx[b] = H[hk + 6];
-            B.hny[b] = H[hk + 7];
-            B.hnz[b] = H[hk + 8];
+            B.nx[b] = H[hk + 6];
+            B.ny[b] = H[hk + 7];
+            B.nz[b] = H[hk + 8];
             if constexpr (kFriction) {
-                B.hsx[b] = H[hk];
-                B.hsy[b] = H[hk + 1];
-                B.hsz[b] = H[hk + 2];
+                B.sx[b] = H[hk];
+                B.sy[b] = H[hk + 1];
+                B.sz[b] = H[hk + 2];
             }
             if constexpr (kRolling) {
                 B.mi[b] = Ms[i];
                 B.mj[b] = Ms[j];
-                B.hMx[b] = H[hk + 3];
-                B.hMy[b] = H[hk + 4];
-                B.hMz[b] = H[hk + 5];
+                B.Mx[b] = H[hk + 3];
+                B.My[b] = H[hk + 4];
+                B.Mz[b] = H[hk + 5];
             }
         }
     }
@@ -171,7 +170,7 @@ void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t
         double tjx = 0.0, tjy = 0.0, tjz = 0.0;
         if constexpr (kFriction || kRolling) {
             const double fn_abs = std::abs(fn);
-            const double ax = B.hnx[b], ay = B.hny[b], az = B.hnz[b]; // previous normal
+            const double ax = B.nx[b], ay = B.ny[b], az = B.nz[b]; // previous normal
             const bool first = ((ax * ax + ay * ay) + az * az) == 0.0;
             // NormalRotation(n_prev, n)
             const double kx = ay * nz - az * ny, ky = az * nx - ax * nz, kz = ax * ny - ay * nx;
@@ -194,7 +193,7 @@ void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t
                 const double vcn = (vcx * nx + vcy * ny) + vcz * nz;
                 const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
                 // s = first ? 0 : rot(h.s)
-                const double hx = B.hsx[b], hy = B.hsy[b], hz = B.hsz[b];
+                const double hx = B.sx[b], hy = B.sy[b], hz = B.sz[b];
                 const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
                 const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
                 const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
@@ -242,7 +241,7 @@ void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t
                 const double Rr = ri * rj / (ri + rj);
                 const double kr = 2.25 * kn_sqrt_xi * mu_r * mu_r * Rr * Rr;
                 const double wrx = wix - wjx, wry = wiy - wjy, wrz = wiz - wjz;
-                const double hx = B.hMx[b], hy = B.hMy[b], hz = B.hMz[b];
+                const double hx = B.Mx[b], hy = B.My[b], hz = B.Mz[b];
                 const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
                 const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
                 const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
