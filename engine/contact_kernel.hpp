@@ -11,8 +11,8 @@
 
 #include <bit>
 #include <cmath>
-#include <cstdint>
 #include <cstddef>
+#include <cstdint>
 #include <vector>
 
 namespace rubble {
@@ -20,14 +20,14 @@ namespace rubble {
 /// Where the kernel reads its inputs: the state's arrays, the list's pairs and their
 /// history, as flat arrays of doubles (a Vec3 is 3 doubles, a History 10).
 struct PairSource {
-    const std::uint32_t* pi;     ///< slot i of each pair
-    const std::uint32_t* pj;     ///< slot j of each pair
-    const double* x;             ///< positions, 3 per slot
-    const double* v;             ///< velocities, 3 per slot
-    const double* w;             ///< spins, 3 per slot
-    const double* r;             ///< radii
-    const double* m;             ///< masses
-    const double* hist;          ///< History of each pair: s, M, n, age (10 doubles)
+    const std::uint32_t* pi; ///< slot i of each pair
+    const std::uint32_t* pj; ///< slot j of each pair
+    const double* x;         ///< positions, 3 per slot
+    const double* v;         ///< velocities, 3 per slot
+    const double* w;         ///< spins, 3 per slot
+    const double* r;         ///< radii
+    const double* m;         ///< masses
+    const double* hist;      ///< History of each pair: s, M, n, age (10 doubles)
 
     /// The source of a state, a list's pairs and their histories.
     static PairSource of(const State& s, const std::vector<std::uint32_t>& pi,
@@ -52,7 +52,7 @@ struct PairSource {
 /// pair loop to scatter: forces, torques and the advanced history (without the age).
 struct ContactBatch {
     static constexpr std::size_t N = 128; ///< contacts per batch
-    alignas(64) std::int32_t rp[N];            ///< region_pair of the contact (cohesion only)
+    alignas(64) std::int32_t rp[N];       ///< region_pair of the contact (cohesion only)
     // inputs, staged by evaluate_batch() from the source
     alignas(64) double dx[N], dy[N], dz[N];    ///< x_i - x_j
     alignas(64) double ri[N], rj[N];           ///< radii
@@ -62,9 +62,9 @@ struct ContactBatch {
     alignas(64) double wjx[N], wjy[N], wjz[N]; ///< spin of j
     // history: staged, and overwritten with the advanced history (in place, which keeps
     // the batch small enough for the L1 cache)
-    alignas(64) double sx[N], sy[N], sz[N];    ///< tangential spring s (friction only)
-    alignas(64) double Mx[N], My[N], Mz[N];    ///< rolling spring M (rolling only)
-    alignas(64) double nx[N], ny[N], nz[N];    ///< normal: n_prev in, n out
+    alignas(64) double sx[N], sy[N], sz[N]; ///< tangential spring s (friction only)
+    alignas(64) double Mx[N], My[N], Mz[N]; ///< rolling spring M (rolling only)
+    alignas(64) double nx[N], ny[N], nz[N]; ///< normal: n_prev in, n out
     // results
     alignas(64) double Fx[N], Fy[N], Fz[N];    ///< force on i
     alignas(64) double tix[N], tiy[N], tiz[N]; ///< torque on i
@@ -293,4 +293,4 @@ void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t
     }
 }
 
-}  // namespace rubble
+} // namespace rubble

@@ -24,7 +24,9 @@ using namespace rubble;
 namespace {
 
 /// Bitwise equality of two doubles (+0 and -0 differ, NaN equals the same NaN).
-bool same_bits(double a, double b) { return std::memcmp(&a, &b, sizeof a) == 0; }
+bool same_bits(double a, double b) {
+    return std::memcmp(&a, &b, sizeof a) == 0;
+}
 
 ::testing::AssertionResult same_bits(const Vec3& a, const Vec3& b) {
     for (int c = 0; c < 3; ++c)
@@ -39,7 +41,8 @@ Vec3 random_unit(Rng& rng) {
     for (;;) {
         const Vec3 v(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
         const double n2 = v.squaredNorm();
-        if (n2 > 1e-4 && n2 <= 1.0) return v / std::sqrt(n2);
+        if (n2 > 1e-4 && n2 <= 1.0)
+            return v / std::sqrt(n2);
     }
 }
 
@@ -70,8 +73,10 @@ RandomPair random_pair(Rng& rng, const ContactParams& p) {
     q.vj = random_vec(rng, vs);
     q.wi = random_vec(rng, vs);
     q.wj = random_vec(rng, vs);
-    if (rng.uniform() < 0.1) q.vj = q.vi; // no relative motion
-    if (rng.uniform() < 0.1) q.wj = q.wi;
+    if (rng.uniform() < 0.1)
+        q.vj = q.vi; // no relative motion
+    if (rng.uniform() < 0.1)
+        q.wj = q.wi;
     // history: none (first contact), or an earlier normal near n with springs in its
     // tangent plane of sizes from far below to far above their limits
     const double u = rng.uniform();
@@ -86,8 +91,10 @@ RandomPair random_pair(Rng& rng, const ContactParams& p) {
         s -= s.dot(nprev) * nprev;
         q.h.s = s;
         q.h.M = random_vec(rng, fscale * std::min(q.ri, q.rj));
-        if (rng.uniform() < 0.05) q.h.s.setZero();
-        if (rng.uniform() < 0.05) q.h.M.setZero();
+        if (rng.uniform() < 0.05)
+            q.h.s.setZero();
+        if (rng.uniform() < 0.05)
+            q.h.M.setZero();
         q.h.age = rng.uniform(1e-4, 1.0);
     }
     return q;
@@ -102,7 +109,8 @@ ContactParams random_params(Rng& rng, int terms) {
     p.mu_r = (terms & 1) ? rng.uniform(0.05, 1.0) : 0.0;
     p.eta_r = rng.uniform(0.0, 1.0);
     if (terms & 4)
-        p.sigma_yy = {rng.uniform(0, 1) * p.k_n * 1e-3, rng.uniform() < 0.3 ? 0.0 : rng.uniform(0, 1) * p.k_n * 1e-2,
+        p.sigma_yy = {rng.uniform(0, 1) * p.k_n * 1e-3,
+                      rng.uniform() < 0.3 ? 0.0 : rng.uniform(0, 1) * p.k_n * 1e-2,
                       rng.uniform(0, 1) * p.k_n};
     p.clamp_normal = rng.uniform() < 0.7;
     return p;
@@ -110,8 +118,8 @@ ContactParams random_params(Rng& rng, int terms) {
 
 /// Counts of the branches the random pairs took in the reference.
 struct Coverage {
-    int first = 0, sliding = 0, sticking = 0, rolling_full = 0, rolling_elastic = 0,
-        clamped = 0, attractive = 0;
+    int first = 0, sliding = 0, sticking = 0, rolling_full = 0, rolling_elastic = 0, clamped = 0,
+        attractive = 0;
 };
 
 template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Coverage& cov) {
@@ -169,24 +177,30 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
             ref_h[b] = q.h;
             ref[b] = evaluate<kC, kF, kR>(g, p, ref_h[b]);
             // coverage of the branches
-            if (q.h.n.squaredNorm() == 0.0) ++cov.first;
+            if (q.h.n.squaredNorm() == 0.0)
+                ++cov.first;
             if (kF) {
                 const double kt = p.kt_ratio * 1.5 * p.k_n * std::sqrt(g.xi);
                 const Vec3 ft = -kt * ref_h[b].s;
                 const double flim = p.mu * std::abs(ref[b].fn);
-                if (ft.norm() >= flim * (1 - 1e-12)) ++cov.sliding;
-                else ++cov.sticking;
+                if (ft.norm() >= flim * (1 - 1e-12))
+                    ++cov.sliding;
+                else
+                    ++cov.sticking;
             }
             if (kR) {
                 const double Rr = q.ri * q.rj / (q.ri + q.rj);
                 if (ref_h[b].M.norm() >= p.mu_r * Rr * std::abs(ref[b].fn) * (1 - 1e-12))
                     ++cov.rolling_full;
-                else ++cov.rolling_elastic;
+                else
+                    ++cov.rolling_elastic;
             }
             const double fe = p.k_n * g.xi * std::sqrt(g.xi);
             const double vn = (q.vi - q.vj).dot(g.n);
-            if (fe - p.gamma_n * vn < 0.0) ++cov.clamped;
-            if (ref[b].fn < 0.0) ++cov.attractive;
+            if (fe - p.gamma_n * vn < 0.0)
+                ++cov.clamped;
+            if (ref[b].fn < 0.0)
+                ++cov.attractive;
             ref_h[b].age = q.h.age; // the kernel leaves the age to the caller
         }
         const PairSource src = PairSource::of(st, pi, pj, hist);
@@ -204,7 +218,8 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
             if (kR) {
                 ASSERT_TRUE(same_bits(Vec3(B.Mx[b], B.My[b], B.Mz[b]), ref_h[b].M));
             }
-            const double xi = (pairs[b].ri + pairs[b].rj) - std::sqrt((pairs[b].xi - pairs[b].xj).squaredNorm());
+            const double xi =
+                (pairs[b].ri + pairs[b].rj) - std::sqrt((pairs[b].xi - pairs[b].xj).squaredNorm());
             ASSERT_TRUE(same_bits(B.ov[b], xi / std::min(pairs[b].ri, pairs[b].rj)));
         }
     }
@@ -213,7 +228,8 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
 template <bool kC, bool kF, bool kR> void check_terms(std::uint64_t seed) {
     Coverage cov;
     compare_batches<kC, kF, kR>(seed, cov);
-    if (::testing::Test::HasFatalFailure()) return;
+    if (::testing::Test::HasFatalFailure())
+        return;
     EXPECT_GT(cov.first, 100);
     EXPECT_GT(cov.clamped, 100);
     if (kC) {
@@ -231,14 +247,30 @@ template <bool kC, bool kF, bool kR> void check_terms(std::uint64_t seed) {
 
 } // namespace
 
-TEST(ContactKernel, BitwiseEqualToEvaluateWithNoTangentialTerms) { check_terms<false, false, false>(1); }
-TEST(ContactKernel, BitwiseEqualToEvaluateWithRolling) { check_terms<false, false, true>(2); }
-TEST(ContactKernel, BitwiseEqualToEvaluateWithFriction) { check_terms<false, true, false>(3); }
-TEST(ContactKernel, BitwiseEqualToEvaluateWithFrictionAndRolling) { check_terms<false, true, true>(4); }
-TEST(ContactKernel, BitwiseEqualToEvaluateWithCohesion) { check_terms<true, false, false>(5); }
-TEST(ContactKernel, BitwiseEqualToEvaluateWithCohesionAndRolling) { check_terms<true, false, true>(6); }
-TEST(ContactKernel, BitwiseEqualToEvaluateWithCohesionAndFriction) { check_terms<true, true, false>(7); }
-TEST(ContactKernel, BitwiseEqualToEvaluateWithAllTerms) { check_terms<true, true, true>(8); }
+TEST(ContactKernel, BitwiseEqualToEvaluateWithNoTangentialTerms) {
+    check_terms<false, false, false>(1);
+}
+TEST(ContactKernel, BitwiseEqualToEvaluateWithRolling) {
+    check_terms<false, false, true>(2);
+}
+TEST(ContactKernel, BitwiseEqualToEvaluateWithFriction) {
+    check_terms<false, true, false>(3);
+}
+TEST(ContactKernel, BitwiseEqualToEvaluateWithFrictionAndRolling) {
+    check_terms<false, true, true>(4);
+}
+TEST(ContactKernel, BitwiseEqualToEvaluateWithCohesion) {
+    check_terms<true, false, false>(5);
+}
+TEST(ContactKernel, BitwiseEqualToEvaluateWithCohesionAndRolling) {
+    check_terms<true, false, true>(6);
+}
+TEST(ContactKernel, BitwiseEqualToEvaluateWithCohesionAndFriction) {
+    check_terms<true, true, false>(7);
+}
+TEST(ContactKernel, BitwiseEqualToEvaluateWithAllTerms) {
+    check_terms<true, true, true>(8);
+}
 
 namespace {
 
@@ -259,7 +291,8 @@ void reference_forces(const State& s, NeighborList& nl, const ContactParams& p, 
         pf[k].tau_i.setZero();
         pf[k].tau_j.setZero();
         if (dist2 >= rs * rs || !s.active[i] || !s.active[j]) {
-            if (nl.hist[k].age != 0.0) nl.hist[k] = History{};
+            if (nl.hist[k].age != 0.0)
+                nl.hist[k] = History{};
             continue;
         }
         const double dist = std::sqrt(dist2);
@@ -310,7 +343,8 @@ State random_clump(std::size_t n, Rng& rng) {
               rng.uniform() < 0.5 ? Region::Shell : Region::Core);
         s.v[i] = random_vec(rng, 1.0);
         s.w[i] = random_vec(rng, 1.0);
-        if (i % 37 == 5) s.active[i] = 0;
+        if (i % 37 == 5)
+            s.active[i] = 0;
     }
     return s;
 }
@@ -322,7 +356,8 @@ template <bool kC, bool kF, bool kR> void check_pair_loop(std::uint64_t seed) {
     p.gamma_n = 30.0;
     p.mu = kF ? 0.6 : 0.0;
     p.mu_r = kR ? 0.3 : 0.0;
-    if (kC) p.sigma_yy = {20.0, 40.0, 80.0};
+    if (kC)
+        p.sigma_yy = {20.0, 40.0, 80.0};
     State s = random_clump(300, rng);
     const double dt = 1e-4;
     Simulation sim(s, p, nullptr, dt, 0.1);
@@ -330,7 +365,8 @@ template <bool kC, bool kF, bool kR> void check_pair_loop(std::uint64_t seed) {
     NeighborList ref(0.1);
     for (int it = 0; it < 40; ++it) {
         sim.compute_forces(); // builds the list when stale
-        if (ref.stale(sim.state)) ref.build(sim.state);
+        if (ref.stale(sim.state))
+            ref.build(sim.state);
         ASSERT_EQ(ref.pi, sim.neighbors.pi);
         std::vector<Vec3> f, tau;
         std::size_t contacts = 0;
@@ -361,7 +397,15 @@ template <bool kC, bool kF, bool kR> void check_pair_loop(std::uint64_t seed) {
 
 } // namespace
 
-TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithNoTangentialTerms) { check_pair_loop<false, false, false>(11); }
-TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithAllTerms) { check_pair_loop<true, true, true>(12); }
-TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithFrictionOnly) { check_pair_loop<false, true, false>(13); }
-TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithCohesionAndRolling) { check_pair_loop<true, false, true>(14); }
+TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithNoTangentialTerms) {
+    check_pair_loop<false, false, false>(11);
+}
+TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithAllTerms) {
+    check_pair_loop<true, true, true>(12);
+}
+TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithFrictionOnly) {
+    check_pair_loop<false, true, false>(13);
+}
+TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithCohesionAndRolling) {
+    check_pair_loop<true, false, true>(14);
+}
