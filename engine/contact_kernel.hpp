@@ -60,8 +60,7 @@ struct ContactBatch {
     alignas(64) double vx[N], vy[N], vz[N];    ///< v_i - v_j
     alignas(64) double wix[N], wiy[N], wiz[N]; ///< spin of i (friction, rolling)
     alignas(64) double wjx[N], wjy[N], wjz[N]; ///< spin of j
-    // history: staged, and overwritten with the advanced history (in place, which keeps
-    // the batch small enough for the L1 cache)
+    // history: staged, then overwritten in place with the advanced history
     alignas(64) double sx[N], sy[N], sz[N]; ///< tangential spring s (friction only)
     alignas(64) double Mx[N], My[N], Mz[N]; ///< rolling spring M (rolling only)
     alignas(64) double nx[N], ny[N], nz[N]; ///< normal: n_prev in, n out
