@@ -1,5 +1,6 @@
 #include "engine/simulation.hpp"
 
+#include "engine/contact_kernel.hpp"
 #include "engine/measure.hpp"
 #include "engine/timestep.hpp"
 
@@ -36,10 +37,18 @@ void Simulation::check_time_step() const {
 
 namespace {
 
+// The pair loop runs over the list in blocks of ContactBatch::N pairs: a scalar pass
+// lists the closed contacts of the block without a branch (an open pair's history
+// ends and its result is zeroed); evaluate_batch() (contact_kernel.hpp, bit for bit
+// evaluate<>()) runs the law over them vectorised, gathering positions, velocities,
+// spins and history by index; a last pass scatters forces and history back.
 template <bool kCoh, bool kFric, bool kRoll>
 void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double dt,
                std::vector<PairForce>& out, ContactStats& st) {
     const std::size_t np = nl.size();
+    constexpr std::size_t kB = ContactBatch::N;
+    static_assert(kB % 4 == 0, "a block pads its closed pairs to whole vectors of 4");
+    const std::size_t nblocks = (np + kB - 1) / kB;
     std::size_t contacts = 0;
     double maxov = 0.0;
     std::size_t maxp = 0;
@@ -47,44 +56,61 @@ void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double 
     {
         double my_max = 0.0;
         std::size_t my_p = 0;
+        ContactBatch B;
+        const PairSource src = PairSource::of(s, nl.pi, nl.pj, nl.hist);
+        std::uint32_t idx[kB], open[kB]; // closed and open pairs of a block
 #pragma omp for schedule(static) reduction(+ : contacts)
-        for (std::size_t k = 0; k < np; ++k) {
-            const std::uint32_t i = nl.pi[k], j = nl.pj[k];
-            const Vec3 d = s.x[i] - s.x[j];
-            const double dist2 = d.squaredNorm();
-            const double rs = s.r[i] + s.r[j];
-            if (dist2 >= rs * rs || !s.active[i] || !s.active[j]) {
+        for (std::size_t blk = 0; blk < nblocks; ++blk) {
+            const std::size_t k0 = blk * kB, k1 = std::min(np, k0 + kB);
+            // Branch-free compaction: the block's closed pairs to idx, its open ones to open.
+            std::size_t nb = 0, no = 0;
+            for (std::size_t k = k0; k < k1; ++k) {
+                const std::uint32_t i = nl.pi[k], j = nl.pj[k];
+                const Vec3 d = s.x[i] - s.x[j];
+                const double dist2 = d.squaredNorm();
+                const double rs = s.r[i] + s.r[j];
+                const bool closed = !(dist2 >= rs * rs) & (s.active[i] != 0) & (s.active[j] != 0);
+                idx[nb] = std::uint32_t(k);
+                open[no] = std::uint32_t(k);
+                if constexpr (kCoh) B.rp[nb] = region_pair(s.region[i], s.region[j]);
+                nb += closed;
+                no += !closed;
+            }
+            for (std::size_t o = 0; o < no; ++o) {
                 // the contact opened: its history ends (written only if there was one)
+                const std::size_t k = open[o];
                 if (nl.hist[k].age != 0.0) nl.hist[k] = History{};
                 out[k].F.setZero();
                 out[k].tau_i.setZero();
                 out[k].tau_j.setZero();
-                continue;
             }
-            const double dist = std::sqrt(dist2);
-            Geometry g;
-            g.xi = rs - dist;
-            g.n = d / dist;
-            g.ri = s.r[i];
-            g.rj = s.r[j];
-            g.mi = s.m[i];
-            g.mj = s.m[j];
-            g.vi = s.v[i];
-            g.vj = s.v[j];
-            g.wi = s.w[i];
-            g.wj = s.w[j];
-            g.sigma_yy = p.sigma_yy[std::size_t(region_pair(s.region[i], s.region[j]))];
-            g.dt = dt;
-            const ContactForce cf = evaluate<kCoh, kFric, kRoll>(g, p, nl.hist[k]);
-            out[k].F = cf.F;
-            out[k].tau_i = cf.tau_i;
-            out[k].tau_j = cf.tau_j;
-            ++contacts;
-            const double ov = g.xi / std::min(g.ri, g.rj);
-            if (ov > my_max || (ov == my_max && k < my_p)) {
-                my_max = ov;
-                my_p = k;
+            // pad to whole vectors with copies of the last closed pair (their results are
+            // not used), so that the kernel never runs its scalar remainder loop
+            std::size_t nv = nb;
+            if (nb > 0)
+                for (; nv % 4 != 0; ++nv) {
+                    idx[nv] = idx[nb - 1];
+                    if constexpr (kCoh) B.rp[nv] = B.rp[nb - 1];
+                }
+            evaluate_batch<kCoh, kFric, kRoll>(src, idx, nv, B, p, dt);
+            for (std::size_t b = 0; b < nb; ++b) {
+                const std::size_t k = idx[b];
+                PairForce& o = out[k];
+                o.F = Vec3(B.Fx[b], B.Fy[b], B.Fz[b]);
+                o.tau_i = Vec3(B.tix[b], B.tiy[b], B.tiz[b]);
+                o.tau_j = Vec3(B.tjx[b], B.tjy[b], B.tjz[b]);
+                History& h = nl.hist[k];
+                if constexpr (kFric) h.s = Vec3(B.sx[b], B.sy[b], B.sz[b]);
+                if constexpr (kRoll) h.M = Vec3(B.Mx[b], B.My[b], B.Mz[b]);
+                h.n = Vec3(B.nx[b], B.ny[b], B.nz[b]);
+                h.age += dt;
+                const double ov = B.ov[b];
+                if (ov > my_max || (ov == my_max && k < my_p)) {
+                    my_max = ov;
+                    my_p = k;
+                }
             }
+            contacts += nb;
         }
 #pragma omp critical
         {
