@@ -365,12 +365,13 @@ int bench_accuracy(const AccuracyOptions& o) {
     // Pareto front (reduced group): no other case both cheaper (CPU) and more accurate.
     for (Row& a : rows) {
         if (!std::isfinite(a.err_spin) || a.r.at("group") != "reduced" ||
-            a.r.at("knob") == "seed (packing)" || a.r.at("knob") == "noise floor")
+            a.r.at("knob") == "seed (packing)" || a.r.at("knob").get<std::string>().starts_with("noise floor"))
             continue;
         a.pareto = true;
         for (const Row& b : rows) {
             if (&a == &b || !std::isfinite(b.err_spin) || b.r.at("group") != "reduced" ||
-                b.r.at("knob") == "seed (packing)" || b.r.at("knob") == "noise floor")
+                b.r.at("knob") == "seed (packing)" ||
+                b.r.at("knob").get<std::string>().starts_with("noise floor"))
                 continue;
             const double ta = a.r.at("cpu_seconds"), tb = b.r.at("cpu_seconds");
             const double ea = std::abs(a.err_spin), eb = std::abs(b.err_spin);
@@ -411,24 +412,41 @@ int bench_accuracy(const AccuracyOptions& o) {
             << fmt(r.at("eps_at_critical"), 8) << ',' << num(row.err_eps, 8) << ','
             << (row.pareto ? 1 : 0) << '\n';
     }
-    // The noise floor: spread of the critical spin over the default and its jittered copies.
-    std::vector<double> floor_spins;
-    for (const Row& row : rows)
-        if (row.r.at("status") == "completed" && row.r.at("group") == "reduced" &&
-            (row.r.at("knob") == "noise floor" || row.r.at("knob") == "default"))
-            floor_spins.push_back(row.r.at("critical_spin").get<double>());
-    if (floor_spins.size() >= 2) {
+    // The noise floor: spread of the critical spin over the default and its jittered copies;
+    // and the same for the reference, whose mean is then what the default's mean is
+    // compared with (single runs differ by the noise).
+    auto spins_of = [&](const std::string& a, const std::string& b) {
+        std::vector<double> v;
+        for (const Row& row : rows)
+            if (row.r.at("status") == "completed" && row.r.at("group") == "reduced" &&
+                (row.r.at("knob") == a || row.r.at("knob") == b))
+                v.push_back(row.r.at("critical_spin").get<double>());
+        return v;
+    };
+    auto mean_sd = [](const std::vector<double>& v) {
         double mean = 0.0, var = 0.0;
-        for (double w : floor_spins) mean += w;
-        mean /= double(floor_spins.size());
-        for (double w : floor_spins) var += (w - mean) * (w - mean);
-        const double sd = std::sqrt(var / double(floor_spins.size() - 1));
+        for (double w : v) mean += w;
+        mean /= double(v.size());
+        for (double w : v) var += (w - mean) * (w - mean);
+        return std::pair{mean, std::sqrt(var / double(v.size() - 1))};
+    };
+    const std::vector<double> floor_spins = spins_of("noise floor", "default");
+    const std::vector<double> ref_spins = spins_of("noise floor (reference)", "reference");
+    if (floor_spins.size() >= 2) {
+        const auto [mean, sd] = mean_sd(floor_spins);
         const auto [lo, hi] = std::minmax_element(floor_spins.begin(), floor_spins.end());
         md << "\nNoise floor (default and its " << floor_spins.size() - 1
            << " jittered copies): critical spin mean " << fmt(mean, 6) << ", standard deviation "
            << fmt(sd, 3) << " (" << fmt(sd / d_omega, 3) << " d_omega, " << fmt(100.0 * sd / mean, 3)
            << " %), range " << fmt(*lo, 6) << " to " << fmt(*hi, 6) << " ("
            << fmt((*hi - *lo) / d_omega, 3) << " d_omega).\n";
+        if (ref_spins.size() >= 2) {
+            const auto [rmean, rsd] = mean_sd(ref_spins);
+            md << "Reference and its " << ref_spins.size() - 1 << " jittered copies: mean "
+               << fmt(rmean, 6) << ", standard deviation " << fmt(rsd / d_omega, 3)
+               << " d_omega. Default set minus reference set: " << fmt(100.0 * (mean - rmean) / rmean, 3)
+               << " % (" << fmt((mean - rmean) / d_omega, 3) << " d_omega).\n";
+        }
     }
     write_file_atomic(work + "/accuracy.md", md.str());
     write_file_atomic(work + "/accuracy.csv", csv.str());
