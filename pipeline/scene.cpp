@@ -137,12 +137,13 @@ constexpr Key kKeys[] = {
      "between evaluations: impulse kicks at both ends of K steps, or the last evaluation held "
      "every step and turned with the body's spin I^-1 L", kRun, kGravitySchemes},
     {RUBBLE_KEY(gravity.every), at_least(0),
-     "steps between gravity evaluations; 0 = chosen from gravity.accuracy and gravity.kick_limit"},
+     "steps between gravity evaluations; 0 = chosen by the scheme (corotating: from "
+     "gravity.tolerance; impulse: from gravity.accuracy and gravity.kick_limit)"},
     {RUBBLE_KEY(gravity.accuracy), open_closed(0, 0.01),
-     "when every = 0: bound on the impulse error (Omega tau)^2 / 12 of gravity kicks tau apart, "
+     "impulse, every = 0: bound on the impulse error (Omega tau)^2 / 12 of gravity kicks tau apart, "
      "Omega = max(spinup.max_spin, sqrt(4/3))"},
     {RUBBLE_KEY(gravity.kick_limit), open_closed(0, 100),
-     "when every = 0: kicks at most this many Hertz durations of the smallest pair apart "
+     "impulse, every = 0: kicks at most this many Hertz durations of the smallest pair apart "
      "(impulse kicks excite the contact oscillation; docs/defaults.md)"},
     {RUBBLE_KEY(gravity.tolerance), open_closed(0, 0.1),
      "corotating, every = 0: each interval is set so that gravity changes by about this (rms, "
