@@ -215,7 +215,7 @@ int run_worker(const std::string& case_path) {
     if (!finite) r["status"] = "non-finite result";
     // A run that fails in its first hold started above its critical spin: its peak is only
     // the spin of what was left, not a critical spin.
-    if (finite && error.empty() && cs.failed && cs.failure_hold == 0)
+    if (finite && error.empty() && failed_in_first_hold(cs))
         r["status"] = "failed in its first hold";
     write_file_atomic(out, r.dump(1) + "\n");
     std::printf("%-18s %s: critical spin %.5f at hold %d, eps %.4f, failure hold %d, %llu steps, "

@@ -253,13 +253,16 @@ private:
 
 } // namespace
 
+bool failed_in_first_hold(const CriticalSpin& cs) { return cs.failed && cs.failure_hold == 0; }
+
 nlohmann::json critical_spin_json(const CriticalSpin& cs) {
     return {{"failed", cs.failed},
             {"failure_mode", cs.failure_mode},
             {"critical_spin", cs.critical_spin},
             {"critical_hold", cs.critical_hold},
             {"eps_at_critical", cs.eps_at_critical},
-            {"failure_hold", cs.failure_hold}};
+            {"failure_hold", cs.failure_hold},
+            {"failed_in_first_hold", failed_in_first_hold(cs)}};
 }
 
 namespace {
@@ -507,6 +510,12 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
                     static_cast<unsigned long long>(sim.step_count),
                     format_hms(wall_before + elapsed()).c_str(),
                     r["state_digest"].get<std::string>().c_str());
+    if (r["failed_in_first_hold"].get<bool>())
+        std::fprintf(stderr,
+                     "run %s: warning: the body failed in its first hold; it started above its "
+                     "critical spin, which lies below spinup.omega0 = %g: the peak spin %.5f is "
+                     "not a critical spin (result.json: failed_in_first_hold)\n",
+                     id.c_str(), s.spinup.omega0, r["critical_spin"].get<double>());
     if (!error.empty()) throw SimulationError(error + " (holds so far kept in " + o.out_dir + ")");
     return {r, 0};
 }

@@ -50,8 +50,11 @@ std::string run_id(const Scene& s);
 State obtain_packing(const Scene& s, const std::string& packings_dir, PackingReport& report,
                      bool quiet);
 
+/// True when the body failed in its first hold: it started above its critical spin (which
+/// lies below spinup.omega0), and the peak spin is that of what was left, not a critical spin.
+bool failed_in_first_hold(const CriticalSpin& cs);
 /// The fields of result.json that analyze_holds gives (failed, failure_mode, critical_spin,
-/// critical_hold, eps_at_critical, failure_hold).
+/// critical_hold, eps_at_critical, failure_hold) and failed_in_first_hold.
 nlohmann::json critical_spin_json(const CriticalSpin& cs);
 
 /// The contact settings of a scene (its contact and time keys).

@@ -153,6 +153,7 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
                             "critical_hold",
                             "eps_at_critical",
                             "failure_hold",
+                            "failed_in_first_hold",
                             "final_mass_fraction",
                             "fragments",
                             "escaped",
@@ -171,6 +172,7 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
     EXPECT_EQ(r.at("status"), "completed");
     EXPECT_EQ(r.at("stop_reason"), "failure_established");
     EXPECT_EQ(r.at("failed"), true);
+    EXPECT_EQ(r.at("failed_in_first_hold"), false);
     // by the spin (spin_deficit; spin_stall or spin_lag with the stall and lag criteria) or by
     // mass loss
     const std::string mode = r.at("failure_mode");
@@ -235,6 +237,24 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
     const auto ckpts = list_checkpoints(dir + "/checkpoints");
     EXPECT_GE(ckpts.size(), 1u);
     EXPECT_LE(ckpts.size(), std::size_t(options(dir).keep_checkpoints));
+}
+
+TEST(CompletedRun, StartAboveTheCriticalSpinIsFlaggedAndNotPassedOffAsCritical) {
+    // The small scene fails near 1.28; started at 2.0 it breaks up in its first hold, and
+    // its peak spin is only that of what was left.
+    Threads threads(1);
+    Scene scene = small_scene();
+    scene.spinup.omega0 = 2.0;
+    scene.spinup.max_spin = 2.2;
+    scene.stop.holds_after_failure = 1;
+    const std::string dir = fresh_dir("above_critical");
+    const RunOutcome out = run_scene(scene, options(dir));
+    ASSERT_EQ(out.exit_code, 0);
+    const nlohmann::json& r = out.result;
+    EXPECT_EQ(r.at("failed"), true);
+    EXPECT_EQ(r.at("failure_hold"), 0);
+    EXPECT_EQ(r.at("failed_in_first_hold"), true);
+    EXPECT_EQ(nlohmann::json::parse(read_file(dir + "/result.json")).at("failed_in_first_hold"), true);
 }
 
 TEST(CompletedRun, RerunReturnsTheSameResultAndChangesNothing) {
