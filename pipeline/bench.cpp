@@ -82,9 +82,7 @@ int bench_step(const StepBenchOptions& o) {
         const double skin = 0.3 * packing_scales(st).mean_radius;
         sim = std::make_unique<Simulation>(std::move(st), p, nullptr, dt, skin);
         sim->gravity = make_gravity(sc);
-        sim->gravity_every = gravity_every(sc, sim->dt);
-        sim->gravity_scheme =
-            sc.gravity.scheme == "corotating" ? GravityScheme::Corotating : GravityScheme::Impulse;
+        set_gravity_cadence(*sim, sc, gravity_every(sc, sim->dt));
         std::printf("bench step: lattice ball of %zu equal grains pressed 0.2 %%, the scene's contact law (%s) "
                     "and gravity (%s every %d steps, %s)\n",
                     o.ball, o.scene.c_str(), sim->gravity->name().c_str(), sim->gravity_every,

@@ -123,6 +123,21 @@ int gravity_every(const Scene& s, double dt) {
     return std::max(1, int(std::floor(k * (1.0 + 1e-12)))); // 1/3 of 30 steps is 10, not 9
 }
 
+void set_gravity_cadence(Simulation& sim, const Scene& s, int every) {
+    sim.gravity_every = every;
+    sim.gravity_scheme =
+        s.gravity.scheme == "corotating" ? GravityScheme::Corotating : GravityScheme::Impulse;
+    sim.gravity_tolerance = 0.0;
+    sim.gravity_max_every = every;
+    if (sim.gravity_scheme == GravityScheme::Corotating && s.gravity.every == 0) {
+        // the interval follows the measured change of gravity; it starts at the impulse
+        // bound and may grow to max_interval
+        sim.gravity_tolerance = s.gravity.tolerance;
+        sim.gravity_max_every =
+            std::max(every, int(std::floor(s.gravity.max_interval / sim.dt * (1.0 + 1e-12))));
+    }
+}
+
 RunSetup setup_run(const Scene& s, State st) {
     // MODEL 7.5: core by distance from the centre of mass (the packing is centred).
     for (std::size_t i = 0; i < st.size(); ++i)
@@ -163,15 +178,7 @@ RunSetup setup_run(const Scene& s, State st) {
     for (double r : st.r) rmean += r;
     rmean /= double(st.size());
     out.sim = std::make_unique<Simulation>(std::move(st), cp, make_gravity(s), dt, 0.3 * rmean);
-    out.sim->gravity_every = every;
-    out.sim->gravity_scheme = corotating ? GravityScheme::Corotating : GravityScheme::Impulse;
-    if (out.sim->gravity_scheme == GravityScheme::Corotating && s.gravity.every == 0) {
-        // the interval follows the measured change of gravity; it starts at the impulse
-        // bound and may grow to max_interval
-        out.sim->gravity_tolerance = s.gravity.tolerance;
-        out.sim->gravity_max_every =
-            std::max(every, int(std::floor(s.gravity.max_interval / dt * (1.0 + 1e-12))));
-    }
+    set_gravity_cadence(*out.sim, s, every);
     out.sim->guards.max_overlap = s.time.max_overlap;
     out.sim->check_time_step();
     return out;

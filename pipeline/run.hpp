@@ -77,6 +77,11 @@ double gravity_interval(double accuracy, double max_spin);
 /// run-to-run spread of K = 1 (bench/RESULTS.md "Gravity cadence", docs/defaults.md).
 int gravity_every(const Scene& s, double dt);
 
+/// The scene's gravity cadence on a simulation whose dt is final: the scheme, K = every
+/// (gravity_every() of the scene) and, for the corotating scheme with gravity.every = 0,
+/// the tolerance and the longest interval (gravity.max_interval / dt).
+void set_gravity_cadence(Simulation& sim, const Scene& s, int every);
+
 
 /// A simulation set up for the spin-up of a scene, with its protocol settings.
 struct RunSetup {
