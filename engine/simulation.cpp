@@ -326,18 +326,19 @@ void Simulation::step_corotating() {
     State& s = state;
     const std::size_t n = s.size();
     const double h = 0.5 * dt;
-    // 1. half kick with the contact forces and the turned gravity of the current positions;
-    // 2. drift.
-    {
+    // Half kick with the contact forces and the turned gravity, then (if asked) the drift.
+    auto half_kick = [&](bool drift) {
         const RowMat3 R = as_matrix(gravity_rotation);
 #pragma omp parallel for if(n >= 20000) schedule(static)
         for (std::size_t i = 0; i < n; ++i) {
             if (!s.active[i]) continue;
             s.v[i] += (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
             s.w[i] += (h / s.inertia(i)) * s.tau[i];
-            s.x[i] += dt * s.v[i];
+            if (drift) s.x[i] += dt * s.v[i];
         }
-    }
+    };
+    // 1. half kick with the forces of the current positions; 2. drift.
+    half_kick(true);
     // The body has turned by its spin over dt.
     {
         const RowMat3 R = turn(Vec3(gravity_spin[0], gravity_spin[1], gravity_spin[2]), dt) *
@@ -377,15 +378,7 @@ void Simulation::step_corotating() {
         gravity_next = step_count + std::uint64_t(gravity_every);
     }
     // 6. second half kick.
-    {
-        const RowMat3 R = as_matrix(gravity_rotation);
-#pragma omp parallel for if(n >= 20000) schedule(static)
-        for (std::size_t i = 0; i < n; ++i) {
-            if (!s.active[i]) continue;
-            s.v[i] += (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
-            s.w[i] += (h / s.inertia(i)) * s.tau[i];
-        }
-    }
+    half_kick(false);
     // The body's spin for the next interval, from the full-step velocities.
     if (evaluate) spin_frame();
     // 7. guards.
