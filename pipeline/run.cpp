@@ -248,7 +248,11 @@ public:
         for (int k = 0; k < 3; ++k) sigaction(kSignals[k], &sa, &m_old[k]);
     }
     ~SignalGuard() {
-        if (m_on)
+        // After a stop signal the handlers stay: the same request often comes twice (Slurm's
+        // scancel signals the run and the batch shell, which forwards it), and a second one
+        // must not kill the run on its way out with its checkpoint written (status 143
+        // instead of 75).
+        if (m_on && g_signal == 0)
             for (int k = 0; k < 3; ++k) sigaction(kSignals[k], &m_old[k], nullptr);
     }
 

@@ -103,5 +103,56 @@ TEST(RunSignals, SignalDuringPackingPreparationStopsAtTheFirstChunkWithThePackin
         fs::remove_all(dir);
 }
 
+TEST(RunSignals, TermRepeatedUntilTheRunExitsStillEndsWithStatus75AndItsCheckpoint) {
+    // Slurm's scancel signals the run and its batch shell, which forwards the signal: the
+    // run sees the same request twice, and the second may come after its checkpoint, on its
+    // way out. It must not kill the run then (status 143 instead of 75).
+    const fs::path dir =
+        fs::path(::testing::TempDir()) / ("rubble_run_signals2_" + std::to_string(::getpid()));
+    fs::remove_all(dir);
+    fs::create_directories(dir);
+    const std::string scene = (dir / "scene.json").string(), out = (dir / "run").string(),
+                      packings = (dir / "packings").string(), log = (dir / "out.log").string();
+    std::ofstream(scene) << R"({"particles": 200, "cohesion": {"shell": 0.1},
+        "spinup": {"omega0": 1.2, "d_omega": 0.03, "hold_time": 0.4},
+        "stop": {"holds_after_failure": 1},
+        "preparation": {"collapse_time": 5, "compaction_time": 1.5, "relax_time": 0.5}})";
+    const pid_t pid = ::fork();
+    ASSERT_GE(pid, 0);
+    if (pid == 0) {
+        const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+        ::dup2(fd, 1);
+        ::dup2(fd, 2);
+        std::vector<std::string> args{RUBBLE_BINARY, "run",    scene,       "--out", out,
+                                      "--packings",  packings, "--threads", "1"};
+        std::vector<char*> argv;
+        for (auto& a : args)
+            argv.push_back(a.data());
+        argv.push_back(nullptr);
+        ::execv(RUBBLE_BINARY, argv.data());
+        ::_exit(127);
+    }
+    // Wait for the spin-up to start, then TERM every millisecond until the process is gone.
+    const auto t0 = std::chrono::steady_clock::now();
+    while (read_all(log).find("steps per hold") == std::string::npos &&
+           std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
+        std::this_thread::sleep_for(std::chrono::milliseconds(2));
+    int status = 0, sent = 0;
+    while (::waitpid(pid, &status, WNOHANG) == 0) {
+        ::kill(pid, SIGTERM);
+        ++sent;
+        std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    const std::string text = read_all(log);
+    ASSERT_TRUE(WIFEXITED(status)) << sent << " TERMs: killed, wait status " << status << "\n"
+                                   << text;
+    EXPECT_EQ(WEXITSTATUS(status), 75) << text;
+    EXPECT_GT(sent, 1) << "the signal came only once";
+    EXPECT_NE(text.find("signal at step"), std::string::npos) << text;
+    EXPECT_FALSE(list_checkpoints(out + "/checkpoints").empty()) << text;
+    if (!::testing::Test::HasFailure())
+        fs::remove_all(dir);
+}
+
 } // namespace
 } // namespace rubble
