@@ -52,7 +52,11 @@ void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double 
     std::size_t contacts = 0;
     double maxov = 0.0;
     std::size_t maxp = 0;
-#pragma omp parallel if(np >= 8000)
+    // In parallel from 20 000 pairs: the study's N = 3000 aggregate (13 657 pairs) gains
+    // nothing from a second thread here, and its whole step lost 15 % to it (0.50-0.56 ms
+    // against 0.43-0.44 serial, bench step --threads 2); 30 000 balls (172 134 pairs) run
+    // 2.0x faster on two.
+#pragma omp parallel if(np >= 20000)
     {
         double my_max = 0.0;
         std::size_t my_p = 0;
