@@ -37,6 +37,25 @@ std::uint64_t step_of(const std::string& path) {
     return std::stoull(name.substr(name.find('-') + 1));
 }
 
+/// Starts `rubble run scene --out out --packings packings --threads 1` with its output in
+/// log; returns its pid (negative if fork failed).
+pid_t start_run(const std::string& scene, const std::string& out, const std::string& packings,
+                const std::string& log) {
+    const pid_t pid = ::fork();
+    if (pid != 0) return pid;
+    const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    ::dup2(fd, 1);
+    ::dup2(fd, 2);
+    std::vector<std::string> args{RUBBLE_BINARY, "run",    scene,       "--out", out,
+                                  "--packings",  packings, "--threads", "1"};
+    std::vector<char*> argv;
+    for (auto& a : args)
+        argv.push_back(a.data());
+    argv.push_back(nullptr);
+    ::execv(RUBBLE_BINARY, argv.data());
+    ::_exit(127);
+}
+
 TEST(RunSignals, SignalDuringPackingPreparationStopsAtTheFirstChunkWithThePackingCached) {
     const fs::path dir =
         fs::path(::testing::TempDir()) / ("rubble_run_signals_" + std::to_string(::getpid()));
@@ -51,21 +70,8 @@ TEST(RunSignals, SignalDuringPackingPreparationStopsAtTheFirstChunkWithThePackin
     for (const int sig : {SIGUSR1, SIGTERM}) {
         fs::remove_all(out);
         fs::remove_all(packings);
-        const pid_t pid = ::fork();
+        const pid_t pid = start_run(scene, out, packings, log);
         ASSERT_GE(pid, 0);
-        if (pid == 0) {
-            const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-            ::dup2(fd, 1);
-            ::dup2(fd, 2);
-            std::vector<std::string> args{RUBBLE_BINARY, "run",    scene,       "--out", out,
-                                          "--packings",  packings, "--threads", "1"};
-            std::vector<char*> argv;
-            for (auto& a : args)
-                argv.push_back(a.data());
-            argv.push_back(nullptr);
-            ::execv(RUBBLE_BINARY, argv.data());
-            ::_exit(127);
-        }
         // The lock beside the packing is taken just before the preparation starts.
         const auto t0 = std::chrono::steady_clock::now();
         bool preparing = false;
@@ -117,21 +123,8 @@ TEST(RunSignals, TermRepeatedUntilTheRunExitsStillEndsWithStatus75AndItsCheckpoi
         "spinup": {"omega0": 1.2, "d_omega": 0.03, "hold_time": 0.4},
         "stop": {"holds_after_failure": 1},
         "preparation": {"collapse_time": 5, "compaction_time": 1.5, "relax_time": 0.5}})";
-    const pid_t pid = ::fork();
+    const pid_t pid = start_run(scene, out, packings, log);
     ASSERT_GE(pid, 0);
-    if (pid == 0) {
-        const int fd = ::open(log.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-        ::dup2(fd, 1);
-        ::dup2(fd, 2);
-        std::vector<std::string> args{RUBBLE_BINARY, "run",    scene,       "--out", out,
-                                      "--packings",  packings, "--threads", "1"};
-        std::vector<char*> argv;
-        for (auto& a : args)
-            argv.push_back(a.data());
-        argv.push_back(nullptr);
-        ::execv(RUBBLE_BINARY, argv.data());
-        ::_exit(127);
-    }
     // Wait for the spin-up to start, then TERM every millisecond until the process is gone.
     const auto t0 = std::chrono::steady_clock::now();
     while (read_all(log).find("steps per hold") == std::string::npos &&
