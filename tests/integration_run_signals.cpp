@@ -37,6 +37,29 @@ std::uint64_t step_of(const std::string& path) {
     return std::stoull(name.substr(name.find('-') + 1));
 }
 
+/// A fresh directory for one test with the scene of a short 200-grain run, and the paths
+/// of its run directory, packing cache and output log.
+struct RunFiles {
+    fs::path dir;
+    std::string scene, out, packings, log;
+};
+RunFiles run_files(const std::string& name) {
+    RunFiles f;
+    f.dir = fs::path(::testing::TempDir()) /
+            ("rubble_run_signals_" + name + "_" + std::to_string(::getpid()));
+    fs::remove_all(f.dir);
+    fs::create_directories(f.dir);
+    f.scene = (f.dir / "scene.json").string();
+    f.out = (f.dir / "run").string();
+    f.packings = (f.dir / "packings").string();
+    f.log = (f.dir / "out.log").string();
+    std::ofstream(f.scene) << R"({"particles": 200, "cohesion": {"shell": 0.1},
+        "spinup": {"omega0": 1.2, "d_omega": 0.03, "hold_time": 0.4},
+        "stop": {"holds_after_failure": 1},
+        "preparation": {"collapse_time": 5, "compaction_time": 1.5, "relax_time": 0.5}})";
+    return f;
+}
+
 /// Starts `rubble run scene --out out --packings packings --threads 1` with its output in
 /// log; returns its pid (negative if fork failed).
 pid_t start_run(const std::string& scene, const std::string& out, const std::string& packings,
@@ -57,16 +80,9 @@ pid_t start_run(const std::string& scene, const std::string& out, const std::str
 }
 
 TEST(RunSignals, SignalDuringPackingPreparationStopsAtTheFirstChunkWithThePackingCached) {
-    const fs::path dir =
-        fs::path(::testing::TempDir()) / ("rubble_run_signals_" + std::to_string(::getpid()));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-    const std::string scene = (dir / "scene.json").string(), out = (dir / "run").string(),
-                      packings = (dir / "packings").string(), log = (dir / "out.log").string();
-    std::ofstream(scene) << R"({"particles": 200, "cohesion": {"shell": 0.1},
-        "spinup": {"omega0": 1.2, "d_omega": 0.03, "hold_time": 0.4},
-        "stop": {"holds_after_failure": 1},
-        "preparation": {"collapse_time": 5, "compaction_time": 1.5, "relax_time": 0.5}})";
+    const RunFiles f = run_files("prep");
+    const fs::path& dir = f.dir;
+    const std::string &scene = f.scene, &out = f.out, &packings = f.packings, &log = f.log;
     for (const int sig : {SIGUSR1, SIGTERM}) {
         fs::remove_all(out);
         fs::remove_all(packings);
@@ -113,16 +129,9 @@ TEST(RunSignals, TermRepeatedUntilTheRunExitsStillEndsWithStatus75AndItsCheckpoi
     // Slurm's scancel signals the run and its batch shell, which forwards the signal: the
     // run sees the same request twice, and the second may come after its checkpoint, on its
     // way out. It must not kill the run then (status 143 instead of 75).
-    const fs::path dir =
-        fs::path(::testing::TempDir()) / ("rubble_run_signals2_" + std::to_string(::getpid()));
-    fs::remove_all(dir);
-    fs::create_directories(dir);
-    const std::string scene = (dir / "scene.json").string(), out = (dir / "run").string(),
-                      packings = (dir / "packings").string(), log = (dir / "out.log").string();
-    std::ofstream(scene) << R"({"particles": 200, "cohesion": {"shell": 0.1},
-        "spinup": {"omega0": 1.2, "d_omega": 0.03, "hold_time": 0.4},
-        "stop": {"holds_after_failure": 1},
-        "preparation": {"collapse_time": 5, "compaction_time": 1.5, "relax_time": 0.5}})";
+    const RunFiles f = run_files("repeat");
+    const fs::path& dir = f.dir;
+    const std::string &scene = f.scene, &out = f.out, &packings = f.packings, &log = f.log;
     const pid_t pid = start_run(scene, out, packings, log);
     ASSERT_GE(pid, 0);
     // Wait for the spin-up to start, then TERM every millisecond until the process is gone.
