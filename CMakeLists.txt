@@ -56,6 +56,21 @@ target_link_libraries(rubble_engine PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX)
 target_include_directories(rubble_engine PRIVATE ${HDF5_C_INCLUDE_DIRS} ${HDF5_INCLUDE_DIRS})
 target_link_libraries(rubble_engine PRIVATE ${HDF5_C_LIBRARIES} ${HDF5_LIBRARIES})
 
+# The pair loop once more for AVX-512 (engine/pair_loop.hpp): at the portable x86-64-v3
+# default the engine picks this copy at run time on processors that have it. Same bits.
+include(CheckCXXCompilerFlag)
+check_cxx_compiler_flag(-march=x86-64-v4 RUBBLE_HAVE_MARCH_V4)
+option(RUBBLE_AVX512_PAIR_LOOP "compile an AVX-512 copy of the pair loop, chosen at run time" ON)
+if(RUBBLE_AVX512_PAIR_LOOP AND RUBBLE_HAVE_MARCH_V4 AND RUBBLE_MARCH STREQUAL "x86-64-v3")
+    add_library(rubble_pair_loop_avx512 OBJECT engine/pair_loop.cpp)
+    target_compile_options(rubble_pair_loop_avx512 PRIVATE -march=x86-64-v4)
+    target_compile_definitions(rubble_pair_loop_avx512 PRIVATE RUBBLE_ISA_NS=isa_avx512 RUBBLE_KERNEL_NS=kernel_avx512)
+    target_include_directories(rubble_pair_loop_avx512 PRIVATE ${CMAKE_SOURCE_DIR})
+    target_link_libraries(rubble_pair_loop_avx512 PRIVATE Eigen3::Eigen OpenMP::OpenMP_CXX)
+    target_sources(rubble_engine PRIVATE $<TARGET_OBJECTS:rubble_pair_loop_avx512>)
+    target_compile_definitions(rubble_engine PUBLIC RUBBLE_AVX512_PAIR_LOOP=1)
+endif()
+
 # --- db: the results database; the only code that speaks SQL (and includes sqlite3.h).
 file(GLOB RUBBLE_DB_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/db/*.cpp)
 add_library(rubble_db STATIC ${RUBBLE_DB_SOURCES})

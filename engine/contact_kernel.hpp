@@ -15,7 +15,14 @@
 #include <cstdint>
 #include <vector>
 
+// The namespace of the instruction set this file is compiled for (engine/pair_loop.cpp
+// is compiled once per set): templates of different sets never share a symbol.
+#ifndef RUBBLE_KERNEL_NS
+#define RUBBLE_KERNEL_NS kernel_base
+#endif
+
 namespace rubble {
+inline namespace RUBBLE_KERNEL_NS {
 
 /// Where the kernel reads its inputs: the state's arrays, the list's pairs and their
 /// history, as flat arrays of doubles (a Vec3 is 3 doubles, a History 10).
@@ -81,18 +88,13 @@ struct ContactBatch {
                                  (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
-/// evaluate<kCohesion, kFriction, kRolling>() for the closed pairs idx[0 .. count) of
-/// the source (count <= ContactBatch::N), with the geometry of the pair loop:
-/// d = x_i - x_j, xi = r_i + r_j - |d|, n = d / |d|. A scalar loop stages the inputs in
-/// B as a structure of arrays, the vector loop evaluates the law, results go to B. The
-/// history's age is left to the caller.
-template <bool kCohesion, bool kFriction, bool kRolling>
-void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t count,
-                    ContactBatch& B, const ContactParams& p, double dt) {
-    const double k_n = p.k_n, gamma_n = p.gamma_n, kt_ratio = p.kt_ratio, mu = p.mu;
-    const double mu_r = p.mu_r, eta_r = p.eta_r;
-    const double sig0 = p.sigma_yy[0], sig1 = p.sigma_yy[1], sig2 = p.sigma_yy[2];
-    const bool clamp = p.clamp_normal;
+/// Stages the inputs of the closed pairs idx[0 .. count) of the source in B as a
+/// structure of arrays (scalar loads and stores: cheaper here than the vector loop's
+/// emulated gathers). With kGeometry false the pair loop has already written the
+/// geometry (dx, dy, dz, ri, rj) while it sorted the closed pairs from the open ones.
+template <bool kCohesion, bool kFriction, bool kRolling, bool kGeometry>
+void stage_inputs(const PairSource& src, const std::uint32_t* idx, std::size_t count,
+                  ContactBatch& B) {
     const double* X = src.x;
     const double* V = src.v;
     const double* W = src.w;
@@ -101,16 +103,16 @@ void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t
     const double* Ms = src.m;
     const std::uint32_t* Pi = src.pi;
     const std::uint32_t* Pj = src.pj;
-    // Stage the inputs as a structure of arrays (scalar loads and stores: cheaper here
-    // than the vector loop's emulated gathers).
     for (std::size_t b = 0; b < count; ++b) {
         const std::size_t k = idx[b];
         const std::size_t i = Pi[k], j = Pj[k];
-        B.dx[b] = X[3 * i] - X[3 * j];
-        B.dy[b] = X[3 * i + 1] - X[3 * j + 1];
-        B.dz[b] = X[3 * i + 2] - X[3 * j + 2];
-        B.ri[b] = R[i];
-        B.rj[b] = R[j];
+        if constexpr (kGeometry) {
+            B.dx[b] = X[3 * i] - X[3 * j];
+            B.dy[b] = X[3 * i + 1] - X[3 * j + 1];
+            B.dz[b] = X[3 * i + 2] - X[3 * j + 2];
+            B.ri[b] = R[i];
+            B.rj[b] = R[j];
+        }
         B.vx[b] = V[3 * i] - V[3 * j];
         B.vy[b] = V[3 * i + 1] - V[3 * j + 1];
         B.vz[b] = V[3 * i + 2] - V[3 * j + 2];
@@ -139,6 +141,18 @@ void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t
             }
         }
     }
+}
+
+/// evaluate<kCohesion, kFriction, kRolling>() over the first count staged contacts of
+/// B (count <= ContactBatch::N), with the geometry of the pair loop:
+/// d = x_i - x_j, xi = r_i + r_j - |d|, n = d / |d|. Results and the advanced history
+/// (without the age) go to B.
+template <bool kCohesion, bool kFriction, bool kRolling>
+void evaluate_staged(std::size_t count, ContactBatch& B, const ContactParams& p, double dt) {
+    const double k_n = p.k_n, gamma_n = p.gamma_n, kt_ratio = p.kt_ratio, mu = p.mu;
+    const double mu_r = p.mu_r, eta_r = p.eta_r;
+    const double sig0 = p.sigma_yy[0], sig1 = p.sigma_yy[1], sig2 = p.sigma_yy[2];
+    const bool clamp = p.clamp_normal;
 #pragma omp simd
     for (std::size_t b = 0; b < count; ++b) {
         // geometry, as the pair loop computes it
@@ -292,4 +306,15 @@ void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t
     }
 }
 
+/// evaluate<kCohesion, kFriction, kRolling>() for the closed pairs idx[0 .. count) of
+/// the source (count <= ContactBatch::N): stage_inputs() then evaluate_staged(). The
+/// history's age is left to the caller.
+template <bool kCohesion, bool kFriction, bool kRolling>
+void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t count,
+                    ContactBatch& B, const ContactParams& p, double dt) {
+    stage_inputs<kCohesion, kFriction, kRolling, true>(src, idx, count, B);
+    evaluate_staged<kCohesion, kFriction, kRolling>(count, B, p, dt);
+}
+
+} // namespace RUBBLE_KERNEL_NS
 } // namespace rubble

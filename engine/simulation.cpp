@@ -1,10 +1,15 @@
 #include "engine/simulation.hpp"
 
-#include "engine/contact_kernel.hpp"
+#include "engine/pair_loop.hpp"
 #include "engine/measure.hpp"
 #include "engine/timestep.hpp"
 
+#include <omp.h>
+
 #include <algorithm>
+#include <cstdlib>
+#include <string>
+#include <bit>
 #include <cmath>
 #include <sstream>
 
@@ -35,126 +40,66 @@ void Simulation::check_time_step() const {
     }
 }
 
-namespace {
-
-// The pair loop runs over the list in blocks of ContactBatch::N pairs: a scalar pass
-// lists the closed contacts of the block without a branch (an open pair's history
-// ends and its result is zeroed); evaluate_batch() (contact_kernel.hpp, bit for bit
-// evaluate<>()) runs the law over them vectorised, gathering positions, velocities,
-// spins and history by index; a last pass scatters forces and history back.
-template <bool kCoh, bool kFric, bool kRoll>
-void pair_loop(const State& s, NeighborList& nl, const ContactParams& p, double dt,
-               std::vector<PairForce>& out, ContactStats& st) {
-    const std::size_t np = nl.size();
-    constexpr std::size_t kB = ContactBatch::N;
-    static_assert(kB % 4 == 0, "a block pads its closed pairs to whole vectors of 4");
-    const std::size_t nblocks = (np + kB - 1) / kB;
-    std::size_t contacts = 0;
-    double maxov = 0.0;
-    std::size_t maxp = 0;
-    // In parallel from 20 000 pairs: the study's N = 3000 aggregate (13 657 pairs) gains
-    // nothing from a second thread here, and its whole step lost 15 % to it (0.50-0.56 ms
-    // against 0.43-0.44 serial, bench step --threads 2); 30 000 balls (172 134 pairs) run
-    // 2.0x faster on two.
-#pragma omp parallel if(np >= 20000)
-    {
-        double my_max = 0.0;
-        std::size_t my_p = 0;
-        ContactBatch B;
-        const PairSource src = PairSource::of(s, nl.pi, nl.pj, nl.hist);
-        std::uint32_t idx[kB], open[kB]; // closed and open pairs of a block
-#pragma omp for schedule(static) reduction(+ : contacts)
-        for (std::size_t blk = 0; blk < nblocks; ++blk) {
-            const std::size_t k0 = blk * kB, k1 = std::min(np, k0 + kB);
-            // Branch-free compaction: the block's closed pairs to idx, its open ones to open.
-            std::size_t nb = 0, no = 0;
-            for (std::size_t k = k0; k < k1; ++k) {
-                const std::uint32_t i = nl.pi[k], j = nl.pj[k];
-                const Vec3 d = s.x[i] - s.x[j];
-                const double dist2 = d.squaredNorm();
-                const double rs = s.r[i] + s.r[j];
-                const bool closed = !(dist2 >= rs * rs) & (s.active[i] != 0) & (s.active[j] != 0);
-                idx[nb] = std::uint32_t(k);
-                open[no] = std::uint32_t(k);
-                if constexpr (kCoh) B.rp[nb] = region_pair(s.region[i], s.region[j]);
-                nb += closed;
-                no += !closed;
-            }
-            for (std::size_t o = 0; o < no; ++o) {
-                // the contact opened: its history ends (written only if there was one)
-                const std::size_t k = open[o];
-                if (nl.hist[k].age != 0.0) nl.hist[k] = History{};
-                out[k].F.setZero();
-                out[k].tau_i.setZero();
-                out[k].tau_j.setZero();
-            }
-            // pad to whole vectors with copies of the last closed pair (their results are
-            // not used), so that the kernel never runs its scalar remainder loop
-            std::size_t nv = nb;
-            if (nb > 0)
-                for (; nv % 4 != 0; ++nv) {
-                    idx[nv] = idx[nb - 1];
-                    if constexpr (kCoh) B.rp[nv] = B.rp[nb - 1];
-                }
-            evaluate_batch<kCoh, kFric, kRoll>(src, idx, nv, B, p, dt);
-            for (std::size_t b = 0; b < nb; ++b) {
-                const std::size_t k = idx[b];
-                PairForce& o = out[k];
-                o.F = Vec3(B.Fx[b], B.Fy[b], B.Fz[b]);
-                o.tau_i = Vec3(B.tix[b], B.tiy[b], B.tiz[b]);
-                o.tau_j = Vec3(B.tjx[b], B.tjy[b], B.tjz[b]);
-                History& h = nl.hist[k];
-                if constexpr (kFric) h.s = Vec3(B.sx[b], B.sy[b], B.sz[b]);
-                if constexpr (kRoll) h.M = Vec3(B.Mx[b], B.My[b], B.Mz[b]);
-                h.n = Vec3(B.nx[b], B.ny[b], B.nz[b]);
-                h.age += dt;
-                const double ov = B.ov[b];
-                if (ov > my_max || (ov == my_max && k < my_p)) {
-                    my_max = ov;
-                    my_p = k;
-                }
-            }
-            contacts += nb;
-        }
-#pragma omp critical
-        {
-            if (my_max > maxov || (my_max == maxov && my_p < maxp)) {
-                maxov = my_max;
-                maxp = my_p;
-            }
-        }
-    }
-    st.contacts = contacts;
-    st.max_overlap = maxov;
-    st.max_i = np ? s.id[nl.pi[maxp]] : 0;
-    st.max_j = np ? s.id[nl.pj[maxp]] : 0;
+PairLoopFn select_pair_loop() {
+    static const PairLoopFn fn = [] {
+#ifdef RUBBLE_AVX512_PAIR_LOOP
+        const char* want = std::getenv("RUBBLE_ISA");
+        const bool base = want && std::string(want) == "base";
+        if (!base && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+            __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw"))
+            return &isa_avx512::pair_loop;
+#endif
+        return &isa_base::pair_loop;
+    }();
+    return fn;
 }
 
-using PairLoop = void (*)(const State&, NeighborList&, const ContactParams&, double,
-                          std::vector<PairForce>&, ContactStats&);
-
-PairLoop select_pair_loop(const ContactParams& p) {
-    static const PairLoop table[8] = {
-        pair_loop<false, false, false>, pair_loop<false, false, true>,
-        pair_loop<false, true, false>,  pair_loop<false, true, true>,
-        pair_loop<true, false, false>,  pair_loop<true, false, true>,
-        pair_loop<true, true, false>,   pair_loop<true, true, true>,
-    };
-    const int idx = (p.cohesion() ? 4 : 0) + (p.friction() ? 2 : 0) + (p.rolling() ? 1 : 0);
-    return table[idx];
+const char* pair_loop_isa() {
+#ifdef RUBBLE_AVX512_PAIR_LOOP
+    if (select_pair_loop() == &isa_avx512::pair_loop) return "avx512";
+#endif
+    return "base";
 }
-
-} // namespace
 
 void Simulation::contact_forces() {
     State& s = state;
     NeighborList& nl = neighbors;
     const std::size_t np = nl.size();
-    m_pair.resize(np);
-    select_pair_loop(contact)(s, nl, contact, dt, m_pair, stats);
+    static_assert(sizeof(PairForce) == 9 * sizeof(double), "PairForce must be 9 packed doubles");
+    PairLoopArgs a{reinterpret_cast<const double*>(s.x.data()),
+                   reinterpret_cast<const double*>(s.v.data()),
+                   reinterpret_cast<const double*>(s.w.data()),
+                   s.r.data(),
+                   s.m.data(),
+                   s.active.data(),
+                   s.region.data(),
+                   s.size(),
+                   nl.pi.data(),
+                   nl.pj.data(),
+                   reinterpret_cast<double*>(nl.hist.data()),
+                   np};
+    // Serial below 20 000 pairs: the study's N = 3000 aggregate (13 657 pairs) gains
+    // nothing from a second thread in the pair loop, and its whole step lost 15 % to it
+    // (0.50-0.56 ms against 0.43-0.44 serial, bench step --threads 2); 30 000 balls
+    // (172 134 pairs) run 2.0x faster on two. Serially the forces go straight to the
+    // grains; in parallel through the per-pair records and the gather (the same bits).
+    a.direct = np < 20000 || omp_get_max_threads() == 1;
+    if (a.direct) {
+        a.f = reinterpret_cast<double*>(s.f.data());
+        a.tau = reinterpret_cast<double*>(s.tau.data());
+    } else {
+        m_pair.resize(np);
+        a.out = reinterpret_cast<double*>(m_pair.data());
+    }
+    const PairLoopResult r = select_pair_loop()(a, contact, dt, law_terms(contact));
+    stats.contacts = r.contacts;
+    stats.max_overlap = r.max_overlap;
+    stats.max_i = np ? s.id[nl.pi[r.max_pair]] : 0;
+    stats.max_j = np ? s.id[nl.pj[r.max_pair]] : 0;
+    if (a.direct) return;
     // Gather: every slot sums its own pairs in pair order, the same on any thread count.
     const std::size_t n = s.size();
-#pragma omp parallel for if(n >= 4000) schedule(static)
+#pragma omp parallel for schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
         Vec3 f = Vec3::Zero(), t = Vec3::Zero();
         for (std::uint32_t e = nl.offset[i]; e < nl.offset[i + 1]; ++e) {
@@ -255,6 +200,28 @@ void gravity_impulse(State& s, const std::vector<Vec3>& fg, double tau) {
 }
 } // namespace
 
+namespace {
+// True when no coordinate of a position, velocity, spin, force or torque is a NaN or an
+// infinity: an exponent field of all ones. One pass of integer tests that vectorises,
+// instead of five allFinite() per grain; check_state() looks for the culprit only when
+// this fails.
+bool all_finite(const State& s) {
+    constexpr std::uint64_t kExp = 0x7ff0000000000000ull;
+    bool bad = false;
+    for (const std::vector<Vec3>* a : {&s.x, &s.v, &s.w, &s.f, &s.tau}) {
+        const double* d = reinterpret_cast<const double*>(a->data());
+        const std::size_t m = 3 * a->size();
+        std::uint64_t any = 0;
+        for (std::size_t k = 0; k < m; ++k) {
+            const std::uint64_t e = std::bit_cast<std::uint64_t>(d[k]) & kExp;
+            any |= std::uint64_t(e == kExp);
+        }
+        bad = bad || any != 0;
+    }
+    return !bad;
+}
+} // namespace
+
 void Simulation::check_state() const {
     const State& s = state;
     if (stats.max_overlap > guards.max_overlap) {
@@ -266,6 +233,7 @@ void Simulation::check_state() const {
         throw SimulationError(m.str());
     }
     const std::size_t n = s.size();
+    if (all_finite(s)) return;
     for (std::size_t i = 0; i < n; ++i) {
         const char* what = nullptr;
         if (!s.x[i].allFinite()) what = "position";

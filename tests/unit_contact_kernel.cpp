@@ -3,11 +3,14 @@
 // for bit, for every combination of terms, on random pairs that cover first contacts,
 // sticking and sliding springs, rolling springs below and at their limit, clamped and
 // unclamped normal forces. And the pair loop of Simulation::compute_forces() against a
-// scalar loop over the same list calling evaluate<>() (the pair loop before the kernel).
+// scalar loop over the same list calling evaluate<>() (the pair loop before the kernel),
+// with every compiled copy of the loop (base and AVX-512 instruction sets), each both
+// adding forces to the grains directly and through per-pair records and the gather.
 
 #include "engine/contact_kernel.hpp"
 #include "engine/contact_law.hpp"
 #include "engine/neighbor.hpp"
+#include "engine/pair_loop.hpp"
 #include "engine/random.hpp"
 #include "engine/simulation.hpp"
 
@@ -349,6 +352,56 @@ State random_clump(std::size_t n, Rng& rng) {
     return s;
 }
 
+/// Every compiled copy of the pair loop this processor can run, by name.
+std::vector<std::pair<const char*, PairLoopFn>> runnable_pair_loops() {
+    std::vector<std::pair<const char*, PairLoopFn>> v{{"base", &isa_base::pair_loop}};
+#ifdef RUBBLE_AVX512_PAIR_LOOP
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw"))
+        v.emplace_back("avx512", &isa_avx512::pair_loop);
+#endif
+    return v;
+}
+
+/// One copy of the pair loop, direct or through per-pair records gathered per slot in
+/// pair order, on list `nl` (its history advanced in place): contact forces and torques.
+void run_pair_loop(PairLoopFn fn, bool direct, const State& s, NeighborList& nl,
+                   const ContactParams& p, double dt, std::vector<Vec3>& f,
+                   std::vector<Vec3>& tau, PairLoopResult& res) {
+    const std::size_t n = s.size(), np = nl.size();
+    f.assign(n, Vec3::Constant(7.0)); // the direct loop must zero them itself
+    tau.assign(n, Vec3::Constant(7.0));
+    std::vector<double> rec(9 * np, 3.0); // records of open pairs must be zeroed too
+    PairLoopArgs a{reinterpret_cast<const double*>(s.x.data()),
+                   reinterpret_cast<const double*>(s.v.data()),
+                   reinterpret_cast<const double*>(s.w.data()),
+                   s.r.data(), s.m.data(), s.active.data(), s.region.data(), n,
+                   nl.pi.data(), nl.pj.data(), reinterpret_cast<double*>(nl.hist.data()), np};
+    a.direct = direct;
+    a.f = reinterpret_cast<double*>(f.data());
+    a.tau = reinterpret_cast<double*>(tau.data());
+    a.out = rec.data();
+    res = fn(a, p, dt, law_terms(p));
+    if (direct)
+        return;
+    for (std::size_t i = 0; i < n; ++i) {
+        Vec3 fi = Vec3::Zero(), ti = Vec3::Zero();
+        for (std::uint32_t e = nl.offset[i]; e < nl.offset[i + 1]; ++e) {
+            const std::uint32_t code = nl.entry[e];
+            const double* r = &rec[9 * (code >> 1)];
+            if (code & 1u) {
+                fi -= Vec3(r[0], r[1], r[2]);
+                ti += Vec3(r[6], r[7], r[8]);
+            } else {
+                fi += Vec3(r[0], r[1], r[2]);
+                ti += Vec3(r[3], r[4], r[5]);
+            }
+        }
+        f[i] = fi;
+        tau[i] = ti;
+    }
+}
+
 template <bool kC, bool kF, bool kR> void check_pair_loop(std::uint64_t seed) {
     Rng rng(seed);
     ContactParams p;
@@ -370,7 +423,30 @@ template <bool kC, bool kF, bool kR> void check_pair_loop(std::uint64_t seed) {
         ASSERT_EQ(ref.pi, sim.neighbors.pi);
         std::vector<Vec3> f, tau;
         std::size_t contacts = 0;
+        const NeighborList before = ref; // the history the evaluation starts from
         reference_forces<kC, kF, kR>(sim.state, ref, p, dt, f, tau, contacts);
+        // every compiled copy of the loop (base, AVX-512), direct and through the gather
+        for (const auto& [name, fn] : runnable_pair_loops())
+            for (bool direct : {true, false}) {
+                SCOPED_TRACE(::testing::Message() << "evaluation " << it << " copy " << name
+                                                  << (direct ? " direct" : " gathered"));
+                NeighborList c = before;
+                std::vector<Vec3> fc, tc;
+                PairLoopResult res;
+                run_pair_loop(fn, direct, sim.state, c, p, dt, fc, tc, res);
+                ASSERT_EQ(res.contacts, contacts);
+                ASSERT_TRUE(same_bits(res.max_overlap, sim.stats.max_overlap));
+                for (std::size_t i = 0; i < fc.size(); ++i) {
+                    ASSERT_TRUE(same_bits(fc[i], f[i])) << "slot " << i;
+                    ASSERT_TRUE(same_bits(tc[i], tau[i])) << "slot " << i;
+                }
+                for (std::size_t k = 0; k < c.size(); ++k) {
+                    ASSERT_TRUE(same_bits(c.hist[k].s, ref.hist[k].s)) << "pair " << k;
+                    ASSERT_TRUE(same_bits(c.hist[k].M, ref.hist[k].M)) << "pair " << k;
+                    ASSERT_TRUE(same_bits(c.hist[k].n, ref.hist[k].n)) << "pair " << k;
+                    ASSERT_TRUE(same_bits(c.hist[k].age, ref.hist[k].age)) << "pair " << k;
+                }
+            }
         ASSERT_GT(contacts, 100u);
         ASSERT_EQ(contacts, sim.stats.contacts);
         for (std::size_t i = 0; i < sim.state.size(); ++i) {

@@ -1,0 +1,70 @@
+#pragma once
+/// The contact pair loop over a Verlet list, on raw arrays. It is compiled twice: for
+/// the build's instruction set (isa_base) and, when the build targets x86-64-v3, once
+/// more for x86-64-v4 (isa_avx512: eight pairs per vector instead of four). The
+/// simulation picks the AVX-512 copy at run time when the processor has it
+/// (select_pair_loop). Both copies give the same bits: the law uses only IEEE-exact
+/// operations (add, multiply, divide, sqrt, selects) without contraction
+/// (tests/unit_contact_kernel.cpp compares them).
+
+#include "engine/contact_law.hpp"
+
+#include <cstddef>
+#include <cstdint>
+
+namespace rubble {
+
+/// What the pair loop reads and writes, as flat arrays (a Vec3 is 3 doubles, a History
+/// 10: s, M, n, age; a pair's force record 9: F, tau_i, tau_j).
+struct PairLoopArgs {
+    const double* x;              ///< positions, 3 per slot
+    const double* v;              ///< velocities, 3 per slot
+    const double* w;              ///< spins, 3 per slot
+    const double* r;              ///< radii
+    const double* m;              ///< masses
+    const std::uint8_t* active;   ///< 1 while the grain takes part
+    const std::uint8_t* region;   ///< region of each slot
+    std::size_t n = 0;            ///< slots
+    const std::uint32_t* pi;      ///< slot i of each pair
+    const std::uint32_t* pj;      ///< slot j of each pair
+    double* hist;                 ///< History of each pair
+    std::size_t np = 0;           ///< pairs
+    /// direct: forces and torques added to f and tau (3 per slot, zeroed first), serially
+    /// in pair order; otherwise each pair's record goes to out (9 per pair; zero for an
+    /// open pair) for a gather, and the blocks run in parallel.
+    bool direct = true;
+    double* f = nullptr;          ///< direct: total contact force per slot
+    double* tau = nullptr;        ///< direct: total contact torque per slot
+    double* out = nullptr;        ///< otherwise: per-pair records
+};
+
+/// What the pair loop measured.
+struct PairLoopResult {
+    std::size_t contacts = 0;   ///< closed contacts
+    double max_overlap = 0.0;   ///< largest xi / min(r_i, r_j)
+    std::size_t max_pair = 0;   ///< the pair of it (lowest index among equals)
+};
+
+/// The terms of a law as the index of its compiled variant: 4 cohesion + 2 friction + rolling.
+inline int law_terms(const ContactParams& p) {
+    return (p.cohesion() ? 4 : 0) + (p.friction() ? 2 : 0) + (p.rolling() ? 1 : 0);
+}
+
+using PairLoopFn = PairLoopResult (*)(const PairLoopArgs&, const ContactParams&, double dt,
+                                      int terms);
+
+namespace isa_base {
+PairLoopResult pair_loop(const PairLoopArgs& a, const ContactParams& p, double dt, int terms);
+}
+namespace isa_avx512 {
+/// Defined only when the build compiles the AVX-512 copy (RUBBLE_AVX512_PAIR_LOOP).
+PairLoopResult pair_loop(const PairLoopArgs& a, const ContactParams& p, double dt, int terms);
+}
+
+/// The copy for this processor: isa_avx512 when it was built and the processor has
+/// AVX-512 (F, DQ, VL, BW), unless the environment sets RUBBLE_ISA=base.
+PairLoopFn select_pair_loop();
+/// "avx512" or "base": the copy select_pair_loop() returns.
+const char* pair_loop_isa();
+
+} // namespace rubble
