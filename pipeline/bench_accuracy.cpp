@@ -297,7 +297,7 @@ int bench_accuracy(const AccuracyOptions& o) {
         }
         write_file_atomic(path, cf.dump(1) + "\n");
         // a rough cost, for the order: steps ~ holds x T_hold x spc / overlap^0.6
-        const double holds = std::max(1.0, (1.25 - s.spinup.omega0) / s.spinup.d_omega);
+        const double holds = std::max(1.0, (1.25 - start_spin(s)) / s.spinup.d_omega);
         const double grav = s.gravity.every == 1 ? 2.5 : 1.0;
         pending.push_back(path);
         cost[path] = holds * s.spinup.hold_time * s.time.steps_per_contact *

@@ -152,7 +152,7 @@ RunSetup setup_run(const Scene& s, State st) {
     double dt = calibrated_time_step(st, cp, cs);
     const int every = gravity_every(s, dt);
     RunSetup out;
-    out.spin.omega0 = s.spinup.omega0;
+    out.spin.omega0 = start_spin(s);
     out.spin.d_omega = s.spinup.d_omega;
     out.spin.max_spin = s.spinup.max_spin;
     out.spin.samples = s.spinup.samples;
@@ -307,6 +307,7 @@ nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpStat
     r["revision"] = kRevision;
     r["model_version"] = kModelVersion;
     r["run_id"] = run_id(s);
+    r["start_spin"] = start_spin(s);
     r["analytic_drucker_prager_spin"] =
         drucker_prager_spin(s.cohesion.shell, s.contact.friction_angle);
     r["engine"] = {{"k_n", sim.contact.k_n},
@@ -392,7 +393,7 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     const State packing = obtain_packing(s, packings, prep, o.quiet);
     RunSetup run = setup_run(s, packing);
     if (!std::filesystem::exists(o.out_dir + "/" + snapshot_file(kInitialSnapshot)))
-        write_snapshot(o.out_dir, run.sim->state, kInitialSnapshot, run.sim->time, s.spinup.omega0);
+        write_snapshot(o.out_dir, run.sim->state, kInitialSnapshot, run.sim->time, start_spin(s));
     SpinUpState st;
     CheckpointMeta meta{scene_text, id, kVersion, kModelVersion, 0.0};
     for (const auto& path : ckpts) {
@@ -524,9 +525,9 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     if (r["failed_in_first_hold"].get<bool>())
         std::fprintf(stderr,
                      "run %s: warning: the body failed in its first hold; it started above its "
-                     "critical spin, which lies below spinup.omega0 = %g: the peak spin %.5f is "
+                     "critical spin, which lies below its start spin %g: the peak spin %.5f is "
                      "not a critical spin (result.json: failed_in_first_hold)\n",
-                     id.c_str(), s.spinup.omega0, r["critical_spin"].get<double>());
+                     id.c_str(), start_spin(s), r["critical_spin"].get<double>());
     if (!error.empty()) throw SimulationError(error + " (holds so far kept in " + o.out_dir + ")");
     return {r, 0};
 }

@@ -1,5 +1,7 @@
 #include "pipeline/scene.hpp"
 
+#include "engine/analytic.hpp"
+
 #include <algorithm>
 #include <charconv>
 #include <cmath>
@@ -97,6 +99,9 @@ constexpr Key kKeys[] = {
     {RUBBLE_KEY(cohesion.core), at_least(0), "sigma_c of core-core contacts [pi rho^2 G R^2]"},
 
     {RUBBLE_KEY(spinup.omega0), at_least(0), "initial spin about +z [sqrt(pi rho G)]"},
+    {RUBBLE_KEY(spinup.start_fraction), closed_open(0, 1),
+     "> 0: start at this fraction of the Drucker-Prager spin of the weakest cohesion instead of "
+     "omega0 (docs/defaults.md)"},
     {RUBBLE_KEY(spinup.d_omega), above(0), "spin increment per hold [sqrt(pi rho G)]"},
     {RUBBLE_KEY(spinup.hold_time), above(0), "T_hold, time between increments [1/sqrt(pi rho G)]"},
     {RUBBLE_KEY(spinup.max_spin), unbounded(),
@@ -553,7 +558,30 @@ Scene parse_scene(const json& j) {
             fail(k.path, "must be > " + std::string(other->path) + " (" + format_number(y) + ")",
                  format_number(x));
     }
+    if (s.spinup.start_fraction > 0.0) {
+        if (s.spinup.omega0 > 0.0)
+            fail("spinup.start_fraction",
+                 "cannot be combined with spinup.omega0 = " + format_number(s.spinup.omega0) +
+                     " (set one of the two)",
+                 format_number(s.spinup.start_fraction));
+        const double w0 = start_spin(s);
+        if (!(s.spinup.max_spin > w0))
+            fail("spinup.max_spin",
+                 "must be > the start spin " + format_number(w0) + " that spinup.start_fraction = " +
+                     format_number(s.spinup.start_fraction) + " gives",
+                 format_number(s.spinup.max_spin));
+    }
     return s;
+}
+
+double start_spin(const Scene& s) {
+    if (!(s.spinup.start_fraction > 0.0))
+        return s.spinup.omega0;
+    const double weakest =
+        s.core_radius > 0.0
+            ? std::min({s.cohesion.shell, s.cohesion.interface, s.cohesion.core})
+            : s.cohesion.shell;
+    return s.spinup.start_fraction * drucker_prager_spin(weakest, s.contact.friction_angle);
 }
 
 json read_json_file(const std::string& path, const std::string& kind) {

@@ -27,6 +27,9 @@ struct SpinupSpec {
     double hold_time = 1.95;   ///< T_hold [1/sqrt(pi rho G)]
     double max_spin = 2.0;     ///< stop when the imposed spin exceeds this
     int samples = 10;          ///< spin samples averaged over the second half of a hold
+    /// > 0: start at this fraction of the Drucker-Prager spin of the weakest cohesion
+    /// instead of omega0 (start_spin())
+    double start_fraction = 0.0;
 
     bool operator==(const SpinupSpec&) const = default; ///< every member equal
 };
@@ -139,6 +142,13 @@ struct Scene {
 
 /// Parses and validates a scene; throws std::invalid_argument naming the key and value.
 Scene parse_scene(const nlohmann::json& j);
+
+/// The spin the spin-up starts at: spinup.omega0, or, with spinup.start_fraction > 0,
+/// that fraction of the Drucker-Prager spin (MODEL.md section 11, friction angle
+/// contact.friction_angle) of the body's weakest cohesion: the shell's when core_radius
+/// is 0, else the least of shell, interface and core. A lower bound of the critical spin
+/// times the fraction; docs/defaults.md gives the evidence for the study's 0.65.
+double start_spin(const Scene& s);
 /// Reads a JSON file strictly: a key given twice in one object is refused ("<kind>: duplicate
 /// key 'a.b'"); malformed JSON gives the parser's position; every error names the path.
 nlohmann::json read_json_file(const std::string& path, const std::string& kind);

@@ -296,7 +296,7 @@ Scene every_value_changed() {
     s.seed = 18446744073709551615u;
     s.core_radius = 0.7;
     s.cohesion = {0.11, 0.06, 0.03};
-    s.spinup = {0.8, 1e-3, 0.75, 1.6, 4};
+    s.spinup = {0.8, 1e-3, 0.75, 1.6, 4}; // start_fraction: its own test (not with omega0)
     s.stop.holds_after_failure = 12;
     s.failure = {0.25, 0.01};
     s.grains = {1.2, 0.6};
@@ -317,6 +317,48 @@ TEST(SceneJson, RoundTripsEveryValue) {
     const std::string text = to_json(s).dump();
     EXPECT_EQ(parse_scene(json::parse(text)), s);
     EXPECT_EQ(to_json(parse_scene(json::parse(text))).dump(), text);
+}
+
+TEST(SceneJson, StartFractionRoundTripsAndSetsTheStartFromTheWeakestCohesion) {
+    Scene s;
+    s.spinup.start_fraction = 0.65;
+    s.core_radius = 0.5;
+    s.cohesion = {0.1, 0.05, 0.01};
+    EXPECT_EQ(parse_scene(to_json(s)), s);
+    // MODEL.md 11 at 35 degrees: Omega_c^2 = 0.97205 + 5.2057 Y
+    EXPECT_NEAR(start_spin(s), 0.65 * std::sqrt(0.97205 + 5.2057 * 0.01), 1e-4);
+    s.cohesion = {0.1, 0.11, 0.15}; // a strong core: the shell is the weakest
+    EXPECT_NEAR(start_spin(s), 0.65 * 1.2217, 1e-4);
+    s.core_radius = 0.0; // homogeneous: only shell contacts exist
+    s.cohesion = {0.1, 0.01, 0.01};
+    EXPECT_NEAR(start_spin(s), 0.65 * 1.2217, 1e-4);
+    s.spinup.start_fraction = 0.0; // off: omega0 itself
+    s.spinup.omega0 = 0.3;
+    EXPECT_EQ(start_spin(s), 0.3);
+}
+
+TEST(SceneJson, StartFractionWithOmega0OrAboveMaxSpinIsRefusedNamingBoth) {
+    json j = {{"spinup", {{"omega0", 0.5}, {"start_fraction", 0.65}}}};
+    try {
+        parse_scene(j);
+        FAIL() << "accepted omega0 with start_fraction";
+    } catch (const std::invalid_argument& e) {
+        const std::string m = e.what();
+        EXPECT_NE(m.find("spinup.start_fraction"), std::string::npos) << m;
+        EXPECT_NE(m.find("spinup.omega0 = 0.5"), std::string::npos) << m;
+        EXPECT_NE(m.find("0.65"), std::string::npos) << m;
+    }
+    j = {{"spinup", {{"start_fraction", 0.9}, {"max_spin", 1.0}}}};
+    try {
+        parse_scene(j);
+        FAIL() << "accepted a start above max_spin";
+    } catch (const std::invalid_argument& e) {
+        const std::string m = e.what();
+        EXPECT_NE(m.find("spinup.max_spin"), std::string::npos) << m;
+        EXPECT_NE(m.find("start_fraction = 0.9"), std::string::npos) << m;
+    }
+    j = {{"spinup", {{"start_fraction", 1.0}}}};
+    EXPECT_THROW(parse_scene(j), std::invalid_argument);
 }
 
 TEST(SceneJson, HasEveryKeyNestedAsInTheInput) {
