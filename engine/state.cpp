@@ -1,5 +1,8 @@
 #include "engine/state.hpp"
 
+#include <algorithm>
+#include <cmath>
+#include <numeric>
 #include <stdexcept>
 
 namespace rubble {
@@ -53,6 +56,38 @@ void State::reorder(const std::vector<std::size_t>& order) {
     permute(region, order);
     permute(active, order);
     permute(id, order);
+}
+
+namespace {
+// The bits of v (< 2^21) spread to every third bit.
+std::uint64_t spread3(std::uint64_t v) {
+    v &= 0x1fffff;
+    v = (v | v << 32) & 0x1f00000000ffffull;
+    v = (v | v << 16) & 0x1f0000ff0000ffull;
+    v = (v | v << 8) & 0x100f00f00f00f00full;
+    v = (v | v << 4) & 0x10c30c30c30c30c3ull;
+    v = (v | v << 2) & 0x1249249249249249ull;
+    return v;
+}
+} // namespace
+
+std::vector<std::size_t> spatial_order(const State& s, double cell) {
+    const std::size_t n = s.size();
+    std::vector<std::size_t> order(n);
+    std::iota(order.begin(), order.end(), std::size_t(0));
+    if (n == 0 || !(cell > 0.0)) return order;
+    Vec3 lo = s.x[0];
+    for (const Vec3& p : s.x) lo = lo.cwiseMin(p);
+    std::vector<std::uint64_t> code(n);
+    for (std::size_t i = 0; i < n; ++i) {
+        std::uint64_t c[3];
+        for (int d = 0; d < 3; ++d)
+            c[d] = std::uint64_t(std::min(std::floor((s.x[i][d] - lo[d]) / cell), 2097151.0));
+        code[i] = spread3(c[0]) | spread3(c[1]) << 1 | spread3(c[2]) << 2;
+    }
+    std::stable_sort(order.begin(), order.end(),
+                     [&](std::size_t a, std::size_t b) { return code[a] < code[b]; });
+    return order;
 }
 
 }  // namespace rubble

@@ -41,4 +41,9 @@ struct State {
     void reorder(const std::vector<std::size_t>& order);
 };
 
+/// Slots in the order of a Morton (Z-order) curve through cells of edge `cell` over the
+/// particles' bounding box, ties by slot: grains near each other in space get slots near
+/// each other, so the contact loop's gathers stay in cache. For State::reorder.
+std::vector<std::size_t> spatial_order(const State& s, double cell);
+
 }  // namespace rubble

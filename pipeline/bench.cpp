@@ -77,6 +77,7 @@ int bench_step(const StepBenchOptions& o) {
         spec.size_ratio = 1.0;
         Rng rng(o.seed);
         State st = lattice_ball(spec, -0.002, rng);
+        st.reorder(spatial_order(st, 2.0 * packing_scales(st).mean_radius)); // as setup_run
         const ContactParams p = calibrated_contact(st, cs);
         const double dt = calibrated_time_step(st, p, cs);
         const double skin = 0.3 * packing_scales(st).mean_radius;

@@ -142,6 +142,9 @@ RunSetup setup_run(const Scene& s, State st) {
     // MODEL 7.5: core by distance from the centre of mass (the packing is centred).
     for (std::size_t i = 0; i < st.size(); ++i)
         st.region[i] = std::uint8_t(st.x[i].norm() < s.core_radius ? Region::Core : Region::Shell);
+    // Slots in space-filling-curve order, so that neighbours sit near each other in memory
+    // (the packing keeps its grains in the order they were drawn, at random places).
+    st.reorder(spatial_order(st, 2.0 * packing_scales(st).mean_radius));
     ContactSettings cs = contact_settings(s);
     ContactParams cp = calibrated_contact(st, cs);
     // MODEL 3.4 fixes phi = 0.63 in this mapping, whatever the grains' filling fraction.

@@ -2,6 +2,7 @@
 // result.json, holds.csv and holds.h5; a finished run is not run again; a run directory of
 // another scene is refused untouched; the packing is prepared once and reused; core labels.
 
+#include "engine/analytic.hpp"
 #include "engine/checkpoint.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/h5file.hpp"
@@ -257,6 +258,34 @@ TEST(CompletedRun, StartAboveTheCriticalSpinIsFlaggedAndNotPassedOffAsCritical) 
     EXPECT_EQ(nlohmann::json::parse(read_file(dir + "/result.json")).at("failed_in_first_hold"), true);
 }
 
+TEST(CompletedRun, StartFractionStartsTheSpinUpAtThatFractionOfTheWeakestDruckerPragerSpin) {
+    // homogeneous 0.1 (the shell's cohesion): Drucker-Prager 1.2217, so 0.95 of it starts
+    // the small scene about where its omega0 does; three holds are enough to see the start
+    Threads threads(1);
+    Scene scene = small_scene();
+    scene.spinup.omega0 = 0.0;
+    scene.spinup.start_fraction = 0.95;
+    const double start = 0.95 * drucker_prager_spin(0.1, scene.contact.friction_angle);
+    scene.spinup.max_spin = start + 2.5 * scene.spinup.d_omega;
+    ASSERT_NEAR(start_spin(scene), start, 1e-15);
+    const std::string dir = fresh_dir("start_fraction");
+    const RunOutcome out = run_scene(scene, options(dir));
+    ASSERT_EQ(out.exit_code, 0);
+    EXPECT_DOUBLE_EQ(out.result.at("start_spin").get<double>(), start);
+    const std::vector<std::string> csv = lines_of(read_file(dir + "/holds.csv"));
+    ASSERT_GE(csv.size(), 3u);
+    // hold k is imposed at start + k d_omega
+    for (std::size_t k = 1; k < csv.size(); ++k) {
+        std::vector<std::string> cells;
+        std::stringstream row(csv[k]);
+        for (std::string c; std::getline(row, c, ',');)
+            cells.push_back(c);
+        ASSERT_GE(cells.size(), 3u);
+        EXPECT_NEAR(std::stod(cells[2]), start + double(k - 1) * scene.spinup.d_omega, 1e-9)
+            << csv[k];
+    }
+}
+
 TEST(CompletedRun, RerunReturnsTheSameResultAndChangesNothing) {
     Threads threads(1);
     const Scene scene = small_scene();
@@ -363,10 +392,16 @@ TEST(Packing, GrainsWithinTheCoreRadiusAreCore) {
     const RunSetup run = setup_run(scene, packing);
     const State& s = run.sim->state;
     ASSERT_EQ(s.size(), packing.size());
+    // the run keeps every grain where the packing has it (in its own slot order)
+    std::map<std::uint32_t, std::size_t> packing_slot;
+    for (std::size_t i = 0; i < packing.size(); ++i)
+        packing_slot[packing.id[i]] = i;
     std::size_t core = 0;
     for (std::size_t i = 0; i < s.size(); ++i) {
-        ASSERT_EQ(s.id[i], packing.id[i]);
-        const bool inside = packing.x[i].norm() < scene.core_radius;
+        ASSERT_EQ(packing_slot.count(s.id[i]), 1u);
+        const std::size_t p = packing_slot.at(s.id[i]);
+        ASSERT_EQ(s.x[i], packing.x[p]);
+        const bool inside = packing.x[p].norm() < scene.core_radius;
         EXPECT_EQ(s.region[i], std::uint8_t(inside ? Region::Core : Region::Shell))
             << "grain " << i;
         core += inside;
