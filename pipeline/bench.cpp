@@ -4,6 +4,7 @@
 #include "engine/diagnostics.hpp"
 #include "engine/gravity.hpp"
 #include "engine/grains.hpp"
+#include "engine/pair_loop.hpp"
 #include "engine/random.hpp"
 #include "engine/timestep.hpp"
 #include "pipeline/run.hpp"
@@ -104,9 +105,10 @@ int bench_step(const StepBenchOptions& o) {
     sim->spin_frame();
     sim->advance(std::uint64_t(o.settle));
     const std::size_t n = sim->state.size();
-    std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu, max overlap %.3g, dt %.4g\n",
+    std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu, max overlap %.3g, dt %.4g; "
+                "pair loop: %s copy (RUBBLE_ISA=base for the other)\n",
                 sim->stats.contacts, 2.0 * double(sim->stats.contacts) / double(n),
-                sim->neighbors.size(), sim->stats.max_overlap, sim->dt);
+                sim->neighbors.size(), sim->stats.max_overlap, sim->dt, pair_loop_isa());
     std::printf("%7s %11s %11s %11s %12s %11s %11s %13s %11s %9s\n", "threads", "contacts_ms",
                 "gravity_ms", "direct_ms", "grav/step_ms", "builds_ms", "builds/1e3",
                 "step_ms", "step_cpu_ms", "speedup");
