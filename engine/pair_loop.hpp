@@ -66,5 +66,10 @@ PairLoopResult pair_loop(const PairLoopArgs& a, const ContactParams& p, double d
 PairLoopFn select_pair_loop();
 /// "avx512" or "base": the copy select_pair_loop() returns.
 const char* pair_loop_isa();
+/// Makes select_pair_loop() return fn from now on (nullptr: the processor's choice again).
+/// For tests that compare the copies on whole runs.
+void force_pair_loop(PairLoopFn fn);
+/// The AVX-512 copy if it was built and this processor can run it, else nullptr.
+PairLoopFn avx512_pair_loop();
 
 } // namespace rubble

@@ -40,25 +40,36 @@ void Simulation::check_time_step() const {
     }
 }
 
-PairLoopFn select_pair_loop() {
-    static const PairLoopFn fn = [] {
+namespace {
+PairLoopFn g_forced_pair_loop = nullptr;
+} // namespace
+
+PairLoopFn avx512_pair_loop() {
 #ifdef RUBBLE_AVX512_PAIR_LOOP
+    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
+        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw"))
+        return &isa_avx512::pair_loop;
+#endif
+    return nullptr;
+}
+
+PairLoopFn select_pair_loop() {
+    if (g_forced_pair_loop) return g_forced_pair_loop;
+    static const PairLoopFn fn = [] {
         const char* want = std::getenv("RUBBLE_ISA");
         const bool base = want && std::string(want) == "base";
-        if (!base && __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
-            __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw"))
-            return &isa_avx512::pair_loop;
-#endif
-        return &isa_base::pair_loop;
+        const PairLoopFn wide = avx512_pair_loop();
+        return wide && !base ? wide : &isa_base::pair_loop;
     }();
     return fn;
 }
 
 const char* pair_loop_isa() {
-#ifdef RUBBLE_AVX512_PAIR_LOOP
-    if (select_pair_loop() == &isa_avx512::pair_loop) return "avx512";
-#endif
-    return "base";
+    return select_pair_loop() == &isa_base::pair_loop ? "base" : "avx512";
+}
+
+void force_pair_loop(PairLoopFn fn) {
+    g_forced_pair_loop = fn;
 }
 
 void Simulation::contact_forces() {

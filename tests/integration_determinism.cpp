@@ -3,6 +3,7 @@
 
 #include "engine/diagnostics.hpp"
 #include "engine/grains.hpp"
+#include "engine/pair_loop.hpp"
 #include "engine/random.hpp"
 #include "engine/timestep.hpp"
 #include "engine/tree_gravity.hpp"
@@ -95,10 +96,12 @@ TEST(Determinism, OneAndTwoThreadsGiveTheSameStateDigest) {
 
 TEST(Determinism, LargeBallOnOneAndTwoThreadsGivesTheSameStateDigest) {
     // The engine runs its loops serially below a size threshold (direct gravity from 1000
-    // grains, the gather and the list build from 4000, the pair loop from 8000 pairs), so the
-    // ball of the test above exercises no threads at all today. Here every parallel loop
+    // grains, the list build from 4000, the pair loop and its gather from 20 000 pairs), so
+    // the ball of the test above exercises no threads at all today. Here every parallel loop
     // runs: 4500 equal grains on a lattice pressed 0.2 % into each other (12 contacts each
-    // at once), a skin so thin that the list is rebuilt every few steps, 60 steps.
+    // at once), a skin so thin that the list is rebuilt every few steps, 60 steps. One
+    // thread adds contact forces to the grains as the pair loop goes, two go through
+    // per-pair records and the gather.
     std::uint64_t digest[2] = {0, 0};
     std::uint64_t builds[2] = {0, 0};
     std::size_t pairs = 0, contacts = 0;
@@ -118,6 +121,28 @@ TEST(Determinism, LargeBallOnOneAndTwoThreadsGivesTheSameStateDigest) {
     EXPECT_GT(builds[0], 5u);
     EXPECT_EQ(builds[0], builds[1]);
     EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]));
+}
+
+TEST(Determinism, BaseAndAvx512PairLoopsGiveTheSameStateDigest) {
+    // The pair loop's two compiled copies (engine/pair_loop.hpp) over a whole stepped run:
+    // the ball of the test above, 60 steps, on one thread and on two.
+    const PairLoopFn wide = avx512_pair_loop();
+    if (!wide)
+        GTEST_SKIP() << "no AVX-512 copy built, or this processor cannot run it";
+    for (int t = 1; t <= 2; ++t) {
+        Threads threads(t);
+        std::uint64_t digest[2] = {0, 0};
+        for (int copy = 0; copy < 2; ++copy) {
+            force_pair_loop(copy == 0 ? &isa_base::pair_loop : wide);
+            auto owner = pressed_ball(4500, 1.0, 4, std::make_unique<DirectGravity>(kG));
+            Simulation& sim = *owner;
+            stir(sim, 5);
+            sim.advance(60);
+            digest[copy] = state_digest(sim);
+        }
+        force_pair_loop(nullptr);
+        EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1])) << t << " threads";
+    }
 }
 
 TEST(Determinism, ReorderAndRebuildKeepsEveryContactRecordBitForBit) {

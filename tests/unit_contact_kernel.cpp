@@ -355,11 +355,8 @@ State random_clump(std::size_t n, Rng& rng) {
 /// Every compiled copy of the pair loop this processor can run, by name.
 std::vector<std::pair<const char*, PairLoopFn>> runnable_pair_loops() {
     std::vector<std::pair<const char*, PairLoopFn>> v{{"base", &isa_base::pair_loop}};
-#ifdef RUBBLE_AVX512_PAIR_LOOP
-    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
-        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw"))
-        v.emplace_back("avx512", &isa_avx512::pair_loop);
-#endif
+    if (PairLoopFn wide = avx512_pair_loop())
+        v.emplace_back("avx512", wide);
     return v;
 }
 
