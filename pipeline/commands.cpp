@@ -160,10 +160,11 @@ void register_commands(CLI::App& app) {
             const SweepPlan p = load_sweep(path);
             std::printf("sweep %s: %zu runs\n", p.name.c_str(), p.runs.size());
             for (const auto& r : p.runs) {
-                std::printf("  %s  N %d  core_radius %-5g shell %-6g interface %-6g core %-6g  %s\n",
+                std::printf("  %s  N %d  core_radius %-5g shell %-6g interface %-6g core %-6g "
+                            "start %-7.4g %s\n",
                             r.run_id.c_str(), r.scene.particles, r.scene.core_radius,
                             r.scene.cohesion.shell, r.scene.cohesion.interface, r.scene.cohesion.core,
-                            point_text(r.point).c_str());
+                            start_spin(r.scene), point_text(r.point).c_str());
                 distinct.insert(r.run_id);
             }
         }

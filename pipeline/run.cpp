@@ -421,9 +421,10 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     Simulation& sim = *run.sim;
     if (!o.quiet)
         std::printf("run %s: N %d, R_b %.3g, cohesion shell %.3g interface %.3g core %.3g; "
-                    "dt %.4g, %llu steps per hold, gravity %s %s every %d steps%s, %d threads\n",
+                    "spin-up from %.5g; dt %.4g, %llu steps per hold, gravity %s %s every %d "
+                    "steps%s, %d threads\n",
                     id.c_str(), s.particles, s.core_radius, s.cohesion.shell, s.cohesion.interface,
-                    s.cohesion.core, sim.dt, static_cast<unsigned long long>(run.spin.hold_steps),
+                    s.cohesion.core, start_spin(s), sim.dt, static_cast<unsigned long long>(run.spin.hold_steps),
                     s.gravity.method.c_str(), s.gravity.scheme.c_str(), sim.gravity_every,
                     sim.gravity_tolerance > 0.0 ? " at first (then from gravity.tolerance)" : "",
                     omp_get_max_threads());
