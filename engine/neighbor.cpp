@@ -11,34 +11,33 @@ namespace rubble {
 
 namespace {
 
-/// Largest squared distance of an active particle from where the rigid motion
-/// x -> R (x_ref - c_ref) + c carries it. R is the best-fitting rotation (Kabsch) of
-/// the active particles' positions about their centroids c_ref and c. Serial, so the
-/// same on any thread count.
-double rigid_residual2(const State& s, const std::vector<Vec3>& x_ref) {
+/// Does some active particle lie farther than sqrt(lim2) from where the rigid motion
+/// x -> R (x_ref - c_ref) + c carries it? R is the best-fitting rotation (Kabsch) of the
+/// active particles' positions about their centroids c_ref and c, from the sums of one
+/// pass: the centroids and H = sum (x_ref - c_ref)(x - c)^T = sum x_ref x^T - n c_ref c^T.
+/// Serial, so the same on any thread count.
+bool moved_against_rigid(const State& s, const std::vector<Vec3>& x_ref, double lim2) {
     const std::size_t n = s.size();
-    Vec3 c_ref = Vec3::Zero(), c = Vec3::Zero();
+    Vec3 sum_ref = Vec3::Zero(), sum = Vec3::Zero();
+    Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
     std::size_t na = 0;
     for (std::size_t i = 0; i < n; ++i) {
         if (!s.active[i]) continue;
-        c_ref += x_ref[i];
-        c += s.x[i];
+        sum_ref += x_ref[i];
+        sum += s.x[i];
+        H.noalias() += x_ref[i] * s.x[i].transpose();
         ++na;
     }
-    if (na == 0) return 0.0;
-    c_ref /= double(na);
-    c /= double(na);
-    Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
-    for (std::size_t i = 0; i < n; ++i)
-        if (s.active[i]) H.noalias() += (x_ref[i] - c_ref) * (s.x[i] - c).transpose();
+    if (na == 0) return false;
+    const Vec3 c_ref = sum_ref / double(na), c = sum / double(na);
+    H.noalias() -= double(na) * c_ref * c.transpose();
     const Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
     Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
     if ((svd.matrixV() * svd.matrixU().transpose()).determinant() < 0.0) D(2, 2) = -1.0;
     const Eigen::Matrix3d R = svd.matrixV() * D * svd.matrixU().transpose();
-    double worst = 0.0;
     for (std::size_t i = 0; i < n; ++i)
-        if (s.active[i]) worst = std::max(worst, (s.x[i] - c - R * (x_ref[i] - c_ref)).squaredNorm());
-    return worst;
+        if (s.active[i] && (s.x[i] - c - R * (x_ref[i] - c_ref)).squaredNorm() > lim2) return true;
+    return false;
 }
 
 } // namespace
@@ -56,7 +55,7 @@ bool NeighborList::stale(const State& s) const {
     // Some grain moved more than skin/2, but a rigid motion of the whole set changes
     // no pair distance: what counts is the motion left after the best rigid fit. A
     // spinning body keeps its list until its grains move against each other.
-    return rigid_residual2(s, x_ref) > lim2;
+    return moved_against_rigid(s, x_ref, lim2);
 }
 
 namespace {
