@@ -58,9 +58,7 @@ void State::reorder(const std::vector<std::size_t>& order) {
     permute(id, order);
 }
 
-namespace {
-// The bits of v (< 2^21) spread to every third bit.
-std::uint64_t spread3(std::uint64_t v) {
+std::uint64_t spread_bits3(std::uint64_t v) {
     v &= 0x1fffff;
     v = (v | v << 32) & 0x1f00000000ffffull;
     v = (v | v << 16) & 0x1f0000ff0000ffull;
@@ -69,7 +67,6 @@ std::uint64_t spread3(std::uint64_t v) {
     v = (v | v << 2) & 0x1249249249249249ull;
     return v;
 }
-} // namespace
 
 std::vector<std::size_t> spatial_order(const State& s, double cell) {
     const std::size_t n = s.size();
@@ -83,7 +80,7 @@ std::vector<std::size_t> spatial_order(const State& s, double cell) {
         std::uint64_t c[3];
         for (int d = 0; d < 3; ++d)
             c[d] = std::uint64_t(std::min(std::floor((s.x[i][d] - lo[d]) / cell), 2097151.0));
-        code[i] = spread3(c[0]) | spread3(c[1]) << 1 | spread3(c[2]) << 2;
+        code[i] = spread_bits3(c[0]) | spread_bits3(c[1]) << 1 | spread_bits3(c[2]) << 2;
     }
     std::stable_sort(order.begin(), order.end(),
                      [&](std::size_t a, std::size_t b) { return code[a] < code[b]; });

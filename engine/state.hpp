@@ -41,6 +41,9 @@ struct State {
     void reorder(const std::vector<std::size_t>& order);
 };
 
+/// The low 21 bits of v spread to every third bit (one axis of a 63-bit Morton key).
+std::uint64_t spread_bits3(std::uint64_t v);
+
 /// Slots in the order of a Morton (Z-order) curve through cells of edge `cell` over the
 /// particles' bounding box, ties by slot: grains near each other in space get slots near
 /// each other, so the contact loop's gathers stay in cache. For State::reorder.

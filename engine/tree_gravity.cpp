@@ -22,17 +22,6 @@ constexpr std::int32_t kDirectLeafMax = 2;
 /// Bits of the Morton key per axis.
 constexpr int kBits = 21;
 
-/// Spreads the low 21 bits of v to every third bit.
-std::uint64_t spread3(std::uint64_t v) {
-    v &= 0x1fffffull;
-    v = (v | v << 32) & 0x1f00000000ffffull;
-    v = (v | v << 16) & 0x1f0000ff0000ffull;
-    v = (v | v << 8) & 0x100f00f00f00f00full;
-    v = (v | v << 4) & 0x10c30c30c30c30c3ull;
-    v = (v | v << 2) & 0x1249249249249249ull;
-    return v;
-}
-
 /// What the walk reads of a node (one cache line).
 struct WalkNode {
     double cx, cy, cz;     ///< centre of mass
@@ -254,7 +243,7 @@ void TreeGravity::Impl::build(const State& s, double theta, int leaf_size, int g
         std::uint64_t c[3];
         for (int a = 0; a < 3; ++a)
             c[a] = std::uint64_t(std::min(cells - 1.0, std::floor((p[a] - lo[a]) * scale)));
-        key[k] = spread3(c[0]) << 2 | spread3(c[1]) << 1 | spread3(c[2]);
+        key[k] = spread_bits3(c[0]) << 2 | spread_bits3(c[1]) << 1 | spread_bits3(c[2]);
     }
     // Stable LSD radix sort of (key, slot) from slot order: ties keep slot order.
     key_tmp.resize(na);
