@@ -62,7 +62,9 @@ PairLoopResult pair_loop(const PairLoopArgs& a, const ContactParams& p, double d
 }
 
 /// The copy for this processor: isa_avx512 when it was built and the processor has
-/// AVX-512 (F, DQ, VL, BW), unless the environment sets RUBBLE_ISA=base.
+/// AVX-512 (F, DQ, VL, BW), else isa_base. The environment variable RUBBLE_ISA = base or
+/// avx512 asks for one copy (any other value, or avx512 where there is none, throws
+/// std::invalid_argument naming it).
 PairLoopFn select_pair_loop();
 /// "avx512" or "base": the copy select_pair_loop() returns.
 const char* pair_loop_isa();

@@ -56,10 +56,15 @@ PairLoopFn avx512_pair_loop() {
 PairLoopFn select_pair_loop() {
     if (g_forced_pair_loop) return g_forced_pair_loop;
     static const PairLoopFn fn = [] {
-        const char* want = std::getenv("RUBBLE_ISA");
-        const bool base = want && std::string(want) == "base";
+        const char* env = std::getenv("RUBBLE_ISA");
+        const std::string want = env ? env : "";
         const PairLoopFn wide = avx512_pair_loop();
-        return wide && !base ? wide : &isa_base::pair_loop;
+        if (want.empty()) return wide ? wide : &isa_base::pair_loop;
+        if (want == "base") return &isa_base::pair_loop;
+        if (want == "avx512" && wide) return wide;
+        throw std::invalid_argument(
+            want == "avx512" ? "RUBBLE_ISA: avx512, but this build or processor has no AVX-512 pair loop"
+                             : "RUBBLE_ISA: must be base or avx512 (or unset), got '" + want + "'");
     }();
     return fn;
 }
