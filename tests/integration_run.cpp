@@ -445,6 +445,20 @@ int rubble_exit(const std::string& args, const std::string& log) {
 
 } // namespace
 
+TEST(RunCommand, UnknownRubbleIsaIsAnErrorNamingTheVariableAndItsValue) {
+    const std::string base = fresh_dir("rubble_isa");
+    fs::create_directories(base);
+    EXPECT_EQ(rubble_exit("demo", base + "/unset"), 0);
+    // the engine's choice of pair loop reads RUBBLE_ISA at its first force evaluation
+    ASSERT_EQ(setenv("RUBBLE_ISA", "avx2", 1), 0);
+    const int status = rubble_exit("demo", base + "/bad");
+    unsetenv("RUBBLE_ISA");
+    EXPECT_EQ(status, 1);
+    const std::string err = read_file(base + "/bad.err");
+    EXPECT_NE(err.find("RUBBLE_ISA"), std::string::npos) << err;
+    EXPECT_NE(err.find("'avx2'"), std::string::npos) << err;
+}
+
 TEST(RunCommand, ExitStatusIs0Finished75Stopped1Error2Usage) {
     ASSERT_TRUE(fs::exists(RUBBLE_BINARY));
     const std::string base = fresh_dir("exit_codes");
