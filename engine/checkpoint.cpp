@@ -81,7 +81,10 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     v("neighbors/pi", nl.pi);
     v("neighbors/pj", nl.pj);
     v("neighbors/key", nl.key);
-    v.columns("neighbors/hist", nl.hist, &History::s, &History::M, &History::n, &History::age);
+    // stored as rows of (s, M, n, age), as before the list held them as columns
+    std::vector<History> hist = nl.hist.rows();
+    v.columns("neighbors/hist", hist, &History::s, &History::M, &History::n, &History::age);
+    if constexpr (V::kLoads) nl.hist.assign_rows(hist);
     v("neighbors/x_ref", nl.x_ref);
     v("neighbors/builds", nl.builds);
 
@@ -291,7 +294,7 @@ void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
     // The gather index is derived: rebuild it exactly as a build makes it.
     NeighborList& nl = sim.neighbors;
     nl.assign(std::move(nl.pi), std::move(nl.pj), std::move(nl.key), std::move(nl.hist),
-              std::move(nl.x_ref), nl.builds, sim.state.size());
+              std::move(nl.x_ref), nl.builds, sim.state);
 }
 
 std::vector<std::string> compare_checkpoint_fields(Simulation& a, SpinUpState& sa, Simulation& b,

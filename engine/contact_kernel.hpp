@@ -1,7 +1,7 @@
 #pragma once
-/// The contact law of contact_law.hpp over a batch of closed contacts held as a
-/// structure of arrays, written so that the compiler vectorises it (AVX2: four pairs
-/// per instruction). Every quantity is computed with the same operations in the same
+/// The contact law of contact_law.hpp over a block of consecutive pairs of the
+/// Verlet list, written so that the compiler vectorises it (AVX2: four pairs per
+/// instruction, AVX-512: eight). Every quantity is computed with the same operations in the same
 /// order as evaluate<>() (the reference), branches become selects, and with
 /// -ffp-contract=off vector sqrt, division, multiplication and addition round exactly
 /// like their scalar forms: the results are bit for bit those of evaluate<>()
@@ -24,58 +24,40 @@
 namespace rubble {
 inline namespace RUBBLE_KERNEL_NS {
 
-/// Where the kernel reads its inputs: the state's arrays, the list's pairs and their
-/// history, as flat arrays of doubles (a Vec3 is 3 doubles, a History 10).
+/// Where the kernel reads and writes: the state's arrays (a Vec3 is 3 doubles), and the
+/// list's pairs, their region pairs and their history columns (HistoryColumns order:
+/// sx sy sz Mx My Mz nx ny nz age).
 struct PairSource {
-    const std::uint32_t* pi; ///< slot i of each pair
-    const std::uint32_t* pj; ///< slot j of each pair
-    const double* x;         ///< positions, 3 per slot
-    const double* v;         ///< velocities, 3 per slot
-    const double* w;         ///< spins, 3 per slot
-    const double* r;         ///< radii
-    const double* m;         ///< masses
-    const double* hist;      ///< History of each pair: s, M, n, age (10 doubles)
-
-    /// The source of a state, a list's pairs and their histories.
-    static PairSource of(const State& s, const std::vector<std::uint32_t>& pi,
-                         const std::vector<std::uint32_t>& pj, const std::vector<History>& hist) {
-        static_assert(sizeof(Vec3) == 3 * sizeof(double), "Vec3 must be 3 packed doubles");
-        static_assert(sizeof(History) == 10 * sizeof(double) && offsetof(History, s) == 0 &&
-                          offsetof(History, M) == 24 && offsetof(History, n) == 48,
-                      "History must be s, M, n, age as 10 packed doubles");
-        return {pi.data(),
-                pj.data(),
-                reinterpret_cast<const double*>(s.x.data()),
-                reinterpret_cast<const double*>(s.v.data()),
-                reinterpret_cast<const double*>(s.w.data()),
-                s.r.data(),
-                s.m.data(),
-                reinterpret_cast<const double*>(hist.data())};
-    }
+    const std::uint32_t* pi;  ///< slot i of each pair
+    const std::uint32_t* pj;  ///< slot j of each pair
+    const std::int32_t* rp;   ///< region_pair of each pair (cohesion only)
+    const double* ca;         ///< PairConstants::coh_area of each pair (cohesion only)
+    const double* rr;         ///< PairConstants::roll_radius of each pair (rolling only)
+    const double* ir;         ///< PairConstants::roll_inertia of each pair (rolling only)
+    const double* x;          ///< positions, 3 per slot
+    const double* v;          ///< velocities, 3 per slot
+    const double* w;          ///< spins, 3 per slot
+    const double* r;          ///< radii
+    double* h[10];            ///< history columns, advanced in place
 };
 
-/// One batch of closed contacts: the region pair (given by the pair loop), the inputs
-/// as evaluate_batch() stages them from the source, and the results it leaves for the
-/// pair loop to scatter: forces, torques and the advanced history (without the age).
-struct ContactBatch {
-    static constexpr std::size_t N = 128; ///< contacts per batch
-    alignas(64) std::int32_t rp[N];       ///< region_pair of the contact (cohesion only)
-    // inputs, staged by evaluate_batch() from the source
+/// What evaluate_pairs() leaves for the pair loop to hand on, for one block of
+/// consecutive pairs of the list: whether each is closed, and a closed pair's force,
+/// torques and overlap (an open pair's values are undefined).
+struct ContactBlock {
+    static constexpr std::size_t N = 128;      ///< pairs per block
+    // inputs, gathered by slot (stage_pairs)
     alignas(64) double dx[N], dy[N], dz[N];    ///< x_i - x_j
     alignas(64) double ri[N], rj[N];           ///< radii
-    alignas(64) double mi[N], mj[N];           ///< masses (rolling only)
     alignas(64) double vx[N], vy[N], vz[N];    ///< v_i - v_j
     alignas(64) double wix[N], wiy[N], wiz[N]; ///< spin of i (friction, rolling)
     alignas(64) double wjx[N], wjy[N], wjz[N]; ///< spin of j
-    // history: staged, then overwritten in place with the advanced history
-    alignas(64) double sx[N], sy[N], sz[N]; ///< tangential spring s (friction only)
-    alignas(64) double Mx[N], My[N], Mz[N]; ///< rolling spring M (rolling only)
-    alignas(64) double nx[N], ny[N], nz[N]; ///< normal: n_prev in, n out
     // results
     alignas(64) double Fx[N], Fy[N], Fz[N];    ///< force on i
     alignas(64) double tix[N], tiy[N], tiz[N]; ///< torque on i
     alignas(64) double tjx[N], tjy[N], tjz[N]; ///< torque on j
     alignas(64) double ov[N];                  ///< xi / min(r_i, r_j)
+    alignas(64) std::int64_t closed[N];        ///< 1 when the pair is in contact, else 0
 };
 
 /// c ? a : b, as a bit blend that uses both a and b. With a plain ?: GCC sinks the
@@ -88,78 +70,85 @@ struct ContactBatch {
                                  (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
-/// Stages the inputs of the closed pairs idx[0 .. count) of the source in B as a
-/// structure of arrays (scalar loads and stores: cheaper here than the vector loop's
-/// emulated gathers). With kGeometry false the pair loop has already written the
-/// geometry (dx, dy, dz, ri, rj) while it sorted the closed pairs from the open ones.
-template <bool kCohesion, bool kFriction, bool kRolling, bool kGeometry>
-void stage_inputs(const PairSource& src, const std::uint32_t* idx, std::size_t count,
-                  ContactBatch& B) {
-    const double* X = src.x;
-    const double* V = src.v;
-    const double* W = src.w;
-    const double* H = src.hist;
-    const double* R = src.r;
-    const double* Ms = src.m;
-    const std::uint32_t* Pi = src.pi;
-    const std::uint32_t* Pj = src.pj;
+/// Stages the geometry of the pairs k0 .. k0 + count into B: d = x_i - x_j and the radii,
+/// read by slot. Scalar loads and stores: on the processors measured (AMD Zen 5) they are
+/// cheaper than vector gathers (bench/RESULTS.md).
+[[gnu::optimize("no-tree-vectorize")]] inline void stage_geometry(const PairSource& src,
+                                                                  std::size_t k0, std::size_t count,
+                                                                  ContactBlock& B) {
+    const std::uint32_t* __restrict Pi = src.pi + k0;
+    const std::uint32_t* __restrict Pj = src.pj + k0;
+    const double* __restrict X = src.x;
+    const double* __restrict R = src.r;
     for (std::size_t b = 0; b < count; ++b) {
-        const std::size_t k = idx[b];
-        const std::size_t i = Pi[k], j = Pj[k];
-        if constexpr (kGeometry) {
-            B.dx[b] = X[3 * i] - X[3 * j];
-            B.dy[b] = X[3 * i + 1] - X[3 * j + 1];
-            B.dz[b] = X[3 * i + 2] - X[3 * j + 2];
-            B.ri[b] = R[i];
-            B.rj[b] = R[j];
-        }
-        B.vx[b] = V[3 * i] - V[3 * j];
-        B.vy[b] = V[3 * i + 1] - V[3 * j + 1];
-        B.vz[b] = V[3 * i + 2] - V[3 * j + 2];
-        if constexpr (kFriction || kRolling) {
-            B.wix[b] = W[3 * i];
-            B.wiy[b] = W[3 * i + 1];
-            B.wiz[b] = W[3 * i + 2];
-            B.wjx[b] = W[3 * j];
-            B.wjy[b] = W[3 * j + 1];
-            B.wjz[b] = W[3 * j + 2];
-            const std::size_t hk = 10 * k; // the pair's History: s, M, n, age
-            B.nx[b] = H[hk + 6];
-            B.ny[b] = H[hk + 7];
-            B.nz[b] = H[hk + 8];
-            if constexpr (kFriction) {
-                B.sx[b] = H[hk];
-                B.sy[b] = H[hk + 1];
-                B.sz[b] = H[hk + 2];
-            }
-            if constexpr (kRolling) {
-                B.mi[b] = Ms[i];
-                B.mj[b] = Ms[j];
-                B.Mx[b] = H[hk + 3];
-                B.My[b] = H[hk + 4];
-                B.Mz[b] = H[hk + 5];
-            }
+        const std::size_t i3 = 3 * std::size_t(Pi[b]), j3 = 3 * std::size_t(Pj[b]);
+        B.dx[b] = X[i3] - X[j3];
+        B.dy[b] = X[i3 + 1] - X[j3 + 1];
+        B.dz[b] = X[i3 + 2] - X[j3 + 2];
+        B.ri[b] = R[Pi[b]];
+        B.rj[b] = R[Pj[b]];
+    }
+}
+
+/// Stages the relative velocity and (with kSpins) both spins of the block's pairs b0 .. b1.
+template <bool kSpins>
+[[gnu::optimize("no-tree-vectorize")]] void stage_motion(const PairSource& src, std::size_t k0,
+                                                         std::size_t b0, std::size_t b1,
+                                                         ContactBlock& B) {
+    const std::uint32_t* __restrict Pi = src.pi + k0;
+    const std::uint32_t* __restrict Pj = src.pj + k0;
+    const double* __restrict V = src.v;
+    const double* __restrict W = src.w;
+    for (std::size_t b = b0; b < b1; ++b) {
+        const std::size_t i3 = 3 * std::size_t(Pi[b]), j3 = 3 * std::size_t(Pj[b]);
+        B.vx[b] = V[i3] - V[j3];
+        B.vy[b] = V[i3 + 1] - V[j3 + 1];
+        B.vz[b] = V[i3 + 2] - V[j3 + 2];
+        if constexpr (kSpins) {
+            B.wix[b] = W[i3];
+            B.wiy[b] = W[i3 + 1];
+            B.wiz[b] = W[i3 + 2];
+            B.wjx[b] = W[j3];
+            B.wjy[b] = W[j3 + 1];
+            B.wjz[b] = W[j3 + 2];
         }
     }
 }
 
-/// evaluate<kCohesion, kFriction, kRolling>() over the first count staged contacts of
-/// B (count <= ContactBatch::N), with the geometry of the pair loop:
-/// d = x_i - x_j, xi = r_i + r_j - |d|, n = d / |d|. Results and the advanced history
-/// (without the age) go to B.
+/// evaluate<kCohesion, kFriction, kRolling>() over the block's staged pairs b0 .. b1 (list
+/// pairs k0 + b), closed or open, as one vector loop, the history loaded and stored as
+/// columns. A closed pair (|d|^2 < (r_i + r_j)^2, xi = r_i + r_j - |d|, n = d / |d|) gets
+/// the law, bit for bit, and its history advanced (the age too); an open one (whose lanes
+/// compute garbage, then discarded) gets its history zeroed. Results go to B.
 template <bool kCohesion, bool kFriction, bool kRolling>
-void evaluate_staged(std::size_t count, ContactBatch& B, const ContactParams& p, double dt) {
+void evaluate_group(const PairSource& src, std::size_t k0, std::size_t b0, std::size_t b1,
+                    ContactBlock& B, const ContactParams& p, double dt) {
     const double k_n = p.k_n, gamma_n = p.gamma_n, kt_ratio = p.kt_ratio, mu = p.mu;
     const double mu_r = p.mu_r, eta_r = p.eta_r;
     const double sig0 = p.sigma_yy[0], sig1 = p.sigma_yy[1], sig2 = p.sigma_yy[2];
     const bool clamp = p.clamp_normal;
+    const std::int32_t* __restrict RP = src.rp + k0;
+    const double* __restrict CA = src.ca + k0;
+    const double* __restrict RR = src.rr + k0;
+    const double* __restrict IR = src.ir + k0;
+    double* __restrict Hsx = src.h[0] + k0;
+    double* __restrict Hsy = src.h[1] + k0;
+    double* __restrict Hsz = src.h[2] + k0;
+    double* __restrict HMx = src.h[3] + k0;
+    double* __restrict HMy = src.h[4] + k0;
+    double* __restrict HMz = src.h[5] + k0;
+    double* __restrict Hnx = src.h[6] + k0;
+    double* __restrict Hny = src.h[7] + k0;
+    double* __restrict Hnz = src.h[8] + k0;
+    double* __restrict Hage = src.h[9] + k0;
 #pragma omp simd
-    for (std::size_t b = 0; b < count; ++b) {
-        // geometry, as the pair loop computes it
+    for (std::size_t b = b0; b < b1; ++b) {
+        // geometry, as the scalar pair loop computes it
         const double dx = B.dx[b], dy = B.dy[b], dz = B.dz[b];
         const double dist2 = (dx * dx + dy * dy) + dz * dz;
         const double ri = B.ri[b], rj = B.rj[b];
         const double rs = ri + rj;
+        const bool closed = !(dist2 >= rs * rs);
         const double dist = std::sqrt(dist2);
         const double xi = rs - dist;
         const double nx = dx / dist, ny = dy / dist, nz = dz / dist;
@@ -173,17 +162,16 @@ void evaluate_staged(std::size_t count, ContactBatch& B, const ContactParams& p,
         double fn = k_n * xi * sqrt_xi - gamma_n * vn;
         fn = (clamp && fn < 0.0) ? 0.0 : fn;
         if constexpr (kCohesion) {
-            const double ri2 = ri * ri, rj2 = rj * rj;
-            const std::int32_t rp = B.rp[b];
+            const std::int32_t rp = RP[b];
             const double sig = rp == 0 ? sig0 : (rp == 1 ? sig1 : sig2);
-            fn -= 2.0 * M_PI * ri2 * rj2 / (ri2 + rj2) * sig;
+            fn -= CA[b] * sig;
         }
         double Fx = fn * nx, Fy = fn * ny, Fz = fn * nz;
         double tix = 0.0, tiy = 0.0, tiz = 0.0;
         double tjx = 0.0, tjy = 0.0, tjz = 0.0;
         if constexpr (kFriction || kRolling) {
             const double fn_abs = std::abs(fn);
-            const double ax = B.nx[b], ay = B.ny[b], az = B.nz[b]; // previous normal
+            const double ax = Hnx[b], ay = Hny[b], az = Hnz[b]; // previous normal
             const bool first = ((ax * ax + ay * ay) + az * az) == 0.0;
             // NormalRotation(n_prev, n)
             const double kx = ay * nz - az * ny, ky = az * nx - ax * nz, kz = ax * ny - ay * nx;
@@ -206,7 +194,7 @@ void evaluate_staged(std::size_t count, ContactBatch& B, const ContactParams& p,
                 const double vcn = (vcx * nx + vcy * ny) + vcz * nz;
                 const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
                 // s = first ? 0 : rot(h.s)
-                const double hx = B.sx[b], hy = B.sy[b], hz = B.sz[b];
+                const double hx = Hsx[b], hy = Hsy[b], hz = Hsz[b];
                 const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
                 const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
                 const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
@@ -236,9 +224,9 @@ void evaluate_staged(std::size_t count, ContactBatch& B, const ContactParams& p,
                 sx = blend(slide, sxs, sx);
                 sy = blend(slide, sys, sy);
                 sz = blend(slide, szs, sz);
-                B.sx[b] = sx;
-                B.sy[b] = sy;
-                B.sz[b] = sz;
+                Hsx[b] = blend(closed, sx, 0.0);
+                Hsy[b] = blend(closed, sy, 0.0);
+                Hsz[b] = blend(closed, sz, 0.0);
                 Fx = Fx + ftx;
                 Fy = Fy + fty;
                 Fz = Fz + ftz;
@@ -251,10 +239,10 @@ void evaluate_staged(std::size_t count, ContactBatch& B, const ContactParams& p,
             }
             if constexpr (kRolling) {
                 // 3.3 rolling and twisting
-                const double Rr = ri * rj / (ri + rj);
+                const double Rr = RR[b];
                 const double kr = 2.25 * kn_sqrt_xi * mu_r * mu_r * Rr * Rr;
                 const double wrx = wix - wjx, wry = wiy - wjy, wrz = wiz - wjz;
-                const double hx = B.Mx[b], hy = B.My[b], hz = B.Mz[b];
+                const double hx = HMx[b], hy = HMy[b], hz = HMz[b];
                 const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
                 const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
                 const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
@@ -271,18 +259,15 @@ void evaluate_staged(std::size_t count, ContactBatch& B, const ContactParams& p,
                 const bool full = m2 >= mmax * mmax;
                 const double fs0 = mmax / std::sqrt(m2);
                 const double fs = blend(m2 > 0.0, fs0, 0.0);
-                const double mi = B.mi[b], mj = B.mj[b];
-                const double Ii = 1.4 * mi * ri * ri, Ij = 1.4 * mj * rj * rj;
-                const double Ir = Ii * Ij / (Ii + Ij);
-                const double damp = eta_r * 2.0 * std::sqrt(Ir * kr);
+                const double damp = eta_r * 2.0 * std::sqrt(IR[b] * kr);
                 const double Mxs = Mx * fs, Mys = My * fs, Mzs = Mz * fs;
                 const double Mxd = Mx - damp * wrx, Myd = My - damp * wry, Mzd = Mz - damp * wrz;
                 const double Mtx = blend(full, Mxs, Mxd);
                 const double Mty = blend(full, Mys, Myd);
                 const double Mtz = blend(full, Mzs, Mzd);
-                B.Mx[b] = blend(full, Mxs, Mx);
-                B.My[b] = blend(full, Mys, My);
-                B.Mz[b] = blend(full, Mzs, Mz);
+                HMx[b] = blend(closed, blend(full, Mxs, Mx), 0.0);
+                HMy[b] = blend(closed, blend(full, Mys, My), 0.0);
+                HMz[b] = blend(closed, blend(full, Mzs, Mz), 0.0);
                 tix = tix + Mtx;
                 tiy = tiy + Mty;
                 tiz = tiz + Mtz;
@@ -291,9 +276,20 @@ void evaluate_staged(std::size_t count, ContactBatch& B, const ContactParams& p,
                 tjz = tjz - Mtz;
             }
         }
-        B.nx[b] = nx;
-        B.ny[b] = ny;
-        B.nz[b] = nz;
+        if constexpr (!kFriction) { // unused, but an open pair's history ends whole
+            Hsx[b] = blend(closed, Hsx[b], 0.0);
+            Hsy[b] = blend(closed, Hsy[b], 0.0);
+            Hsz[b] = blend(closed, Hsz[b], 0.0);
+        }
+        if constexpr (!kRolling) {
+            HMx[b] = blend(closed, HMx[b], 0.0);
+            HMy[b] = blend(closed, HMy[b], 0.0);
+            HMz[b] = blend(closed, HMz[b], 0.0);
+        }
+        Hnx[b] = blend(closed, nx, 0.0);
+        Hny[b] = blend(closed, ny, 0.0);
+        Hnz[b] = blend(closed, nz, 0.0);
+        Hage[b] = blend(closed, Hage[b] + dt, 0.0);
         B.Fx[b] = Fx;
         B.Fy[b] = Fy;
         B.Fz[b] = Fz;
@@ -306,14 +302,22 @@ void evaluate_staged(std::size_t count, ContactBatch& B, const ContactParams& p,
     }
 }
 
-/// evaluate<kCohesion, kFriction, kRolling>() for the closed pairs idx[0 .. count) of
-/// the source (count <= ContactBatch::N): stage_inputs() then evaluate_staged(). The
-/// history's age is left to the caller.
+/// The contact law over the pairs k0 .. k0 + count of the source (count <= ContactBlock::N),
+/// closed or open, with the results in B: stage_geometry(), stage_motion(), the closed
+/// flags, evaluate_group().
 template <bool kCohesion, bool kFriction, bool kRolling>
-void evaluate_batch(const PairSource& src, const std::uint32_t* idx, std::size_t count,
-                    ContactBatch& B, const ContactParams& p, double dt) {
-    stage_inputs<kCohesion, kFriction, kRolling, true>(src, idx, count, B);
-    evaluate_staged<kCohesion, kFriction, kRolling>(count, B, p, dt);
+void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, ContactBlock& B,
+                    const ContactParams& p, double dt) {
+    stage_geometry(src, k0, count, B);
+    stage_motion<kFriction || kRolling>(src, k0, 0, count, B);
+#pragma omp simd
+    for (std::size_t b = 0; b < count; ++b) {
+        const double dx = B.dx[b], dy = B.dy[b], dz = B.dz[b];
+        const double dist2 = (dx * dx + dy * dy) + dz * dz;
+        const double rs = B.ri[b] + B.rj[b];
+        B.closed[b] = !(dist2 >= rs * rs) ? 1 : 0;
+    }
+    evaluate_group<kCohesion, kFriction, kRolling>(src, k0, 0, count, B, p, dt);
 }
 
 } // namespace RUBBLE_KERNEL_NS

@@ -77,6 +77,21 @@ struct NormalRotation {
     Vec3 operator()(const Vec3& x) const { return c * x + k.cross(x) + k * (k.dot(x) / opc); }
 };
 
+/// The parts of the law that depend on the two grains only, computed as evaluate<>()
+/// computes them (the pair loop keeps them per pair: NeighborList).
+struct PairConstants {
+    double coh_area;     ///< 2 pi r_i^2 r_j^2 / (r_i^2 + r_j^2): cohesion force over sigma_yy
+    double roll_radius;  ///< R_r = r_i r_j / (r_i + r_j)
+    /// I_r = I_i I_j / (I_i + I_j), each grain's inertia about the contact point
+    /// (parallel axes: (2/5) m r^2 + m r^2 = 1.4 m r^2)
+    double roll_inertia;
+};
+inline PairConstants pair_constants(double ri, double rj, double mi, double mj) {
+    const double ri2 = ri * ri, rj2 = rj * rj;
+    const double Ii = 1.4 * mi * ri * ri, Ij = 1.4 * mj * rj * rj;
+    return {2.0 * M_PI * ri2 * rj2 / (ri2 + rj2), ri * rj / (ri + rj), Ii * Ij / (Ii + Ij)};
+}
+
 /// Evaluates the contact law for one closed contact and advances its history.
 /// Terms are selected at compile time so that a scene without cohesion, friction
 /// or rolling pays nothing for them. Always inlined into the pair loop, so that the
@@ -95,8 +110,7 @@ template <bool kCohesion, bool kFriction, bool kRolling>
     if (p.clamp_normal && fn < 0.0) fn = 0.0;
     if constexpr (kCohesion) {
         // constant attraction while overlapping: 2 pi r_i^2 r_j^2 / (r_i^2 + r_j^2) sigma_yy
-        const double ri2 = g.ri * g.ri, rj2 = g.rj * g.rj;
-        fn -= 2.0 * M_PI * ri2 * rj2 / (ri2 + rj2) * g.sigma_yy;
+        fn -= pair_constants(g.ri, g.rj, g.mi, g.mj).coh_area * g.sigma_yy;
     }
     out.fn = fn;
     out.F = fn * n;
@@ -135,7 +149,8 @@ template <bool kCohesion, bool kFriction, bool kRolling>
         if constexpr (kRolling) {
             // 3.3 rolling and twisting: elastic-plastic spring-dashpot, Ai et al. 2011 (type
             // C), on the whole relative rotation (omega_i - omega_j) dt.
-            const double Rr = g.ri * g.rj / (g.ri + g.rj);
+            const PairConstants pc = pair_constants(g.ri, g.rj, g.mi, g.mj);
+            const double Rr = pc.roll_radius;
             const double kr = 2.25 * kn_sqrt_xi * p.mu_r * p.mu_r * Rr * Rr;
             const Vec3 wrel = g.wi - g.wj;
             Vec3 M = first ? Vec3::Zero() : rot(h.M);
@@ -147,10 +162,7 @@ template <bool kCohesion, bool kFriction, bool kRolling>
                 M *= (m2 > 0.0 ? mmax / std::sqrt(m2) : 0.0); // fully mobilised: no damping
                 Mt = M;
             } else {
-                // reduced inertia about the contact point (parallel axes): I + m r^2 = 1.4 m r^2
-                const double Ii = 1.4 * g.mi * g.ri * g.ri, Ij = 1.4 * g.mj * g.rj * g.rj;
-                const double Ir = Ii * Ij / (Ii + Ij);
-                Mt -= p.eta_r * 2.0 * std::sqrt(Ir * kr) * wrel;
+                Mt -= p.eta_r * 2.0 * std::sqrt(pc.roll_inertia * kr) * wrel;
             }
             h.M = M;
             out.tau_i += Mt;

@@ -23,7 +23,7 @@ Energies energies(const Simulation& sim) {
         const double xi = s.r[i] + s.r[j] - (s.x[i] - s.x[j]).norm();
         if (xi <= 0.0) continue;
         e.elastic += hertz_energy(p.k_n, xi);
-        const History& h = nl.hist[k];
+        const History h = nl.hist.get(k);
         const double kt = p.kt_ratio * hertz_tangent_stiffness(p.k_n, xi);
         e.spring += 0.5 * kt * h.s.squaredNorm();
         if (p.rolling()) {

@@ -188,17 +188,30 @@ void NeighborList::build(const State& s) {
             key[k] = pair_key(s.id[a], s.id[b]);
         }
     }
-    hist.assign(np, History{});
+    hist.assign(np);
     assign_history(std::move(old));
 
-    index(n);
+    index(s);
     x_ref = s.x;
     ++builds;
 }
 
-void NeighborList::index(std::size_t n) {
-    // Gather index, in pair order for every slot.
+void NeighborList::index(const State& s) {
+    // Gather index, in pair order for every slot; the region pair of every pair.
+    const std::size_t n = s.size();
     const std::size_t np = pi.size();
+    regions.resize(np);
+    coh_area.resize(np);
+    roll_radius.resize(np);
+    roll_inertia.resize(np);
+    for (std::size_t p = 0; p < np; ++p) {
+        const std::size_t i = pi[p], j = pj[p];
+        regions[p] = region_pair(s.region[i], s.region[j]);
+        const PairConstants c = pair_constants(s.r[i], s.r[j], s.m[i], s.m[j]);
+        coh_area[p] = c.coh_area;
+        roll_radius[p] = c.roll_radius;
+        roll_inertia[p] = c.roll_inertia;
+    }
     offset.assign(n + 1, 0);
     for (std::size_t p = 0; p < np; ++p) {
         ++offset[pi[p] + 1];
@@ -214,21 +227,26 @@ void NeighborList::index(std::size_t n) {
 }
 
 void NeighborList::assign(std::vector<std::uint32_t> pi_, std::vector<std::uint32_t> pj_,
-                          std::vector<std::uint64_t> key_, std::vector<History> hist_,
-                          std::vector<Vec3> x_ref_, std::uint64_t builds_, std::size_t n) {
-    const std::size_t np = pi_.size();
+                          std::vector<std::uint64_t> key_, HistoryColumns hist_,
+                          std::vector<Vec3> x_ref_, std::uint64_t builds_, const State& s) {
+    const std::size_t np = pi_.size(), n = s.size();
     if (pj_.size() != np || key_.size() != np || hist_.size() != np || x_ref_.size() != n)
         throw std::runtime_error("NeighborList::assign: arrays of inconsistent lengths");
-    for (std::size_t p = 0; p < np; ++p)
+    for (std::size_t p = 0; p < np; ++p) {
         if (pi_[p] >= n || pj_[p] >= n)
             throw std::runtime_error("NeighborList::assign: pair slot out of range");
+        if (!s.active[pi_[p]] || !s.active[pj_[p]])
+            throw std::runtime_error("NeighborList::assign: pair " + std::to_string(p) +
+                                     " joins an inactive grain (id " +
+                                     std::to_string(s.id[s.active[pi_[p]] ? pj_[p] : pi_[p]]) + ")");
+    }
     pi = std::move(pi_);
     pj = std::move(pj_);
     key = std::move(key_);
     hist = std::move(hist_);
     x_ref = std::move(x_ref_);
     builds = builds_;
-    index(n);
+    index(s);
 }
 
 void NeighborList::assign_history(std::vector<ContactRecord> old) {
@@ -237,21 +255,21 @@ void NeighborList::assign_history(std::vector<ContactRecord> old) {
     for (std::size_t p = 0; p < key.size(); ++p) {
         auto it = std::lower_bound(old.begin(), old.end(), key[p],
                                    [](const ContactRecord& c, std::uint64_t k) { return c.key < k; });
-        if (it != old.end() && it->key == key[p]) hist[p] = it->h;
+        if (it != old.end() && it->key == key[p]) hist.set(p, it->h);
     }
 }
 
 std::vector<ContactRecord> NeighborList::contacts() const {
     std::vector<ContactRecord> out;
     for (std::size_t p = 0; p < key.size(); ++p)
-        if (hist[p].age > 0.0) out.push_back({key[p], hist[p]});
+        if (hist.age(p) > 0.0) out.push_back({key[p], hist.get(p)});
     std::sort(out.begin(), out.end(),
               [](const ContactRecord& a, const ContactRecord& b) { return a.key < b.key; });
     return out;
 }
 
 void NeighborList::restore(const std::vector<ContactRecord>& records) {
-    for (auto& h : hist) h = History{};
+    hist.assign(key.size());
     std::vector<ContactRecord> sorted = records;
     std::sort(sorted.begin(), sorted.end(),
               [](const ContactRecord& a, const ContactRecord& b) { return a.key < b.key; });
@@ -260,7 +278,7 @@ void NeighborList::restore(const std::vector<ContactRecord>& records) {
         auto it = std::lower_bound(sorted.begin(), sorted.end(), key[p],
                                    [](const ContactRecord& c, std::uint64_t k) { return c.key < k; });
         if (it != sorted.end() && it->key == key[p]) {
-            hist[p] = it->h;
+            hist.set(p, it->h);
             ++matched;
         }
     }

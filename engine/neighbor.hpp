@@ -4,6 +4,7 @@
 #include "engine/contact_law.hpp"
 #include "engine/state.hpp"
 
+#include <array>
 #include <cstdint>
 #include <vector>
 
@@ -21,8 +22,53 @@ struct ContactRecord {
     History h;         ///< history, oriented from the lower id (i) to the higher (j)
 };
 
+/// The pairs' contact histories as ten columns of doubles (s, M and n by component, then
+/// the age), so that the pair loop loads and stores eight pairs' values as one vector.
+class HistoryColumns {
+public:
+    static constexpr int kColumns = 10; ///< sx sy sz Mx My Mz nx ny nz age
+    /// np zero histories.
+    void assign(std::size_t np) {
+        for (auto& c : m_col) c.assign(np, 0.0);
+    }
+    std::size_t size() const { return m_col[0].size(); }
+    double* column(int c) { return m_col[std::size_t(c)].data(); }
+    const double* column(int c) const { return m_col[std::size_t(c)].data(); }
+    double age(std::size_t k) const { return m_col[9][k]; }
+    History get(std::size_t k) const {
+        History h;
+        h.s = Vec3(m_col[0][k], m_col[1][k], m_col[2][k]);
+        h.M = Vec3(m_col[3][k], m_col[4][k], m_col[5][k]);
+        h.n = Vec3(m_col[6][k], m_col[7][k], m_col[8][k]);
+        h.age = m_col[9][k];
+        return h;
+    }
+    void set(std::size_t k, const History& h) {
+        for (int c = 0; c < 3; ++c) {
+            m_col[std::size_t(c)][k] = h.s[c];
+            m_col[std::size_t(3 + c)][k] = h.M[c];
+            m_col[std::size_t(6 + c)][k] = h.n[c];
+        }
+        m_col[9][k] = h.age;
+    }
+    /// The histories as rows (for the checkpoint, which stores them as before).
+    std::vector<History> rows() const {
+        std::vector<History> out(size());
+        for (std::size_t k = 0; k < out.size(); ++k) out[k] = get(k);
+        return out;
+    }
+    void assign_rows(const std::vector<History>& rows) {
+        assign(rows.size());
+        for (std::size_t k = 0; k < rows.size(); ++k) set(k, rows[k]);
+    }
+
+private:
+    std::array<std::vector<double>, kColumns> m_col;
+};
+
 /// Candidate pairs within r_i + r_j + skin, with per-pair history and the
-/// per-particle gather index. Pair (i, j) always has id[i] < id[j].
+/// per-particle gather index. Pair (i, j) always has id[i] < id[j], and both grains
+/// are active: a grain that leaves (MODEL 6) leaves the list at the rebuild that follows.
 class NeighborList {
 public:
     /// skin: extra distance beyond contact kept in the list [R].
@@ -31,7 +77,15 @@ public:
     double skin;                          ///< Verlet skin [R]
     std::vector<std::uint32_t> pi, pj;    ///< slots of each pair (id[pi] < id[pj])
     std::vector<std::uint64_t> key;       ///< pair_key of each pair
-    std::vector<History> hist;            ///< history of each pair (zero when open)
+    HistoryColumns hist;                  ///< history of each pair (zero when open)
+    /// Per-pair constants of the contact law, derived from the state at build and assign
+    /// with the law's own arithmetic (contact_law.hpp), so that the pair loop loads them
+    /// instead of computing them every step: region_pair() of the two grains; the
+    /// cohesion area 2 pi r_i^2 r_j^2 / (r_i^2 + r_j^2); the rolling radius
+    /// r_i r_j / (r_i + r_j); the reduced rotational inertia I_i I_j / (I_i + I_j) with
+    /// I = 1.4 m r^2.
+    std::vector<std::int32_t> regions;
+    std::vector<double> coh_area, roll_radius, roll_inertia;
     std::vector<std::uint32_t> offset;    ///< CSR: entries of slot k are [offset[k], offset[k+1])
     std::vector<std::uint32_t> entry;     ///< 2 * pair + (0 if the slot is pi, 1 if pj)
     std::vector<Vec3> x_ref;              ///< positions at the last build
@@ -48,17 +102,19 @@ public:
     std::vector<ContactRecord> contacts() const;
     /// Replaces the history with the given records (after build(); unknown keys are an error).
     void restore(const std::vector<ContactRecord>& records);
-    /// Re-creates a list saved as (pi, pj, key, hist, x_ref, builds) for n slots: the gather
-    /// index is rebuilt exactly as build() makes it, so stepping continues bit for bit.
+    /// Re-creates a list saved as (pi, pj, key, hist, x_ref, builds) for state s: the
+    /// gather index and the region pairs are rebuilt exactly as build() makes them, so
+    /// stepping continues bit for bit. A pair out of range or with an inactive grain is
+    /// an error.
     void assign(std::vector<std::uint32_t> pi_, std::vector<std::uint32_t> pj_,
-                std::vector<std::uint64_t> key_, std::vector<History> hist_,
-                std::vector<Vec3> x_ref_, std::uint64_t builds_, std::size_t n);
+                std::vector<std::uint64_t> key_, HistoryColumns hist_,
+                std::vector<Vec3> x_ref_, std::uint64_t builds_, const State& s);
     /// Number of pairs in the list.
     std::size_t size() const { return pi.size(); }
 
 private:
     void assign_history(std::vector<ContactRecord> old);
-    void index(std::size_t n);
+    void index(const State& s);
 };
 
 }  // namespace rubble

@@ -18,86 +18,50 @@ namespace rubble::RUBBLE_ISA_NS {
 
 namespace {
 
-// The pair loop runs over the list in blocks of ContactBatch::N pairs: a scalar pass
-// sorts the closed contacts of the block from the open ones without a branch, writing
-// their geometry (d, r_i, r_j) to the batch as it goes (an open pair's history ends);
-// evaluate_staged() (contact_kernel.hpp, bit for bit evaluate<>()) runs the law over
-// them vectorised after stage_inputs() has gathered velocities, spins and history by
-// index; a last pass writes the history back and hands each contact's force and
+// The pair loop runs over the list in blocks of ContactBlock::N consecutive pairs:
+// evaluate_pairs() (contact_kernel.hpp, bit for bit evaluate<>()) runs the law over
+// every pair of the block as one vector loop, gathering the grains' values by slot and
+// advancing the history columns in place (an open pair's history ends); a scalar pass
+// then lists the block's closed pairs without a branch, and hands each one's force and
 // torques on: directly to the grains, in pair order, or to the per-pair records for a
 // gather that sums every slot's pairs in pair order too (the same bits).
 template <bool kCoh, bool kFric, bool kRoll, bool kDirect>
 PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
     const std::size_t np = a.np;
-    constexpr std::size_t kB = ContactBatch::N;
-    static_assert(kB % 8 == 0, "a block pads its closed pairs to whole vectors of 8");
+    constexpr std::size_t kB = ContactBlock::N;
     const std::size_t nblocks = (np + kB - 1) / kB;
     std::size_t contacts = 0;
     double maxov = 0.0;
     std::size_t maxp = 0;
-    const double* X = a.x;
-    const double* R = a.r;
-    double* H = a.hist;
     if constexpr (kDirect) {
         std::memset(a.f, 0, 3 * a.n * sizeof(double));
         std::memset(a.tau, 0, 3 * a.n * sizeof(double));
     }
-    const PairSource src{a.pi, a.pj, a.x, a.v, a.w, a.r, a.m, a.hist};
+    PairSource src{a.pi, a.pj, a.rp, a.ca, a.rr, a.ir, a.x, a.v, a.w, a.r, {}};
+    for (int c = 0; c < 10; ++c) src.h[c] = a.h[c];
 #pragma omp parallel if(!kDirect)
     {
         double my_max = 0.0;
         std::size_t my_p = 0;
-        ContactBatch B;
+        ContactBlock B;
         std::uint32_t idx[kB], open[kB]; // closed and open pairs of a block
 #pragma omp for schedule(static) reduction(+ : contacts)
         for (std::size_t blk = 0; blk < nblocks; ++blk) {
-            const std::size_t k0 = blk * kB, k1 = k0 + kB < np ? k0 + kB : np;
-            // Branch-free compaction: the block's closed pairs to idx (and their
-            // geometry to B), its open ones to open.
+            const std::size_t k0 = blk * kB, len = k0 + kB < np ? kB : np - k0;
+            evaluate_pairs<kCoh, kFric, kRoll>(src, k0, len, B, p, dt);
             std::size_t nb = 0, no = 0;
-            for (std::size_t k = k0; k < k1; ++k) {
-                const std::size_t i = a.pi[k], j = a.pj[k];
-                const double dx = X[3 * i] - X[3 * j];
-                const double dy = X[3 * i + 1] - X[3 * j + 1];
-                const double dz = X[3 * i + 2] - X[3 * j + 2];
-                const double dist2 = (dx * dx + dy * dy) + dz * dz;
-                const double ri = R[i], rj = R[j];
-                const double rs = ri + rj;
-                const bool closed = !(dist2 >= rs * rs) & (a.active[i] != 0) & (a.active[j] != 0);
-                idx[nb] = std::uint32_t(k);
-                B.dx[nb] = dx;
-                B.dy[nb] = dy;
-                B.dz[nb] = dz;
-                B.ri[nb] = ri;
-                B.rj[nb] = rj;
-                open[no] = std::uint32_t(k);
-                if constexpr (kCoh) B.rp[nb] = region_pair(a.region[i], a.region[j]);
+            for (std::size_t b = 0; b < len; ++b) {
+                const bool closed = B.closed[b] != 0;
+                idx[nb] = std::uint32_t(b);
+                open[no] = std::uint32_t(b);
                 nb += closed;
                 no += !closed;
             }
-            for (std::size_t o = 0; o < no; ++o) {
-                // the contact opened: its history ends (written only if there was one)
-                const std::size_t k = open[o];
-                if (H[10 * k + 9] != 0.0) std::memset(H + 10 * k, 0, 10 * sizeof(double));
-                if constexpr (!kDirect) std::memset(a.out + 9 * k, 0, 9 * sizeof(double));
-            }
-            // pad to whole vectors with copies of the last closed pair (their results are
-            // not used), so that the kernel never runs its scalar remainder loop
-            std::size_t nv = nb;
-            if (nb > 0)
-                for (; nv % 8 != 0; ++nv) {
-                    idx[nv] = idx[nb - 1];
-                    B.dx[nv] = B.dx[nb - 1];
-                    B.dy[nv] = B.dy[nb - 1];
-                    B.dz[nv] = B.dz[nb - 1];
-                    B.ri[nv] = B.ri[nb - 1];
-                    B.rj[nv] = B.rj[nb - 1];
-                    if constexpr (kCoh) B.rp[nv] = B.rp[nb - 1];
-                }
-            stage_inputs<kCoh, kFric, kRoll, false>(src, idx, nv, B);
-            evaluate_staged<kCoh, kFric, kRoll>(nv, B, p, dt);
-            for (std::size_t b = 0; b < nb; ++b) {
-                const std::size_t k = idx[b];
+            if constexpr (!kDirect)
+                for (std::size_t o = 0; o < no; ++o)
+                    std::memset(a.out + 9 * (k0 + open[o]), 0, 9 * sizeof(double));
+            for (std::size_t c = 0; c < nb; ++c) {
+                const std::size_t b = idx[c], k = k0 + b;
                 if constexpr (kDirect) {
                     double* fi = a.f + 3 * a.pi[k];
                     double* fj = a.f + 3 * a.pj[k];
@@ -127,21 +91,6 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
                     o[7] = B.tjy[b];
                     o[8] = B.tjz[b];
                 }
-                double* h = H + 10 * k;
-                if constexpr (kFric) {
-                    h[0] = B.sx[b];
-                    h[1] = B.sy[b];
-                    h[2] = B.sz[b];
-                }
-                if constexpr (kRoll) {
-                    h[3] = B.Mx[b];
-                    h[4] = B.My[b];
-                    h[5] = B.Mz[b];
-                }
-                h[6] = B.nx[b];
-                h[7] = B.ny[b];
-                h[8] = B.nz[b];
-                h[9] += dt;
                 const double ov = B.ov[b];
                 if (ov > my_max || (ov == my_max && k < my_p)) {
                     my_max = ov;

@@ -14,21 +14,24 @@
 
 namespace rubble {
 
-/// What the pair loop reads and writes, as flat arrays (a Vec3 is 3 doubles, a History
-/// 10: s, M, n, age; a pair's force record 9: F, tau_i, tau_j).
+class NeighborList;
+
+/// What the pair loop reads and writes, as flat arrays (a Vec3 is 3 doubles; a pair's
+/// force record 9: F, tau_i, tau_j). Every pair joins two active grains (NeighborList).
 struct PairLoopArgs {
-    const double* x;              ///< positions, 3 per slot
-    const double* v;              ///< velocities, 3 per slot
-    const double* w;              ///< spins, 3 per slot
-    const double* r;              ///< radii
-    const double* m;              ///< masses
-    const std::uint8_t* active;   ///< 1 while the grain takes part
-    const std::uint8_t* region;   ///< region of each slot
-    std::size_t n = 0;            ///< slots
-    const std::uint32_t* pi;      ///< slot i of each pair
-    const std::uint32_t* pj;      ///< slot j of each pair
-    double* hist;                 ///< History of each pair
-    std::size_t np = 0;           ///< pairs
+    const double* x = nullptr;         ///< positions, 3 per slot
+    const double* v = nullptr;         ///< velocities, 3 per slot
+    const double* w = nullptr;         ///< spins, 3 per slot
+    const double* r = nullptr;         ///< radii
+    std::size_t n = 0;                 ///< slots
+    const std::uint32_t* pi = nullptr; ///< slot i of each pair
+    const std::uint32_t* pj = nullptr; ///< slot j of each pair
+    const std::int32_t* rp = nullptr;  ///< region_pair of each pair
+    const double* ca = nullptr;        ///< PairConstants::coh_area of each pair
+    const double* rr = nullptr;        ///< PairConstants::roll_radius of each pair
+    const double* ir = nullptr;        ///< PairConstants::roll_inertia of each pair
+    double* h[10] = {};                ///< history columns (HistoryColumns), advanced in place
+    std::size_t np = 0;                ///< pairs
     /// direct: forces and torques added to f and tau (3 per slot, zeroed first), serially
     /// in pair order; otherwise each pair's record goes to out (9 per pair; zero for an
     /// open pair) for a gather, and the blocks run in parallel.
@@ -49,6 +52,9 @@ struct PairLoopResult {
 inline int law_terms(const ContactParams& p) {
     return (p.cohesion() ? 4 : 0) + (p.friction() ? 2 : 0) + (p.rolling() ? 1 : 0);
 }
+
+/// The arrays of a state and its list, for the pair loop (direct, with f and tau unset).
+PairLoopArgs pair_loop_args(const State& s, NeighborList& nl);
 
 using PairLoopFn = PairLoopResult (*)(const PairLoopArgs&, const ContactParams&, double dt,
                                       int terms);

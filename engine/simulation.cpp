@@ -77,23 +77,31 @@ void force_pair_loop(PairLoopFn fn) {
     g_forced_pair_loop = fn;
 }
 
+PairLoopArgs pair_loop_args(const State& s, NeighborList& nl) {
+    static_assert(sizeof(Vec3) == 3 * sizeof(double), "Vec3 must be 3 packed doubles");
+    PairLoopArgs a;
+    a.x = reinterpret_cast<const double*>(s.x.data());
+    a.v = reinterpret_cast<const double*>(s.v.data());
+    a.w = reinterpret_cast<const double*>(s.w.data());
+    a.r = s.r.data();
+    a.n = s.size();
+    a.pi = nl.pi.data();
+    a.pj = nl.pj.data();
+    a.rp = nl.regions.data();
+    a.ca = nl.coh_area.data();
+    a.rr = nl.roll_radius.data();
+    a.ir = nl.roll_inertia.data();
+    for (int c = 0; c < HistoryColumns::kColumns; ++c) a.h[c] = nl.hist.column(c);
+    a.np = nl.size();
+    return a;
+}
+
 void Simulation::contact_forces() {
     State& s = state;
     NeighborList& nl = neighbors;
     const std::size_t np = nl.size();
     static_assert(sizeof(PairForce) == 9 * sizeof(double), "PairForce must be 9 packed doubles");
-    PairLoopArgs a{reinterpret_cast<const double*>(s.x.data()),
-                   reinterpret_cast<const double*>(s.v.data()),
-                   reinterpret_cast<const double*>(s.w.data()),
-                   s.r.data(),
-                   s.m.data(),
-                   s.active.data(),
-                   s.region.data(),
-                   s.size(),
-                   nl.pi.data(),
-                   nl.pj.data(),
-                   reinterpret_cast<double*>(nl.hist.data()),
-                   np};
+    PairLoopArgs a = pair_loop_args(s, nl);
     // Serial below 20 000 pairs: the study's N = 3000 aggregate (13 657 pairs) gains
     // nothing from a second thread in the pair loop, and its whole step lost 15 % to it
     // (0.50-0.56 ms against 0.43-0.44 serial, bench step --threads 2); 30 000 balls

@@ -385,7 +385,9 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         double skin;
         std::vector<std::uint32_t> pi, pj;
         std::vector<std::uint64_t> key;
-        std::vector<History> hist;
+        HistoryColumns hist;
+        std::vector<std::int32_t> regions;                       // derived at assign
+        std::vector<double> coh_area, roll_radius, roll_inertia; // derived at assign
         std::vector<std::uint32_t> offset, entry;
         std::vector<Vec3> x_ref;
         std::uint64_t builds;

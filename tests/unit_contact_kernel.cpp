@@ -130,34 +130,80 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
     const double dt = 1e-4;
     for (int trial = 0; trial < 200; ++trial) {
         const ContactParams p = random_params(rng, (kC ? 4 : 0) + (kF ? 2 : 0) + (kR ? 1 : 0));
-        const std::size_t count = 1 + std::size_t(rng.next() % ContactBatch::N);
-        // pair b is slots (2 b + 1, 2 b) at list index count - 1 - b (idx reversed, so
-        // that the kernel's index gathers are exercised)
+        const std::size_t count = 1 + std::size_t(rng.next() % ContactBlock::N);
+        // the block starts at list index k0 (the pairs before it must stay untouched); pair
+        // b's grains sit at shuffled slots, so that the gathers by slot are exercised; one
+        // pair in ten is open (a little apart, with a stale history that must end)
+        const std::size_t k0 = std::size_t(rng.next() % 5), np = k0 + count;
+        std::vector<std::uint32_t> slot(2 * count);
+        std::iota(slot.begin(), slot.end(), 0u);
+        for (std::size_t a = slot.size(); a > 1; --a)
+            std::swap(slot[a - 1], slot[std::size_t(rng.next() % a)]);
         State st;
-        ContactBatch B;
-        std::vector<std::uint32_t> pi(count), pj(count), idx(count);
-        std::vector<History> hist(count);
+        st.x.resize(2 * count);
+        st.v.resize(2 * count);
+        st.w.resize(2 * count);
+        st.r.resize(2 * count);
+        st.m.resize(2 * count);
+        st.region.assign(2 * count, 0);
+        ContactBlock B;
+        std::vector<std::uint32_t> pi(np, 0), pj(np, 0);
+        std::vector<std::int32_t> rps(np, 0);
+        std::vector<double> ca(np, 0.0), rr(np, 0.0), ir(np, 0.0);
+        HistoryColumns hist;
+        hist.assign(np);
+        History untouched;
+        untouched.s = Vec3(1, 2, 3);
+        untouched.M = Vec3(4, 5, 6);
+        untouched.n = Vec3(0, 0, 1);
+        untouched.age = 7.0;
+        for (std::size_t k = 0; k < k0; ++k) hist.set(k, untouched);
         std::vector<RandomPair> pairs(count);
+        std::vector<bool> closed(count);
         std::vector<ContactForce> ref(count);
         std::vector<History> ref_h(count);
         for (std::size_t b = 0; b < count; ++b) {
             RandomPair& q = pairs[b];
             q = random_pair(rng, p);
-            const std::size_t k = count - 1 - b;
-            idx[b] = std::uint32_t(k);
-            pj[k] = std::uint32_t(st.add(q.xj, q.rj, q.mj, std::uint32_t(2 * b)));
-            pi[k] = std::uint32_t(st.add(q.xi, q.ri, q.mi, std::uint32_t(2 * b + 1)));
-            st.v[pi[k]] = q.vi;
-            st.v[pj[k]] = q.vj;
-            st.w[pi[k]] = q.wi;
-            st.w[pj[k]] = q.wj;
+            closed[b] = rng.uniform() >= 0.1;
+            if (!closed[b]) { // move i out of contact along the normal
+                const Vec3 n = (q.xi - q.xj).normalized();
+                q.xi = q.xj + (q.ri + q.rj) * (1.0 + rng.uniform(1e-9, 0.2)) * n;
+                if (q.h.age == 0.0) {
+                    q.h.n = n;
+                    q.h.s = Vec3(1e-3, 0, 0);
+                    q.h.age = 1.0;
+                }
+            }
+            const std::size_t k = k0 + b;
+            const std::uint32_t si = slot[2 * b], sj = slot[2 * b + 1];
+            pi[k] = si;
+            pj[k] = sj;
+            st.x[si] = q.xi;
+            st.x[sj] = q.xj;
+            st.r[si] = q.ri;
+            st.r[sj] = q.rj;
+            st.m[si] = q.mi;
+            st.m[sj] = q.mj;
+            st.v[si] = q.vi;
+            st.v[sj] = q.vj;
+            st.w[si] = q.wi;
+            st.w[sj] = q.wj;
             // the strength comes from the region pair: one of the three, or zero
             const int rp = int(rng.next() % 3);
-            st.region[pi[k]] = std::uint8_t(rp == 2 ? 1 : 0);
-            st.region[pj[k]] = std::uint8_t(rp >= 1 ? 1 : 0);
+            st.region[si] = std::uint8_t(rp == 2 ? 1 : 0);
+            st.region[sj] = std::uint8_t(rp >= 1 ? 1 : 0);
             q.sigma = p.sigma_yy[std::size_t(rp)];
-            B.rp[b] = region_pair(st.region[pi[k]], st.region[pj[k]]);
-            hist[k] = q.h;
+            rps[k] = region_pair(st.region[si], st.region[sj]);
+            const PairConstants pc = pair_constants(q.ri, q.rj, q.mi, q.mj);
+            ca[k] = pc.coh_area;
+            rr[k] = pc.roll_radius;
+            ir[k] = pc.roll_inertia;
+            hist.set(k, q.h);
+            if (!closed[b]) {
+                ref_h[b] = History{};
+                continue;
+            }
             const Vec3 d = q.xi - q.xj;
             const double dist2 = d.squaredNorm();
             const double rs = q.ri + q.rj;
@@ -204,23 +250,42 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
                 ++cov.clamped;
             if (ref[b].fn < 0.0)
                 ++cov.attractive;
-            ref_h[b].age = q.h.age; // the kernel leaves the age to the caller
         }
-        const PairSource src = PairSource::of(st, pi, pj, hist);
-        evaluate_batch<kC, kF, kR>(src, idx.data(), count, B, p, dt);
+        PairSource src{pi.data(),
+                       pj.data(),
+                       rps.data(),
+                       ca.data(),
+                       rr.data(),
+                       ir.data(),
+                       reinterpret_cast<const double*>(st.x.data()),
+                       reinterpret_cast<const double*>(st.v.data()),
+                       reinterpret_cast<const double*>(st.w.data()),
+                       st.r.data(),
+                       {}};
+        for (int c = 0; c < HistoryColumns::kColumns; ++c)
+            src.h[c] = hist.column(c);
+        evaluate_pairs<kC, kF, kR>(src, k0, count, B, p, dt);
+        for (std::size_t k = 0; k < k0; ++k) {
+            const History h = hist.get(k);
+            ASSERT_TRUE(same_bits(h.s, untouched.s) && same_bits(h.M, untouched.M) &&
+                        same_bits(h.n, untouched.n) && same_bits(h.age, untouched.age))
+                << "pair " << k << " before the block";
+        }
         for (std::size_t b = 0; b < count; ++b) {
-            SCOPED_TRACE(::testing::Message() << "trial " << trial << " pair " << b);
+            SCOPED_TRACE(::testing::Message() << "trial " << trial << " pair " << b
+                                              << (closed[b] ? " closed" : " open"));
+            const History h = hist.get(k0 + b);
+            ASSERT_EQ(B.closed[b], closed[b] ? 1 : 0);
+            ASSERT_TRUE(same_bits(h.n, ref_h[b].n));
+            ASSERT_TRUE(same_bits(h.s, ref_h[b].s));
+            ASSERT_TRUE(same_bits(h.M, ref_h[b].M));
+            ASSERT_TRUE(same_bits(h.age, ref_h[b].age));
+            if (!closed[b])
+                continue;
             const ContactForce& r = ref[b];
             ASSERT_TRUE(same_bits(Vec3(B.Fx[b], B.Fy[b], B.Fz[b]), r.F));
             ASSERT_TRUE(same_bits(Vec3(B.tix[b], B.tiy[b], B.tiz[b]), r.tau_i));
             ASSERT_TRUE(same_bits(Vec3(B.tjx[b], B.tjy[b], B.tjz[b]), r.tau_j));
-            ASSERT_TRUE(same_bits(Vec3(B.nx[b], B.ny[b], B.nz[b]), ref_h[b].n));
-            if (kF) {
-                ASSERT_TRUE(same_bits(Vec3(B.sx[b], B.sy[b], B.sz[b]), ref_h[b].s));
-            }
-            if (kR) {
-                ASSERT_TRUE(same_bits(Vec3(B.Mx[b], B.My[b], B.Mz[b]), ref_h[b].M));
-            }
             const double xi =
                 (pairs[b].ri + pairs[b].rj) - std::sqrt((pairs[b].xi - pairs[b].xj).squaredNorm());
             ASSERT_TRUE(same_bits(B.ov[b], xi / std::min(pairs[b].ri, pairs[b].rj)));
@@ -294,8 +359,8 @@ void reference_forces(const State& s, NeighborList& nl, const ContactParams& p, 
         pf[k].tau_i.setZero();
         pf[k].tau_j.setZero();
         if (dist2 >= rs * rs || !s.active[i] || !s.active[j]) {
-            if (nl.hist[k].age != 0.0)
-                nl.hist[k] = History{};
+            if (nl.hist.age(k) != 0.0)
+                nl.hist.set(k, History{});
             continue;
         }
         const double dist = std::sqrt(dist2);
@@ -312,7 +377,9 @@ void reference_forces(const State& s, NeighborList& nl, const ContactParams& p, 
         g.wj = s.w[j];
         g.sigma_yy = p.sigma_yy[std::size_t(region_pair(s.region[i], s.region[j]))];
         g.dt = dt;
-        pf[k] = evaluate<kC, kF, kR>(g, p, nl.hist[k]);
+        History h = nl.hist.get(k);
+        pf[k] = evaluate<kC, kF, kR>(g, p, h); // advances the age too
+        nl.hist.set(k, h);
         ++contacts;
     }
     const std::size_t n = s.size();
@@ -369,11 +436,7 @@ void run_pair_loop(PairLoopFn fn, bool direct, const State& s, NeighborList& nl,
     f.assign(n, Vec3::Constant(7.0)); // the direct loop must zero them itself
     tau.assign(n, Vec3::Constant(7.0));
     std::vector<double> rec(9 * np, 3.0); // records of open pairs must be zeroed too
-    PairLoopArgs a{reinterpret_cast<const double*>(s.x.data()),
-                   reinterpret_cast<const double*>(s.v.data()),
-                   reinterpret_cast<const double*>(s.w.data()),
-                   s.r.data(), s.m.data(), s.active.data(), s.region.data(), n,
-                   nl.pi.data(), nl.pj.data(), reinterpret_cast<double*>(nl.hist.data()), np};
+    PairLoopArgs a = pair_loop_args(s, nl);
     a.direct = direct;
     a.f = reinterpret_cast<double*>(f.data());
     a.tau = reinterpret_cast<double*>(tau.data());
@@ -438,10 +501,11 @@ template <bool kC, bool kF, bool kR> void check_pair_loop(std::uint64_t seed) {
                     ASSERT_TRUE(same_bits(tc[i], tau[i])) << "slot " << i;
                 }
                 for (std::size_t k = 0; k < c.size(); ++k) {
-                    ASSERT_TRUE(same_bits(c.hist[k].s, ref.hist[k].s)) << "pair " << k;
-                    ASSERT_TRUE(same_bits(c.hist[k].M, ref.hist[k].M)) << "pair " << k;
-                    ASSERT_TRUE(same_bits(c.hist[k].n, ref.hist[k].n)) << "pair " << k;
-                    ASSERT_TRUE(same_bits(c.hist[k].age, ref.hist[k].age)) << "pair " << k;
+                    const History hc = c.hist.get(k), hr = ref.hist.get(k);
+                    ASSERT_TRUE(same_bits(hc.s, hr.s)) << "pair " << k;
+                    ASSERT_TRUE(same_bits(hc.M, hr.M)) << "pair " << k;
+                    ASSERT_TRUE(same_bits(hc.n, hr.n)) << "pair " << k;
+                    ASSERT_TRUE(same_bits(hc.age, hr.age)) << "pair " << k;
                 }
             }
         ASSERT_GT(contacts, 100u);
@@ -453,7 +517,7 @@ template <bool kC, bool kF, bool kR> void check_pair_loop(std::uint64_t seed) {
         }
         for (std::size_t k = 0; k < ref.size(); ++k) {
             SCOPED_TRACE(::testing::Message() << "evaluation " << it << " pair " << k);
-            const History &a = sim.neighbors.hist[k], &b = ref.hist[k];
+            const History a = sim.neighbors.hist.get(k), b = ref.hist.get(k);
             ASSERT_TRUE(same_bits(a.s, b.s));
             ASSERT_TRUE(same_bits(a.M, b.M));
             ASSERT_TRUE(same_bits(a.n, b.n));

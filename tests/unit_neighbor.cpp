@@ -57,10 +57,12 @@ bool same_history(const History& a, const History& b) {
 void stamp_history(NeighborList& nl) {
     for (std::size_t p = 0; p < nl.size(); ++p) {
         const double k = double(nl.key[p] % 100003);
-        nl.hist[p].s = Vec3(k, 1.0, -2.0) * 1e-6;
-        nl.hist[p].M = Vec3(-1.0, k, 3.0) * 1e-7;
-        nl.hist[p].n = Vec3(0.0, 0.0, 1.0);
-        nl.hist[p].age = 1e-3 * (1.0 + k);
+        History h;
+        h.s = Vec3(k, 1.0, -2.0) * 1e-6;
+        h.M = Vec3(-1.0, k, 3.0) * 1e-7;
+        h.n = Vec3(0.0, 0.0, 1.0);
+        h.age = 1e-3 * (1.0 + k);
+        nl.hist.set(p, h);
     }
 }
 
