@@ -46,7 +46,7 @@ struct PairSource {
 /// torques and overlap (an open pair's values are undefined).
 struct ContactBlock {
     static constexpr std::size_t N = 128;      ///< pairs per block
-    // inputs, gathered by slot (stage_pairs)
+    // inputs, read by slot (stage_pairs)
     alignas(64) double dx[N], dy[N], dz[N];    ///< x_i - x_j
     alignas(64) double ri[N], rj[N];           ///< radii
     alignas(64) double vx[N], vy[N], vz[N];    ///< v_i - v_j
@@ -70,37 +70,26 @@ struct ContactBlock {
                                  (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
-/// Stages the geometry of the pairs k0 .. k0 + count into B: d = x_i - x_j and the radii,
-/// read by slot. Scalar loads and stores: on the processors measured (AMD Zen 5) they are
-/// cheaper than vector gathers (bench/RESULTS.md).
-[[gnu::optimize("no-tree-vectorize")]] inline void stage_geometry(const PairSource& src,
-                                                                  std::size_t k0, std::size_t count,
-                                                                  ContactBlock& B) {
+/// Stages the pairs k0 .. k0 + count into B, read by slot: d = x_i - x_j, the radii, the
+/// relative velocity and (with kSpins) both spins. Scalar loads and stores: on the
+/// processor measured (AMD Zen 5) they are cheaper than vector gathers (bench/RESULTS.md).
+template <bool kSpins>
+[[gnu::optimize("no-tree-vectorize")]] void stage_pairs(const PairSource& src, std::size_t k0,
+                                                        std::size_t count, ContactBlock& B) {
     const std::uint32_t* __restrict Pi = src.pi + k0;
     const std::uint32_t* __restrict Pj = src.pj + k0;
     const double* __restrict X = src.x;
+    const double* __restrict V = src.v;
+    const double* __restrict W = src.w;
     const double* __restrict R = src.r;
     for (std::size_t b = 0; b < count; ++b) {
-        const std::size_t i3 = 3 * std::size_t(Pi[b]), j3 = 3 * std::size_t(Pj[b]);
+        const std::size_t i = Pi[b], j = Pj[b];
+        const std::size_t i3 = 3 * i, j3 = 3 * j;
         B.dx[b] = X[i3] - X[j3];
         B.dy[b] = X[i3 + 1] - X[j3 + 1];
         B.dz[b] = X[i3 + 2] - X[j3 + 2];
-        B.ri[b] = R[Pi[b]];
-        B.rj[b] = R[Pj[b]];
-    }
-}
-
-/// Stages the relative velocity and (with kSpins) both spins of the block's pairs b0 .. b1.
-template <bool kSpins>
-[[gnu::optimize("no-tree-vectorize")]] void stage_motion(const PairSource& src, std::size_t k0,
-                                                         std::size_t b0, std::size_t b1,
-                                                         ContactBlock& B) {
-    const std::uint32_t* __restrict Pi = src.pi + k0;
-    const std::uint32_t* __restrict Pj = src.pj + k0;
-    const double* __restrict V = src.v;
-    const double* __restrict W = src.w;
-    for (std::size_t b = b0; b < b1; ++b) {
-        const std::size_t i3 = 3 * std::size_t(Pi[b]), j3 = 3 * std::size_t(Pj[b]);
+        B.ri[b] = R[i];
+        B.rj[b] = R[j];
         B.vx[b] = V[i3] - V[j3];
         B.vy[b] = V[i3 + 1] - V[j3 + 1];
         B.vz[b] = V[i3 + 2] - V[j3 + 2];
@@ -115,14 +104,14 @@ template <bool kSpins>
     }
 }
 
-/// evaluate<kCohesion, kFriction, kRolling>() over the block's staged pairs b0 .. b1 (list
-/// pairs k0 + b), closed or open, as one vector loop, the history loaded and stored as
+/// evaluate<kCohesion, kFriction, kRolling>() over the block's first count staged pairs
+/// (list pairs k0 + b), closed or open, as one vector loop, the history loaded and stored as
 /// columns. A closed pair (|d|^2 < (r_i + r_j)^2, xi = r_i + r_j - |d|, n = d / |d|) gets
 /// the law, bit for bit, and its history advanced (the age too); an open one (whose lanes
 /// compute garbage, then discarded) gets its history zeroed. Results go to B.
 template <bool kCohesion, bool kFriction, bool kRolling>
-void evaluate_group(const PairSource& src, std::size_t k0, std::size_t b0, std::size_t b1,
-                    ContactBlock& B, const ContactParams& p, double dt) {
+void evaluate_group(const PairSource& src, std::size_t k0, std::size_t count, ContactBlock& B,
+                    const ContactParams& p, double dt) {
     const double k_n = p.k_n, gamma_n = p.gamma_n, kt_ratio = p.kt_ratio, mu = p.mu;
     const double mu_r = p.mu_r, eta_r = p.eta_r;
     const double sig0 = p.sigma_yy[0], sig1 = p.sigma_yy[1], sig2 = p.sigma_yy[2];
@@ -142,7 +131,7 @@ void evaluate_group(const PairSource& src, std::size_t k0, std::size_t b0, std::
     double* __restrict Hnz = src.h[8] + k0;
     double* __restrict Hage = src.h[9] + k0;
 #pragma omp simd
-    for (std::size_t b = b0; b < b1; ++b) {
+    for (std::size_t b = 0; b < count; ++b) {
         // geometry, as the scalar pair loop computes it
         const double dx = B.dx[b], dy = B.dy[b], dz = B.dz[b];
         const double dist2 = (dx * dx + dy * dy) + dz * dz;
@@ -303,13 +292,11 @@ void evaluate_group(const PairSource& src, std::size_t k0, std::size_t b0, std::
 }
 
 /// The contact law over the pairs k0 .. k0 + count of the source (count <= ContactBlock::N),
-/// closed or open, with the results in B: stage_geometry(), stage_motion(), the closed
-/// flags, evaluate_group().
+/// closed or open, with the results in B: stage_pairs(), the closed flags, evaluate_group().
 template <bool kCohesion, bool kFriction, bool kRolling>
 void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, ContactBlock& B,
                     const ContactParams& p, double dt) {
-    stage_geometry(src, k0, count, B);
-    stage_motion<kFriction || kRolling>(src, k0, 0, count, B);
+    stage_pairs<kFriction || kRolling>(src, k0, count, B);
 #pragma omp simd
     for (std::size_t b = 0; b < count; ++b) {
         const double dx = B.dx[b], dy = B.dy[b], dz = B.dz[b];
@@ -317,7 +304,7 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
         const double rs = B.ri[b] + B.rj[b];
         B.closed[b] = !(dist2 >= rs * rs) ? 1 : 0;
     }
-    evaluate_group<kCohesion, kFriction, kRolling>(src, k0, 0, count, B, p, dt);
+    evaluate_group<kCohesion, kFriction, kRolling>(src, k0, count, B, p, dt);
 }
 
 } // namespace RUBBLE_KERNEL_NS

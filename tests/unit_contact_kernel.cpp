@@ -1,6 +1,7 @@
-// The batched contact kernel (engine/contact_kernel.hpp) against the scalar reference
-// evaluate<>() (engine/contact_law.hpp): forces, torques and advanced histories equal bit
-// for bit, for every combination of terms, on random pairs that cover first contacts,
+// The contact kernel over a block of list pairs (engine/contact_kernel.hpp) against the
+// scalar reference evaluate<>() (engine/contact_law.hpp): forces, torques and advanced
+// histories equal bit for bit (and open pairs' histories zeroed, pairs outside the block
+// untouched), for every combination of terms, on random pairs that cover first contacts,
 // sticking and sliding springs, rolling springs below and at their limit, clamped and
 // unclamped normal forces. And the pair loop of Simulation::compute_forces() against a
 // scalar loop over the same list calling evaluate<>() (the pair loop before the kernel),
