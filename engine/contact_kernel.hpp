@@ -104,14 +104,17 @@ template <bool kSpins>
     }
 }
 
-/// evaluate<kCohesion, kFriction, kRolling>() over the block's first count staged pairs
-/// (list pairs k0 + b), closed or open, as one vector loop, the history loaded and stored as
-/// columns. A closed pair (|d|^2 < (r_i + r_j)^2, xi = r_i + r_j - |d|, n = d / |d|) gets
-/// the law, bit for bit, and its history advanced (the age too); an open one (whose lanes
-/// compute garbage, then discarded) gets its history zeroed. Results go to B.
+/// evaluate<kCohesion, kFriction, kRolling>() over the pairs k0 .. k0 + count of the
+/// source (count <= ContactBlock::N), closed or open: stage_pairs(), then one vector loop
+/// over the staged pairs, the history columns and the per-pair constants loaded and
+/// stored as whole vectors. A closed pair (|d|^2 < (r_i + r_j)^2, xi = r_i + r_j - |d|,
+/// n = d / |d|) gets the law, bit for bit, and its history advanced (the age too); an
+/// open one (whose lanes compute garbage, then discarded) gets its history zeroed. The
+/// closed flags and results go to B.
 template <bool kCohesion, bool kFriction, bool kRolling>
-void evaluate_group(const PairSource& src, std::size_t k0, std::size_t count, ContactBlock& B,
+void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, ContactBlock& B,
                     const ContactParams& p, double dt) {
+    stage_pairs<kFriction || kRolling>(src, k0, count, B);
     const double k_n = p.k_n, gamma_n = p.gamma_n, kt_ratio = p.kt_ratio, mu = p.mu;
     const double mu_r = p.mu_r, eta_r = p.eta_r;
     const double sig0 = p.sigma_yy[0], sig1 = p.sigma_yy[1], sig2 = p.sigma_yy[2];
@@ -138,6 +141,7 @@ void evaluate_group(const PairSource& src, std::size_t k0, std::size_t count, Co
         const double ri = B.ri[b], rj = B.rj[b];
         const double rs = ri + rj;
         const bool closed = !(dist2 >= rs * rs);
+        B.closed[b] = closed ? 1 : 0;
         const double dist = std::sqrt(dist2);
         const double xi = rs - dist;
         const double nx = dx / dist, ny = dy / dist, nz = dz / dist;
@@ -289,22 +293,6 @@ void evaluate_group(const PairSource& src, std::size_t k0, std::size_t count, Co
         B.tjy[b] = tjy;
         B.tjz[b] = tjz;
     }
-}
-
-/// The contact law over the pairs k0 .. k0 + count of the source (count <= ContactBlock::N),
-/// closed or open, with the results in B: stage_pairs(), the closed flags, evaluate_group().
-template <bool kCohesion, bool kFriction, bool kRolling>
-void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, ContactBlock& B,
-                    const ContactParams& p, double dt) {
-    stage_pairs<kFriction || kRolling>(src, k0, count, B);
-#pragma omp simd
-    for (std::size_t b = 0; b < count; ++b) {
-        const double dx = B.dx[b], dy = B.dy[b], dz = B.dz[b];
-        const double dist2 = (dx * dx + dy * dy) + dz * dz;
-        const double rs = B.ri[b] + B.rj[b];
-        B.closed[b] = !(dist2 >= rs * rs) ? 1 : 0;
-    }
-    evaluate_group<kCohesion, kFriction, kRolling>(src, k0, count, B, p, dt);
 }
 
 } // namespace RUBBLE_KERNEL_NS
