@@ -103,7 +103,7 @@ public:
     /// Replaces the history with the given records (after build(); unknown keys are an error).
     void restore(const std::vector<ContactRecord>& records);
     /// Re-creates a list saved as (pi, pj, key, hist, x_ref, builds) for state s: the
-    /// gather index and the region pairs are rebuilt exactly as build() makes them, so
+    /// gather index and the per-pair constants are rebuilt exactly as build() makes them, so
     /// stepping continues bit for bit. A pair out of range or with an inactive grain is
     /// an error.
     void assign(std::vector<std::uint32_t> pi_, std::vector<std::uint32_t> pj_,

@@ -272,3 +272,27 @@ TEST(NeighborList, AListThatIsNotStaleHoldsEveryContact) {
     }
     EXPECT_GE(fresh, 5) << "too few fresh lists to test";
 }
+
+TEST(NeighborList, AssignRefusesAPairWithAnInactiveGrainAndNamesIt) {
+    // The pair loop reads no activity flags: a list loaded from a checkpoint must join
+    // active grains only, as build() makes it.
+    State s = random_state(400, 7);
+    NeighborList nl(0.01);
+    nl.build(s);
+    ASSERT_GT(nl.size(), 0u);
+    const std::uint32_t slot = nl.pj[0];
+    NeighborList ok = nl;
+    EXPECT_NO_THROW(ok.assign(nl.pi, nl.pj, nl.key, nl.hist, nl.x_ref, nl.builds, s));
+    EXPECT_EQ(ok.regions, nl.regions);
+    EXPECT_EQ(ok.roll_inertia, nl.roll_inertia);
+    s.active[slot] = 0;
+    NeighborList bad = nl;
+    try {
+        bad.assign(nl.pi, nl.pj, nl.key, nl.hist, nl.x_ref, nl.builds, s);
+        FAIL() << "a pair joining an inactive grain was accepted";
+    } catch (const std::runtime_error& e) {
+        const std::string m = e.what();
+        EXPECT_NE(m.find("inactive"), std::string::npos) << m;
+        EXPECT_NE(m.find("id " + std::to_string(s.id[slot])), std::string::npos) << m;
+    }
+}
