@@ -21,8 +21,9 @@ namespace {
 // The pair loop runs over the list in blocks of ContactBlock::N consecutive pairs:
 // evaluate_pairs() (contact_kernel.hpp, bit for bit evaluate<>()) runs the law over
 // every pair of the block as one vector loop, after a scalar pass has read the grains'
-// values by slot, advancing the history columns in place (an open pair's history ends); a scalar pass
-// then lists the block's closed pairs without a branch, and hands each one's force and
+// values by slot, advancing the history columns in place (an open pair's history
+// ends); a scalar pass then lists the block's closed pairs without a branch, and hands
+// each one's force and
 // torques on: directly to the grains, in pair order, or to the per-pair records for a
 // gather that sums every slot's pairs in pair order too (the same bits).
 template <bool kCoh, bool kFric, bool kRoll, bool kDirect>
