@@ -23,9 +23,9 @@ namespace {
 // every pair of the block as one vector loop, after a scalar pass has read the grains'
 // values by slot, advancing the history columns in place (an open pair's history
 // ends); a scalar pass then lists the block's closed pairs without a branch, and hands
-// each one's force and
-// torques on: directly to the grains, in pair order, or to the per-pair records for a
-// gather that sums every slot's pairs in pair order too (the same bits).
+// each one's force and torques on: directly to the grains, in pair order, or to the
+// per-pair records for a gather that sums every slot's pairs in pair order too (the
+// same bits).
 template <bool kCoh, bool kFric, bool kRoll, bool kDirect>
 PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
     const std::size_t np = a.np;
