@@ -152,11 +152,17 @@ find_victim() {
     done < "$runs_file"
     return 1
 }
-wait_until 120 "a demo task with a checkpoint" find_victim
-say "scancel ${demo_job}_$victim_task ($victim_dir)"
-scancel "${demo_job}_$victim_task"
-wait_until 60 "the cancelled task to end" job_gone "${demo_job}_$victim_task"
-[ ! -f "$victim_dir/result.json" ] || fail "the cancelled run finished before the cancel"
+# A run can reach its end between being picked and the cancel landing (the demo runs
+# last seconds): that is a race of the test, not a fault, so pick another (at most 3).
+for attempt in 1 2 3; do
+    wait_until 120 "a demo task with a checkpoint" find_victim
+    say "scancel ${demo_job}_$victim_task ($victim_dir)"
+    scancel "${demo_job}_$victim_task"
+    wait_until 60 "the cancelled task to end" job_gone "${demo_job}_$victim_task"
+    [ -f "$victim_dir/result.json" ] || break
+    say "run $victim_dir finished before the cancel landed; another task"
+done
+[ ! -f "$victim_dir/result.json" ] || fail "the cancelled run finished before the cancel, 3 times"
 grep -q "checkpointed and stopped by a signal" "$victim_dir/run.log" ||
     fail "the cancelled run did not checkpoint on the signal"
 stop_ckpt=$(ls "$victim_dir"/checkpoints/ckpt-*.h5 | sort | tail -n 1)
