@@ -87,6 +87,9 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     if constexpr (V::kLoads) nl.hist.assign_rows(hist);
     v("neighbors/x_ref", nl.x_ref);
     v("neighbors/builds", nl.builds);
+    // added after the format's first files: a file without them loads (optional())
+    v.optional("sim/skin_min", sim.skin_min);
+    v.optional("sim/skin_max", sim.skin_max);
 
     v("spinup/started", sp.started);
     v("spinup/hold", sp.hold);
@@ -142,6 +145,11 @@ template <class Self> struct ColumnSupport {
 struct Dump : ColumnSupport<Dump> {
     static constexpr bool kLoads = false;
     std::vector<std::pair<std::string, std::string>> fields;
+    const std::vector<std::string>* absent = nullptr; ///< optional fields a file lacked
+    template <class T> void optional(const std::string& name, const T& v) {
+        if (!absent || std::find(absent->begin(), absent->end(), name) == absent->end())
+            (*this)(name, v);
+    }
     template <class T> void operator()(const std::string& name, const std::vector<T>& v) {
         static_assert(std::is_trivially_copyable_v<T> || std::is_same_v<T, Vec3>);
         fields.emplace_back(name, std::string(reinterpret_cast<const char*>(v.data()), v.size() * sizeof(T)));
@@ -158,10 +166,13 @@ struct Names : ColumnSupport<Names> {
     static constexpr bool kLoads = false;
     std::vector<std::string> names;
     template <class T> void operator()(const std::string& name, const T&) { names.push_back(name); }
+    template <class T> void optional(const std::string& name, const T& v) { (*this)(name, v); }
 };
 
-std::uint64_t checksum(Simulation& sim, SpinUpState& sp) {
+std::uint64_t checksum(Simulation& sim, SpinUpState& sp,
+                       const std::vector<std::string>* absent = nullptr) {
     Dump d;
+    d.absent = absent;
     checkpoint_fields(d, sim, sp);
     Hasher h;
     for (const auto& [name, bytes] : d.fields) {
@@ -195,6 +206,7 @@ struct Save : ColumnSupport<Save> {
     void operator()(const std::string& n, int v) { f.write(n, std::vector<int>{v}); }
     void operator()(const std::string& n, std::uint32_t v) { f.write(n, std::vector<std::uint32_t>{v}); }
     void operator()(const std::string& n, std::uint64_t v) { f.write(n, std::vector<std::uint64_t>{v}); }
+    template <class T> void optional(const std::string& n, const T& v) { (*this)(n, v); }
 };
 
 struct Load : ColumnSupport<Load> {
@@ -222,6 +234,13 @@ struct Load : ColumnSupport<Load> {
     void operator()(const std::string& n, std::uint32_t& v) { scalar(n, v); }
     void operator()(const std::string& n, std::uint64_t& v) { scalar(n, v); }
     void operator()(const std::string& n, std::uint8_t& v) { scalar(n, v); }
+    /// A field a file written before it existed lacks: the value is left as it is, and
+    /// the checksum is computed without it.
+    std::vector<std::string> absent;
+    template <class T> void optional(const std::string& n, T& v) {
+        if (f.exists(n)) (*this)(n, v);
+        else absent.push_back(n);
+    }
 };
 
 void fsync_file(const std::string& path) {
@@ -282,7 +301,7 @@ void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
     Load ld(f);
     checkpoint_fields(ld, sim, spin);
     const std::uint64_t want = f.attr_u64("checksum");
-    const std::uint64_t got = checksum(sim, spin);
+    const std::uint64_t got = checksum(sim, spin, &ld.absent);
     if (want != got)
         throw std::runtime_error("checkpoint " + path + ": checksum mismatch (stored " +
                                  hex_digest(want) + ", computed " + hex_digest(got) + ")");

@@ -2,6 +2,8 @@
 
 #include <Eigen/SVD>
 
+#include <omp.h>
+
 #include <algorithm>
 #include <cmath>
 #include <stdexcept>
@@ -41,6 +43,12 @@ bool moved_against_rigid(const State& s, const std::vector<Vec3>& x_ref, double 
 }
 
 } // namespace
+
+std::uint64_t NeighborList::ids_digest(const State& s) {
+    std::uint64_t h = 1469598103934665603ull ^ s.size();
+    for (std::uint32_t id : s.id) h = (h ^ id) * 1099511628211ull;
+    return h;
+}
 
 bool NeighborList::stale(const State& s) const {
     if (x_ref.size() != s.size() || builds == 0) return true;
@@ -156,40 +164,51 @@ void NeighborList::build(const State& s) {
         }
     };
 
-    // Two passes (count, fill) so that the pair order depends on slots only, never
-    // on the number of threads.
+    // One pass over contiguous ranges of slots, one range per thread, concatenated in
+    // slot order: the pair order depends on slots only, never on the number of threads.
     std::vector<std::uint32_t> count(n + 1, 0);
-#pragma omp parallel for if(n >= 4000) schedule(dynamic, 64)
-    for (std::size_t i = 0; i < n; ++i) {
-        std::uint32_t c = 0;
-        candidates(i, [&](std::uint32_t) { ++c; });
-        count[i + 1] = c;
+    std::vector<std::vector<std::uint32_t>> found;
+#pragma omp parallel if(n >= 4000)
+    {
+#pragma omp single
+        found.resize(std::size_t(omp_get_num_threads()));
+        const std::size_t t = std::size_t(omp_get_thread_num()), nt = found.size();
+        const std::size_t lo = n * t / nt, hi = n * (t + 1) / nt;
+        std::vector<std::uint32_t>& buf = found[t];
+        buf.reserve(8 * (hi - lo));
+        for (std::size_t i = lo; i < hi; ++i) {
+            const std::size_t first = buf.size();
+            candidates(i, [&](std::uint32_t j) { buf.push_back(j); });
+            std::sort(buf.begin() + std::ptrdiff_t(first), buf.end());
+            count[i + 1] = std::uint32_t(buf.size() - first);
+        }
     }
     for (std::size_t i = 0; i < n; ++i) count[i + 1] += count[i];
     const std::size_t np = count[n];
-    std::vector<std::uint32_t> other(np);
-#pragma omp parallel for if(n >= 4000) schedule(dynamic, 64)
-    for (std::size_t i = 0; i < n; ++i) {
-        std::uint32_t k = count[i];
-        candidates(i, [&](std::uint32_t j) { other[k++] = j; });
-        std::sort(other.begin() + count[i], other.begin() + count[i + 1]);
+    std::vector<std::uint32_t> npi(np), npj(np);
+    std::vector<std::uint64_t> nkey(np);
+    std::size_t at = 0; // the ranges' candidates, in slot order
+    for (const auto& buf : found) {
+        std::copy(buf.begin(), buf.end(), npj.begin() + std::ptrdiff_t(at));
+        at += buf.size();
     }
-
-    std::vector<ContactRecord> old = contacts();
-    pi.resize(np);
-    pj.resize(np);
-    key.resize(np);
     for (std::size_t i = 0; i < n; ++i) {
         for (std::uint32_t k = count[i]; k < count[i + 1]; ++k) {
-            std::uint32_t a = std::uint32_t(i), b = other[k];
+            std::uint32_t a = std::uint32_t(i), b = npj[k];
             if (s.id[a] > s.id[b]) std::swap(a, b);
-            pi[k] = a;
-            pj[k] = b;
-            key[k] = pair_key(s.id[a], s.id[b]);
+            npi[k] = a;
+            npj[k] = b;
+            nkey[k] = pair_key(s.id[a], s.id[b]);
         }
     }
-    hist.assign(np);
-    assign_history(std::move(old));
+    HistoryColumns nhist;
+    nhist.assign(np);
+    carry_history(s, npi, npj, nkey, nhist);
+    pi = std::move(npi);
+    pj = std::move(npj);
+    key = std::move(nkey);
+    hist = std::move(nhist);
+    m_ids = ids_digest(s);
 
     index(s);
     x_ref = s.x;
@@ -246,16 +265,45 @@ void NeighborList::assign(std::vector<std::uint32_t> pi_, std::vector<std::uint3
     hist = std::move(hist_);
     x_ref = std::move(x_ref_);
     builds = builds_;
+    m_ids = ids_digest(s);
     index(s);
 }
 
-void NeighborList::assign_history(std::vector<ContactRecord> old) {
-    // `old` is sorted by key; a contact that is no longer a candidate pair has opened
-    // by more than the skin and its history is dropped.
-    for (std::size_t p = 0; p < key.size(); ++p) {
-        auto it = std::lower_bound(old.begin(), old.end(), key[p],
+void NeighborList::carry_history(const State& s, const std::vector<std::uint32_t>& npi,
+                                 const std::vector<std::uint32_t>& npj,
+                                 const std::vector<std::uint64_t>& nkey,
+                                 HistoryColumns& nhist) const {
+    // A contact that is no longer a candidate pair has opened by more than the skin and
+    // its history is dropped. When the slots still hold the ids they held at the last
+    // build and that list runs in slot order (as build() makes it), the two lists are
+    // merged by (lower slot, higher slot) in one pass; otherwise the history goes over
+    // by key.
+    const std::size_t np_old = key.size(), np = nkey.size();
+    auto slots = [](std::uint32_t a, std::uint32_t b) {
+        return a < b ? (std::uint64_t(a) << 32) | b : (std::uint64_t(b) << 32) | a;
+    };
+    bool merge = np_old > 0 && m_ids == ids_digest(s);
+    for (std::size_t q = 1; merge && q < np_old; ++q)
+        merge = slots(pi[q - 1], pj[q - 1]) < slots(pi[q], pj[q]);
+    if (merge) {
+        std::size_t q = 0;
+        for (std::size_t p = 0; p < np && q < np_old; ++p) {
+            const std::uint64_t t = slots(npi[p], npj[p]);
+            while (q < np_old && slots(pi[q], pj[q]) < t) ++q;
+            if (q < np_old && slots(pi[q], pj[q]) == t && hist.age(q) > 0.0) {
+                if (key[q] != nkey[p])
+                    throw std::logic_error("NeighborList::build: pair " + std::to_string(p) +
+                                           " changed its ids between builds");
+                nhist.set(p, hist.get(q));
+            }
+        }
+        return;
+    }
+    const std::vector<ContactRecord> old = contacts();
+    for (std::size_t p = 0; p < np; ++p) {
+        auto it = std::lower_bound(old.begin(), old.end(), nkey[p],
                                    [](const ContactRecord& c, std::uint64_t k) { return c.key < k; });
-        if (it != old.end() && it->key == key[p]) hist.set(p, it->h);
+        if (it != old.end() && it->key == nkey[p]) nhist.set(p, it->h);
     }
 }
 

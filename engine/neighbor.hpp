@@ -113,8 +113,13 @@ public:
     std::size_t size() const { return pi.size(); }
 
 private:
-    void assign_history(std::vector<ContactRecord> old);
+    void carry_history(const State& s, const std::vector<std::uint32_t>& npi,
+                       const std::vector<std::uint32_t>& npj,
+                       const std::vector<std::uint64_t>& nkey, HistoryColumns& nhist) const;
     void index(const State& s);
+    /// A digest of the slots' ids (FNV-1a): equal when no slot changed its grain.
+    static std::uint64_t ids_digest(const State& s);
+    std::uint64_t m_ids = 0; ///< ids_digest() at the last build or assign
 };
 
 }  // namespace rubble

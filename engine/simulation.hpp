@@ -101,6 +101,16 @@ public:
     double gravity_tolerance = 0.0;
     /// Corotating scheme: the longest interval the tolerance may reach, in steps.
     int gravity_max_every = 1;
+    /// Adaptive Verlet skin [R]: when skin_max > 0, every rebuild picks the list's skin
+    /// from the state, so that at the grains' speeds against the rigid motion of the
+    /// active set (centre-of-mass velocity and spin I^{-1} L) the fastest grain would
+    /// move skin / 2 in kSkinLife steps, within [skin_min, skin_max]. A quiet body keeps
+    /// a thin list (fewer open pairs in the pair loop); a failing one a thick list
+    /// (fewer rebuilds). The skin changes no result: only closed pairs add forces, in
+    /// pair order, and the list holds every pair that can close (bench/RESULTS.md).
+    double skin_min = 0.0;
+    double skin_max = 0.0;              ///< 0: the list keeps the skin it was given
+    static constexpr double kSkinLife = 150.0; ///< steps a list should last (adaptive skin)
 
     /// Advances by one step. Impulse scheme, in order: gravity impulse (K dt / 2, at the start
     /// of a gravity block), half kick (forces of the last step), drift, neighbour-list check,
@@ -115,6 +125,8 @@ public:
     void advance(std::uint64_t n);
     /// Evaluates contact (and preparation) forces and torques at the current positions.
     void compute_forces();
+    /// Rebuilds the neighbour list, with the adaptive skin when it is on.
+    void rebuild_neighbors();
     /// Evaluates gravity at the current positions into f_grav (corotating: R = 1 and the
     /// body's spin measured anew).
     void compute_gravity();
@@ -134,7 +146,10 @@ private:
     void contact_forces();
     void preparation_forces();
     void check_state() const;
+    void kick_factors(double h);
     std::vector<PairForce> m_pair; ///< per-pair results of the last contact evaluation
+    std::vector<double> m_kick_v;  ///< h / m_i of this step (kick_factors)
+    std::vector<double> m_kick_w;  ///< h / I_i of this step
 };
 
 }  // namespace rubble

@@ -43,7 +43,7 @@ void end_hold(Simulation& sim, const SpinUpParams& p, SpinUpState& st) {
     if (!gone.empty()) {
         for (std::uint32_t i : gone) sim.state.active[i] = 0;
         st.escaped += gone.size();
-        sim.neighbors.build(sim.state);
+        sim.rebuild_neighbors();
         sim.compute_forces();
         if (sim.gravity) sim.compute_gravity();
     }

@@ -30,6 +30,7 @@ struct StepBenchOptions {
     int settle = 200;
     int repeat = 200;
     std::vector<int> threads{1, 2};
+    double skin = 0.0; ///< a fixed skin in mean radii; 0: the run's adaptive skin
 };
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -81,8 +82,9 @@ int bench_step(const StepBenchOptions& o) {
         st.reorder(spatial_order(st, 2.0 * packing_scales(st).mean_radius)); // as setup_run
         const ContactParams p = calibrated_contact(st, cs);
         const double dt = calibrated_time_step(st, p, cs);
-        const double skin = 0.3 * packing_scales(st).mean_radius;
-        sim = std::make_unique<Simulation>(std::move(st), p, nullptr, dt, skin);
+        const double rmean = packing_scales(st).mean_radius;
+        sim = std::make_unique<Simulation>(std::move(st), p, nullptr, dt, 0.0);
+        set_run_skin(*sim, rmean);
         sim->gravity = make_gravity(sc);
         set_gravity_cadence(*sim, sc, gravity_every(sc, sim->dt));
         std::printf("bench step: lattice ball of %zu equal grains pressed 0.2 %%, the scene's contact law (%s) "
@@ -99,16 +101,23 @@ int bench_step(const StepBenchOptions& o) {
                     sim->contact.friction() ? "on" : "off", sim->contact.rolling() ? "on" : "off",
                     sim->gravity->name().c_str(), sim->gravity_every, sc.gravity.scheme.c_str());
     }
+    const double rmean = packing_scales(sim->state).mean_radius;
+    if (o.skin > 0.0) { // the reference: a fixed skin
+        sim->skin_max = 0.0;
+        sim->neighbors.skin = o.skin * rmean;
+    }
     // spin it near the study's failure range so contacts are loaded as in a run
     std::vector<std::uint8_t> all(sim->state.size(), 1);
     spin_up(sim->state, all, Vec3::Zero(), 0.8);
     sim->spin_frame();
     sim->advance(std::uint64_t(o.settle));
     const std::size_t n = sim->state.size();
-    std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu, max overlap %.3g, dt %.4g; "
-                "pair loop: %s copy (RUBBLE_ISA=base for the other)\n",
+    std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu (skin %.3g mean radii, %s), "
+                "max overlap %.3g, dt %.4g; pair loop: %s copy (RUBBLE_ISA=base for the other)\n",
                 sim->stats.contacts, 2.0 * double(sim->stats.contacts) / double(n),
-                sim->neighbors.size(), sim->stats.max_overlap, sim->dt, pair_loop_isa());
+                sim->neighbors.size(), sim->neighbors.skin / rmean,
+                sim->skin_max > 0.0 ? "adaptive" : "fixed", sim->stats.max_overlap, sim->dt,
+                pair_loop_isa());
     std::printf("%7s %11s %11s %11s %12s %11s %11s %13s %11s %9s\n", "threads", "contacts_ms",
                 "gravity_ms", "direct_ms", "grav/step_ms", "builds_ms", "builds/1e3",
                 "step_ms", "step_cpu_ms", "speedup");
@@ -165,6 +174,9 @@ void register_bench_commands(CLI::App& app,
     st->add_option("--settle", so.settle, "steps before timing")->capture_default_str();
     st->add_option("--repeat", so.repeat, "calls per timing block")->capture_default_str();
     st->add_option("--threads", so.threads, "thread counts to time")->capture_default_str();
+    st->add_option("--skin", so.skin, "a fixed Verlet skin in mean radii (0: the run's adaptive skin)")
+        ->capture_default_str()
+        ->check(CLI::Range(0.0, 10.0));
     bind(st, [] { return bench_step(so); });
     register_gravity_bench(b, bind);
     register_accuracy_bench(b, bind);

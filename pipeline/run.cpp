@@ -180,7 +180,8 @@ RunSetup setup_run(const Scene& s, State st) {
     double rmean = 0.0;
     for (double r : st.r) rmean += r;
     rmean /= double(st.size());
-    out.sim = std::make_unique<Simulation>(std::move(st), cp, make_gravity(s), dt, 0.3 * rmean);
+    out.sim = std::make_unique<Simulation>(std::move(st), cp, make_gravity(s), dt, 0.0);
+    set_run_skin(*out.sim, rmean);
     set_gravity_cadence(*out.sim, s, every);
     out.sim->guards.max_overlap = s.time.max_overlap;
     out.sim->check_time_step();
@@ -446,6 +447,7 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     };
 
     const double t_run0 = elapsed();
+    std::uint64_t builds_hold = sim.neighbors.builds; // list builds before this hold (progress)
     const std::size_t holds0 = st.holds.size();
     std::string error;
     try {
@@ -484,10 +486,12 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
                         std::snprintf(grav, sizeof grav, "  gravity every %d (change %.2g)",
                                       sim.gravity_every, sim.gravity_change);
                     std::printf("hold %4d  spin %.5f (imposed %.5f)  eps %.4f  mass %.4f  frag %zu  "
-                                "elapsed %s  remaining %s%s%s\n",
+                                "elapsed %s  remaining %s%s%s  lists %llu\n",
                                 h.hold, h.measured_spin, h.imposed_spin, h.eps, h.mass_fraction,
                                 h.fragments, format_hms(wall_before + elapsed()).c_str(),
-                                cs.failed ? "" : "<= ", format_hms(per_hold * left).c_str(), grav);
+                                cs.failed ? "" : "<= ", format_hms(per_hold * left).c_str(), grav,
+                                static_cast<unsigned long long>(sim.neighbors.builds - builds_hold));
+                    builds_hold = sim.neighbors.builds;
                     std::fflush(stdout);
                 }
             }

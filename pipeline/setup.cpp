@@ -28,6 +28,12 @@ double calibrated_time_step(const State& s, const ContactParams& p, const Contac
                              cs.steps_per_contact);
 }
 
+void set_run_skin(Simulation& sim, double mean_radius) {
+    sim.skin_min = 0.05 * mean_radius;
+    sim.skin_max = 0.5 * mean_radius;
+    sim.neighbors.skin = sim.skin_min;
+}
+
 std::unique_ptr<Simulation> make_ball(std::size_t n, std::uint64_t seed, const ContactSettings& cs,
                                       bool with_gravity, double gap) {
     GrainSpec gs;
@@ -38,8 +44,10 @@ std::unique_ptr<Simulation> make_ball(std::size_t n, std::uint64_t seed, const C
     const double dt = calibrated_time_step(s, p, cs);
     std::unique_ptr<Gravity> g;
     if (with_gravity) g = std::make_unique<DirectGravity>(kG);
-    const double skin = 0.3 * packing_scales(s).mean_radius;
-    return std::make_unique<Simulation>(std::move(s), p, std::move(g), dt, skin);
+    const double rmean = packing_scales(s).mean_radius;
+    auto sim = std::make_unique<Simulation>(std::move(s), p, std::move(g), dt, 0.0);
+    set_run_skin(*sim, rmean);
+    return sim;
 }
 
 }  // namespace rubble

@@ -30,8 +30,13 @@ ContactParams calibrated_contact(const State& s, const ContactSettings& cs);
 /// surface escape speed over cs.steps_per_contact.
 double calibrated_time_step(const State& s, const ContactParams& p, const ContactSettings& cs);
 
+/// The Verlet skin of a run: adaptive (Simulation::skin_min, skin_max) from 0.05 to 0.5
+/// mean radii, starting thin. The skin changes no result, only the cost
+/// (bench/RESULTS.md, "Adaptive skin").
+void set_run_skin(Simulation& sim, double mean_radius);
+
 /// A dense self-gravitating ball of n grains on a lattice (lattice_ball), with the given
-/// contact settings and direct gravity (or none); skin 0.3 r_mean.
+/// contact settings and direct gravity (or none); the skin of a run (set_run_skin).
 std::unique_ptr<Simulation> make_ball(std::size_t n, std::uint64_t seed, const ContactSettings& cs,
                                       bool with_gravity, double gap = 0.002);
 

@@ -116,6 +116,8 @@ std::unique_ptr<Simulation> poisoned_simulation() {
     sim->gravity_next = 7;
     sim->gravity_tolerance = 7.0;
     sim->gravity_max_every = 7;
+    sim->skin_min = 7.0;
+    sim->skin_max = 7.0;
     return sim;
 }
 
@@ -338,7 +340,7 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         "sim/dt",           "sim/step_count",    "sim/time",  "sim/gravity_every",
         "sim/forces_valid", "sim/gravity_valid", "sim/f_grav", "sim/gravity_scheme",
         "sim/gravity_rotation", "sim/gravity_spin", "sim/gravity_change", "sim/gravity_next",
-        "sim/gravity_tolerance", "sim/gravity_max_every"};
+        "sim/gravity_tolerance", "sim/gravity_max_every", "sim/skin_min", "sim/skin_max"};
     for (const char* n : sim_fields)
         EXPECT_TRUE(listed(n)) << n;
     // state -> state/*, contact -> contact/*, stats, guards, prep -> sim/<group>/* (counted
@@ -377,7 +379,10 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         std::uint64_t gravity_next;
         double gravity_tolerance;
         int gravity_max_every;
+        double skin_min;
+        double skin_max;
         std::vector<PairForce> m_pair; // scratch of the pair loop
+        std::vector<double> m_kick_v, m_kick_w; // scratch of the kicks
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))
         << "Simulation has a member the checkpoint list may not cover";
@@ -391,6 +396,7 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         std::vector<std::uint32_t> offset, entry;
         std::vector<Vec3> x_ref;
         std::uint64_t builds;
+        std::uint64_t m_ids; // derived at assign
     };
     EXPECT_EQ(sizeof(NeighborList), sizeof(NeighborListMirror))
         << "NeighborList has a member the checkpoint list may not cover";
@@ -469,4 +475,23 @@ TEST(CheckpointFiles, ListedNewestFirstIgnoringTemporaryAndOtherFiles) {
         dir + "/" + checkpoint_name(900), dir + "/" + checkpoint_name(5)};
     EXPECT_EQ(got, want);
     EXPECT_TRUE(list_checkpoints(dir + "/missing").empty());
+}
+
+TEST(CheckpointFiles, AFileWrittenBeforeTheAdaptiveSkinFieldsLoads) {
+    // tests/data/checkpoint-1db4063-small-6000.h5: `rubble run scenes/small.json
+    // --stop-at-step 6000` of revision 1db4063, before sim/skin_min and sim/skin_max were
+    // saved. It loads, its checksum taken without them, and the two keep the values the
+    // run set up (bench/RESULTS.md: resumed by the new binary, the run ends on the digest of
+    // one that never stopped).
+    const std::string path =
+        std::string(RUBBLE_SOURCE_DIR) + "/tests/data/checkpoint-1db4063-small-6000.h5";
+    auto b = poisoned_simulation();
+    SpinUpState sb;
+    CheckpointMeta mb;
+    ASSERT_NO_THROW(load_checkpoint(path, *b, sb, mb));
+    EXPECT_EQ(b->step_count, 6000u);
+    EXPECT_EQ(b->state.size(), 300u);
+    EXPECT_EQ(b->skin_min, 7.0);
+    EXPECT_EQ(b->skin_max, 7.0);
+    EXPECT_GT(b->neighbors.size(), 0u);
 }

@@ -1,9 +1,13 @@
 // The Verlet neighbour list (engine/neighbor.hpp): completeness against brute force, the
-// skin/2 staleness rule, and contact history carried over rebuilds by id pair.
+// skin/2 staleness rule, contact history carried over rebuilds by id pair, and the
+// adaptive skin (Simulation::skin_min, skin_max).
 
+#include "engine/diagnostics.hpp"
 #include "engine/neighbor.hpp"
+#include "engine/timestep.hpp"
 #include "engine/random.hpp"
 #include "engine/simulation.hpp"
+#include "pipeline/setup.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>
@@ -295,4 +299,107 @@ TEST(NeighborList, AssignRefusesAPairWithAnInactiveGrainAndNamesIt) {
         EXPECT_NE(m.find("inactive"), std::string::npos) << m;
         EXPECT_NE(m.find("id " + std::to_string(s.id[slot])), std::string::npos) << m;
     }
+}
+
+TEST(NeighborList, RebuildCarriesHistoryAlikeByMergeAndByKey) {
+    // build() merges the old list into the new one when the old runs in slot order over
+    // unchanged slots; handed the same list in another pair order it goes by key. Both
+    // must give the same list with the same histories.
+    State s = random_state(800, 4);
+    const double skin = 0.02;
+    NeighborList a(skin);
+    a.build(s);
+    stamp_history(a);
+    const std::size_t np = a.size();
+    std::vector<std::uint32_t> pi(np), pj(np);
+    std::vector<std::uint64_t> key(np);
+    std::vector<History> rows(np);
+    for (std::size_t p = 0; p < np; ++p) { // reversed pair order
+        pi[p] = a.pi[np - 1 - p];
+        pj[p] = a.pj[np - 1 - p];
+        key[p] = a.key[np - 1 - p];
+        rows[p] = a.hist.get(np - 1 - p);
+    }
+    HistoryColumns h;
+    h.assign_rows(rows);
+    NeighborList b(skin);
+    b.assign(pi, pj, key, h, a.x_ref, a.builds, s);
+    Rng rng(3);
+    for (auto& x : s.x) x += 0.3 * skin * Vec3(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+    a.build(s);
+    b.build(s);
+    ASSERT_EQ(a.key, b.key);
+    ASSERT_EQ(a.pi, b.pi);
+    ASSERT_EQ(a.pj, b.pj);
+    std::size_t carried = 0;
+    for (std::size_t p = 0; p < a.size(); ++p) {
+        EXPECT_TRUE(same_history(a.hist.get(p), b.hist.get(p))) << "pair " << p;
+        carried += a.hist.age(p) > 0.0;
+    }
+    EXPECT_GT(carried, np * 8 / 10);
+}
+
+TEST(AdaptiveSkin, FollowsTheFastestGrainAgainstTheRigidMotion) {
+    State s = random_state(400, 3);
+    const Vec3 V(0.3, -0.1, 0.2), omega(0.2, 0.5, -1.1);
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        s.v[i] = V + omega.cross(s.x[i]);
+        s.w[i] = omega;
+    }
+    const double dt = 1e-3;
+    Simulation sim(s, ContactParams{}, nullptr, dt, 0.0);
+    sim.skin_min = 0.01;
+    sim.skin_max = 0.2;
+    sim.rebuild_neighbors();
+    EXPECT_EQ(sim.neighbors.skin, 0.01) << "a rigid motion alone asks for the thinnest list";
+    // one grain moving at 0.1 against the rest: it would move skin / 2 in kSkinLife steps
+    const std::size_t k = 200;
+    ASSERT_TRUE(sim.state.active[k]);
+    sim.state.v[k] += Vec3(0.0, 0.1, 0.0);
+    sim.rebuild_neighbors();
+    EXPECT_NEAR(sim.neighbors.skin, 2.0 * 0.1 * dt * Simulation::kSkinLife, 0.002);
+    sim.state.v[k] += Vec3(0.0, 10.0, 0.0);
+    sim.rebuild_neighbors();
+    EXPECT_EQ(sim.neighbors.skin, 0.2);
+    // off: the skin stays what it is
+    sim.skin_max = 0.0;
+    sim.neighbors.skin = 0.05;
+    sim.rebuild_neighbors();
+    EXPECT_EQ(sim.neighbors.skin, 0.05);
+}
+
+TEST(AdaptiveSkin, ChangesNoBitOfARun) {
+    // A stirred, cohesive, self-gravitating ball with the run's adaptive skin and with a
+    // fixed one: only closed pairs add forces, in pair order, so every bit is the same.
+    const int saved_threads = omp_get_max_threads();
+    omp_set_num_threads(1);
+    auto run = [](bool adaptive) {
+        ContactSettings cs;
+        cs.sigma_yy = 0.05;
+        auto sim = make_ball(300, 11, cs, true);
+        State& s = sim->state;
+        if (!adaptive) {
+            sim->skin_max = 0.0;
+            sim->neighbors.skin = 0.3 * packing_scales(s).mean_radius;
+        }
+        const double vesc = escape_speed(kG, packing_scales(s).total_mass, 1.0);
+        Rng rng(12);
+        for (std::size_t i = 0; i < s.size(); ++i) {
+            const double dv = 0.05 * vesc;
+            s.v[i] = Vec3(rng.uniform(-dv, dv), rng.uniform(-dv, dv), rng.uniform(-dv, dv));
+            s.w[i] = Vec3(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+        }
+        sim->gravity_every = 3;
+        sim->advance(3000);
+        return sim;
+    };
+    auto adaptive = run(true), fixed = run(false);
+    omp_set_num_threads(saved_threads);
+    std::printf("adaptive: %llu builds, skin %.4g; fixed: %llu builds, skin %.4g\n",
+                static_cast<unsigned long long>(adaptive->neighbors.builds), adaptive->neighbors.skin,
+                static_cast<unsigned long long>(fixed->neighbors.builds), fixed->neighbors.skin);
+    ASSERT_GT(adaptive->neighbors.builds, 2u);
+    ASSERT_NE(adaptive->neighbors.skin, fixed->neighbors.skin);
+    ASSERT_GT(adaptive->stats.contacts, 300u);
+    EXPECT_EQ(hex_digest(state_digest(*adaptive)), hex_digest(state_digest(*fixed)));
 }
