@@ -26,14 +26,6 @@ namespace {
 // each one's force and torques on: directly to the grains, in pair order, or to the
 // per-pair records for a gather that sums every slot's pairs in pair order too (the
 // same bits).
-// Stores a slot's force and torque sums held by the direct pair loop.
-inline void flush(const PairLoopArgs& a, std::uint32_t slot, const double* rf, const double* rt) {
-    for (int d = 0; d < 3; ++d) {
-        a.f[3 * std::size_t(slot) + d] = rf[d];
-        a.tau[3 * std::size_t(slot) + d] = rt[d];
-    }
-}
-
 template <bool kCoh, bool kFric, bool kRoll, bool kDirect>
 PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
     const std::size_t np = a.np;
@@ -54,10 +46,6 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
         std::size_t my_p = 0;
         ContactBlock B;
         std::uint32_t idx[kB], open[kB]; // closed and open pairs of a block
-        // direct: the sums of one slot held in registers while consecutive closed pairs
-        // share it (the list runs slot by slot), stored when the run ends
-        std::uint32_t run = ~std::uint32_t(0);
-        double rf[3] = {0.0, 0.0, 0.0}, rt[3] = {0.0, 0.0, 0.0};
 #pragma omp for schedule(static) reduction(+ : contacts)
         for (std::size_t blk = 0; blk < nblocks; ++blk) {
             const std::size_t k0 = blk * kB, len = k0 + kB < np ? kB : np - k0;
@@ -76,31 +64,22 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
             for (std::size_t c = 0; c < nb; ++c) {
                 const std::size_t b = idx[c], k = k0 + b;
                 if constexpr (kDirect) {
-                    const std::uint32_t si = a.pi[k], sj = a.pj[k];
-                    if (si != run && sj != run) {
-                        if (run != ~std::uint32_t(0)) flush(a, run, rf, rt);
-                        run = si < sj ? si : sj;
-                        for (int d = 0; d < 3; ++d) {
-                            rf[d] = a.f[3 * run + d];
-                            rt[d] = a.tau[3 * run + d];
-                        }
-                    }
-                    // F goes to i, -F to j: the run's slot adds s F and the other
-                    // subtracts it (s = +-1; adding -F rounds as subtracting F)
-                    const bool is_i = si == run;
-                    const double sg = is_i ? 1.0 : -1.0;
-                    const std::size_t o3 = 3 * std::size_t(is_i ? sj : si);
-                    const double F[3] = {sg * B.Fx[b], sg * B.Fy[b], sg * B.Fz[b]};
-                    const double Tr[3] = {is_i ? B.tix[b] : B.tjx[b], is_i ? B.tiy[b] : B.tjy[b],
-                                          is_i ? B.tiz[b] : B.tjz[b]};
-                    const double To[3] = {is_i ? B.tjx[b] : B.tix[b], is_i ? B.tjy[b] : B.tiy[b],
-                                          is_i ? B.tjz[b] : B.tiz[b]};
-                    for (int d = 0; d < 3; ++d) {
-                        rf[d] += F[d];
-                        rt[d] += Tr[d];
-                        a.f[o3 + d] -= F[d];
-                        a.tau[o3 + d] += To[d];
-                    }
+                    double* fi = a.f + 3 * a.pi[k];
+                    double* fj = a.f + 3 * a.pj[k];
+                    double* ti = a.tau + 3 * a.pi[k];
+                    double* tj = a.tau + 3 * a.pj[k];
+                    fi[0] += B.Fx[b];
+                    fi[1] += B.Fy[b];
+                    fi[2] += B.Fz[b];
+                    ti[0] += B.tix[b];
+                    ti[1] += B.tiy[b];
+                    ti[2] += B.tiz[b];
+                    fj[0] -= B.Fx[b];
+                    fj[1] -= B.Fy[b];
+                    fj[2] -= B.Fz[b];
+                    tj[0] += B.tjx[b];
+                    tj[1] += B.tjy[b];
+                    tj[2] += B.tjz[b];
                 } else {
                     double* o = a.out + 9 * k;
                     o[0] = B.Fx[b];
@@ -121,8 +100,6 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
             }
             contacts += nb;
         }
-        if constexpr (kDirect)
-            if (run != ~std::uint32_t(0)) flush(a, run, rf, rt);
 #pragma omp critical
         {
             if (my_max > maxov || (my_max == maxov && my_p < maxp)) {
