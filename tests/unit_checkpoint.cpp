@@ -10,6 +10,7 @@
 #include "engine/spinup.hpp"
 #include "engine/timestep.hpp"
 #include "pipeline/setup.hpp"
+#include "tests/stir.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>
@@ -53,14 +54,9 @@ std::unique_ptr<Simulation> busy_ball() {
     cs.sigma_yy = 0.05;
     auto sim = make_ball(300, 11, cs, true);
     State& s = sim->state;
-    const double vesc = escape_speed(kG, packing_scales(s).total_mass, 1.0);
-    Rng rng(12);
-    for (std::size_t i = 0; i < s.size(); ++i) {
-        const double dv = 0.05 * vesc;
-        s.v[i] = Vec3(rng.uniform(-dv, dv), rng.uniform(-dv, dv), rng.uniform(-dv, dv));
-        s.w[i] = Vec3(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+    test::stir(s, 0.05, 12, kG);
+    for (std::size_t i = 0; i < s.size(); ++i)
         s.region[i] = std::uint8_t(s.x[i].norm() < 0.5 ? Region::Core : Region::Shell);
-    }
     sim->contact.sigma_yy = {0.05, 0.03, 0.01};
     sim->gravity_every = 3;
     sim->guards.check_every = 2;

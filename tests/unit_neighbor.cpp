@@ -8,6 +8,7 @@
 #include "engine/random.hpp"
 #include "engine/simulation.hpp"
 #include "pipeline/setup.hpp"
+#include "tests/stir.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>
@@ -382,13 +383,7 @@ TEST(AdaptiveSkin, ChangesNoBitOfARun) {
             sim->skin_max = 0.0;
             sim->neighbors.skin = 0.3 * packing_scales(s).mean_radius;
         }
-        const double vesc = escape_speed(kG, packing_scales(s).total_mass, 1.0);
-        Rng rng(12);
-        for (std::size_t i = 0; i < s.size(); ++i) {
-            const double dv = 0.05 * vesc;
-            s.v[i] = Vec3(rng.uniform(-dv, dv), rng.uniform(-dv, dv), rng.uniform(-dv, dv));
-            s.w[i] = Vec3(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
-        }
+        test::stir(s, 0.05, 12, kG);
         sim->gravity_every = 3;
         sim->advance(3000);
         return sim;
