@@ -123,6 +123,34 @@ TEST(Determinism, LargeBallOnOneAndTwoThreadsGivesTheSameStateDigest) {
     EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]));
 }
 
+TEST(Determinism, AdaptiveSkinOnOneAndTwoThreadsGivesTheSameListsAndStateDigest) {
+    // The ball above, without gravity, with a run's adaptive skin (set_run_skin): each
+    // rebuild picks the skin from serial sums, so the lists (skin, builds, pairs) and the
+    // state are the same on one thread and on two.
+    std::uint64_t digest[2] = {0, 0}, builds[2] = {0, 0};
+    double skin[2] = {0.0, 0.0};
+    std::size_t pairs[2] = {0, 0};
+    for (int t = 1; t <= 2; ++t) {
+        Threads threads(t);
+        auto owner = pressed_ball(4500, 1.0, 4, nullptr); // no gravity: 600 steps are cheap
+        Simulation& sim = *owner;
+        set_run_skin(sim, packing_scales(sim.state).mean_radius);
+        stir(sim, 5);
+        sim.advance(600);
+        digest[t - 1] = state_digest(sim);
+        builds[t - 1] = sim.neighbors.builds;
+        skin[t - 1] = sim.neighbors.skin;
+        pairs[t - 1] = sim.neighbors.size();
+    }
+    std::printf("adaptive skin: %llu builds, last skin %.4g R, %zu pairs\n",
+                static_cast<unsigned long long>(builds[0]), skin[0], pairs[0]);
+    EXPECT_GT(builds[0], 1u);
+    EXPECT_EQ(builds[0], builds[1]);
+    EXPECT_EQ(skin[0], skin[1]);
+    EXPECT_EQ(pairs[0], pairs[1]);
+    EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]));
+}
+
 TEST(Determinism, BaseAndAvx512PairLoopsGiveTheSameStateDigest) {
     // The pair loop's two compiled copies (engine/pair_loop.hpp) over a whole stepped run:
     // the ball of the test above, 60 steps, on one thread and on two.
