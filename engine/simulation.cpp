@@ -289,24 +289,6 @@ void Simulation::check_state() const {
     }
 }
 
-// The kicks' h / m_i and h / I_i, in one loop the compiler vectorises: the same
-// divisions (I_i as State::inertia() computes it), so the same bits, at a fraction of
-// the cost of two scalar divisions per grain in each half kick.
-void Simulation::kick_factors(double h) {
-    const State& s = state;
-    const std::size_t n = s.size();
-    m_kick_v.resize(n);
-    m_kick_w.resize(n);
-    const double* __restrict m = s.m.data();
-    const double* __restrict r = s.r.data();
-    double* __restrict kv = m_kick_v.data();
-    double* __restrict kw = m_kick_w.data();
-    for (std::size_t i = 0; i < n; ++i) {
-        kv[i] = h / m[i];
-        kw[i] = h / (0.4 * m[i] * r[i] * r[i]);
-    }
-}
-
 void Simulation::step() {
     State& s = state;
     const std::size_t n = s.size();
@@ -323,14 +305,11 @@ void Simulation::step() {
     const double tau_g = 0.5 * dt * double(gravity_every);
     if (gravity && gravity_phase() == 0) gravity_impulse(s, f_grav, tau_g);
     // 1. half kick with the forces of the last step; 2. drift.
-    kick_factors(h);
-    const double* kv = m_kick_v.data();
-    const double* kw = m_kick_w.data();
 #pragma omp parallel for if(n >= 20000) schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
         if (!s.active[i]) continue;
-        s.v[i] += kv[i] * s.f[i];
-        s.w[i] += kw[i] * s.tau[i];
+        s.v[i] += (h / s.m[i]) * s.f[i];
+        s.w[i] += (h / s.inertia(i)) * s.tau[i];
         s.x[i] += dt * s.v[i];
     }
     // 3-4. neighbours if stale, then forces at the new positions; velocity-dependent
@@ -340,8 +319,8 @@ void Simulation::step() {
 #pragma omp parallel for if(n >= 20000) schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
         if (!s.active[i]) continue;
-        s.v[i] += kv[i] * s.f[i];
-        s.w[i] += kw[i] * s.tau[i];
+        s.v[i] += (h / s.m[i]) * s.f[i];
+        s.w[i] += (h / s.inertia(i)) * s.tau[i];
     }
     ++step_count;
     time += dt;
@@ -359,16 +338,13 @@ void Simulation::step_corotating() {
     const std::size_t n = s.size();
     const double h = 0.5 * dt;
     // Half kick with the contact forces and the turned gravity, then (if asked) the drift.
-    kick_factors(h);
-    const double* kv = m_kick_v.data();
-    const double* kw = m_kick_w.data();
     auto half_kick = [&](bool drift) {
         const RowMat3 R = as_matrix(gravity_rotation);
 #pragma omp parallel for if(n >= 20000) schedule(static)
         for (std::size_t i = 0; i < n; ++i) {
             if (!s.active[i]) continue;
-            s.v[i] += kv[i] * (s.f[i] + R * f_grav[i]);
-            s.w[i] += kw[i] * s.tau[i];
+            s.v[i] += (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
+            s.w[i] += (h / s.inertia(i)) * s.tau[i];
             if (drift) s.x[i] += dt * s.v[i];
         }
     };

@@ -146,10 +146,7 @@ private:
     void contact_forces();
     void preparation_forces();
     void check_state() const;
-    void kick_factors(double h);
     std::vector<PairForce> m_pair; ///< per-pair results of the last contact evaluation
-    std::vector<double> m_kick_v;  ///< h / m_i of this step (kick_factors)
-    std::vector<double> m_kick_w;  ///< h / I_i of this step
 };
 
 }  // namespace rubble

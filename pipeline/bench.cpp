@@ -82,9 +82,8 @@ int bench_step(const StepBenchOptions& o) {
         st.reorder(spatial_order(st, 2.0 * packing_scales(st).mean_radius)); // as setup_run
         const ContactParams p = calibrated_contact(st, cs);
         const double dt = calibrated_time_step(st, p, cs);
-        const double rmean = packing_scales(st).mean_radius;
         sim = std::make_unique<Simulation>(std::move(st), p, nullptr, dt, 0.0);
-        set_run_skin(*sim, rmean);
+        set_run_skin(*sim, packing_scales(sim->state).mean_radius);
         sim->gravity = make_gravity(sc);
         set_gravity_cadence(*sim, sc, gravity_every(sc, sim->dt));
         std::printf("bench step: lattice ball of %zu equal grains pressed 0.2 %%, the scene's contact law (%s) "

@@ -378,7 +378,6 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         double skin_min;
         double skin_max;
         std::vector<PairForce> m_pair; // scratch of the pair loop
-        std::vector<double> m_kick_v, m_kick_w; // scratch of the kicks
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))
         << "Simulation has a member the checkpoint list may not cover";
