@@ -173,8 +173,10 @@ void register_commands(CLI::App& app) {
     };
 
     static RunnerOptions ro;
-    auto* srun = sw->add_subcommand("run", "run every unfinished run of a sweep; resumable");
-    srun->add_option("spec", ro.spec_path, "sweep spec file")->required();
+    auto* srun = sw->add_subcommand(
+        "run", "run every unfinished run of one or more sweeps, as one queue; resumable");
+    srun->add_option("spec", ro.spec_paths,
+                     "sweep spec files (several: one queue, in the order given)")->required();
     srun->add_option("--db", ro.db_path, "results database (SQLite)")->required();
     srun->add_option("--jobs", ro.jobs, "worker processes at once")->capture_default_str();
     srun->add_option("--runs-dir", ro.runs_dir, "run directories (default: <db dir>/runs)");

@@ -19,6 +19,8 @@
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
+#include <optional>
+#include <set>
 #include <sstream>
 #include <thread>
 #include <vector>
@@ -125,18 +127,49 @@ std::vector<PlannedRun> planned_runs(const SweepPlan& plan, const std::string& r
 }
 
 int run_sweep(const RunnerOptions& o) {
-    const SweepPlan plan = load_sweep(o.spec_path); // validated before anything is written
+    if (o.spec_paths.empty()) throw std::invalid_argument("sweep run: no sweep spec given");
+    // Every spec validated before anything is written.
+    std::vector<SweepPlan> plans;
+    for (const std::string& path : o.spec_paths) {
+        plans.push_back(load_sweep(path));
+        for (std::size_t k = 0; k + 1 < plans.size(); ++k)
+            if (plans[k].name == plans.back().name)
+                throw std::invalid_argument("sweep run: " + path + ": sweep name '" +
+                                            plans.back().name + "' is also the name of " +
+                                            o.spec_paths[k]);
+    }
     const std::string runs_dir = resolve_runs_dir(o.db_path, o.runs_dir);
     const std::string packings = runs_dir + "/packings";
     Database db(o.db_path);
-    const std::vector<PlannedRun> planned = planned_runs(plan, runs_dir);
-    db.add_sweep(plan.name, plan.spec.dump(), planned);
+    for (const SweepPlan& plan : plans)
+        db.add_sweep(plan.name, plan.spec.dump(), planned_runs(plan, runs_dir));
     make_dirs(packings);
 
-    SweepStatus st = db.sweep_status(plan.name);
-    if (st.done == int(st.runs.size())) {
+    std::string label; // "core_size" or "core_size, core_strength"
+    for (const SweepPlan& plan : plans) label += (label.empty() ? "" : ", ") + plan.name;
+    const char* noun = plans.size() > 1 ? "sweeps" : "sweep";
+    // The queue's state: runs that two sweeps share count once.
+    struct Totals {
+        int runs = 0, done = 0, running = 0, failed = 0, pending = 0;
+    };
+    auto totals = [&] {
+        Totals t;
+        std::set<std::string> seen;
+        for (const SweepPlan& plan : plans)
+            for (const RunStatus& r : db.sweep_status(plan.name).runs) {
+                if (!seen.insert(r.run_id).second) continue;
+                ++t.runs;
+                if (r.status == "done") ++t.done;
+                else if (r.status == "running") ++t.running;
+                else if (r.status == "failed") ++t.failed;
+                else ++t.pending;
+            }
+        return t;
+    };
+    Totals st = totals();
+    if (st.done == st.runs) {
         if (!o.quiet)
-            std::printf("sweep %s: all %zu runs done; nothing to do\n", plan.name.c_str(), st.runs.size());
+            std::printf("%s %s: all %d runs done; nothing to do\n", noun, label.c_str(), st.runs);
         return 0;
     }
     const int jobs = std::max(1, o.jobs);
@@ -161,7 +194,7 @@ int run_sweep(const RunnerOptions& o) {
     int failures = 0, slot = 0;
     auto progress = [&] {
         if (o.quiet) return;
-        const SweepStatus s = db.sweep_status(plan.name);
+        const Totals s = totals();
         double mean = 0.0;
         for (double d : durations) mean += d;
         const int left = s.pending + s.running + 0;
@@ -170,20 +203,23 @@ int run_sweep(const RunnerOptions& o) {
             mean /= double(durations.size());
             eta = format_hms(mean * std::ceil(double(left) / jobs));
         }
-        std::printf("sweep %s: done %d, running %d, failed %d, pending %d; elapsed %s, "
+        std::printf("%s %s: done %d, running %d, failed %d, pending %d; elapsed %s, "
                     "estimated to finish %s\n",
-                    plan.name.c_str(), s.done, s.running, s.failed, s.pending,
+                    noun, label.c_str(), s.done, s.running, s.failed, s.pending,
                     format_hms(since(t0)).c_str(), eta.c_str());
         std::fflush(stdout);
     };
     progress();
     while (true) {
         // fill free slots
-        if (!g_stop && int(workers.size()) < jobs) release_dead_local(db, plan.name);
+        if (!g_stop && int(workers.size()) < jobs)
+            for (const SweepPlan& plan : plans) release_dead_local(db, plan.name);
         while (!g_stop && int(workers.size()) < jobs) {
             Worker w;
             w.id = me + ":" + std::to_string(slot++);
-            auto c = db.claim_run(plan.name, w.id, o.lease_seconds, o.max_attempts);
+            std::optional<Claim> c; // from the first sweep that has a run to hand out
+            for (std::size_t k = 0; k < plans.size() && !c; ++k)
+                c = db.claim_run(plans[k].name, w.id, o.lease_seconds, o.max_attempts);
             if (!c) break;
             w.claim = *c;
             if (!o.quiet)
@@ -196,7 +232,7 @@ int run_sweep(const RunnerOptions& o) {
         if (workers.empty()) {
             // Nothing claimable: done, or runs held by other runners (or by a dead one
             // whose lease has not expired yet): wait for them.
-            if (g_stop || db.sweep_status(plan.name).running == 0) break;
+            if (g_stop || totals().running == 0) break;
             std::this_thread::sleep_for(std::chrono::milliseconds(500));
             continue;
         }
@@ -256,17 +292,21 @@ int run_sweep(const RunnerOptions& o) {
     }
     sigaction(SIGINT, &old_int, nullptr);
     sigaction(SIGTERM, &old_term, nullptr);
-    st = db.sweep_status(plan.name);
     if (g_stop) {
         if (!o.quiet)
-            std::printf("sweep %s: stopped by a signal; runs checkpointed; run the same command to "
-                        "resume\n", plan.name.c_str());
+            std::printf("%s %s: stopped by a signal; runs checkpointed; run the same command to "
+                        "resume\n", noun, label.c_str());
         return 75;
     }
-    if (!o.quiet)
-        std::printf("sweep %s: %d of %zu runs done, %d failed, %d pending, %d running elsewhere\n",
-                    plan.name.c_str(), st.done, st.runs.size(), st.failed, st.pending, st.running);
-    return st.failed > 0 ? 1 : 0;
+    bool any_failed = false;
+    for (const SweepPlan& plan : plans) {
+        const SweepStatus ps = db.sweep_status(plan.name);
+        any_failed = any_failed || ps.failed > 0;
+        if (!o.quiet)
+            std::printf("sweep %s: %d of %zu runs done, %d failed, %d pending, %d running elsewhere\n",
+                        plan.name.c_str(), ps.done, ps.runs.size(), ps.failed, ps.pending, ps.running);
+    }
+    return any_failed ? 1 : 0;
 }
 
 }  // namespace rubble

@@ -12,7 +12,9 @@ namespace rubble {
 
 /// Settings of `rubble sweep run`.
 struct RunnerOptions {
-    std::string spec_path;        ///< sweep spec file
+    /// Sweep spec files, run as one queue: runs are claimed from the first sweep that has
+    /// one left, so a worker freed by the end of one sweep starts on the next at once.
+    std::vector<std::string> spec_paths;
     std::string db_path;          ///< results database
     std::string runs_dir;         ///< run directories; empty = <db dir>/runs
     int jobs = 1;                 ///< worker processes at once
@@ -28,8 +30,9 @@ std::string resolve_runs_dir(const std::string& db_path, const std::string& runs
 /// The sweep's runs as the database records them, each in runs_dir/<run_id>.
 std::vector<PlannedRun> planned_runs(const SweepPlan& plan, const std::string& runs_dir);
 
-/// Runs every unfinished run of the sweep; returns the exit status (0 all done,
-/// 75 stopped by a signal with the runs checkpointed, 1 some runs failed).
+/// Runs every unfinished run of the sweeps, as one queue in the order given; returns the
+/// exit status (0 all done, 75 stopped by a signal with the runs checkpointed, 1 some
+/// runs failed). Every spec is loaded and validated before anything is written.
 int run_sweep(const RunnerOptions& o);
 
 }  // namespace rubble

@@ -1,7 +1,8 @@
 // Sweeps with the real binary (issue 5): `rubble sweep plan` of the study's sweeps; bad specs
 // refused before anything is written; `rubble sweep run` killed with SIGKILL and started
 // again finishes with the results of an uninterrupted sweep; two runners at once run no run
-// twice; a finished sweep is not run again; a run shared by two sweeps is computed once; a
+// twice; a finished sweep is not run again; a run shared by two sweeps is computed once;
+// several specs in one `sweep run` form one queue in their order; a
 // failing run is retried up to --max-attempts and keeps its error; a run under an expired
 // foreign lease is taken over; `rubble query` and `rubble sweep status` print what the
 // database holds. Small scenes (200 grains, short protocol): a run takes a second or two.
@@ -531,6 +532,55 @@ TEST(SweepRunner, RunSharedByTwoSweepsIsComputedOnce) {
     const Ran q = run({kBinary, "query", "--db", db}, tmp.file("q"));
     EXPECT_EQ(q.code, 1);
     EXPECT_THAT(q.err, HasSubstr("holds 2 sweeps; name one"));
+}
+
+TEST(SweepRunner, SeveralSpecsRunAsOneQueueInTheOrderGivenSharedRunsOnce) {
+    TempDir tmp;
+    const std::string spec_a = write_spec(tmp, "queue_a", kFastBase, {{"core_radius", {0.5, 0.6}}});
+    const std::string spec_b = write_spec(tmp, "queue_b", kFastBase, {{"core_radius", {0.6, 0.7}}});
+    const std::string db = tmp.file("results.db");
+    const auto ida = run_ids(spec_a), idb = run_ids(spec_b);
+    ASSERT_EQ(ida[1], idb[0]) << "R_b 0.6 is the same run in both";
+
+    std::vector<std::string> args = sweep_run_args(spec_a, db);
+    args.insert(args.begin() + 4, spec_b); // sweep run A B --db ...
+    const Ran r = run(args, tmp.file("queue"));
+    ASSERT_EQ(r.code, 0) << r.out << r.err;
+    EXPECT_EQ(started(r.out), (std::vector<std::string>{ida[0], ida[1], idb[1]}))
+        << "queue_a's runs, then queue_b's, the shared one once\n" << r.out;
+    EXPECT_THAT(r.out, HasSubstr("sweeps queue_a, queue_b: done 3, running 0, failed 0, pending 0"));
+    EXPECT_THAT(r.out, HasSubstr("sweep queue_a: 2 of 2 runs done, 0 failed, 0 pending"));
+    EXPECT_THAT(r.out, HasSubstr("sweep queue_b: 2 of 2 runs done, 0 failed, 0 pending"));
+    const auto t = runs_table(db);
+    EXPECT_EQ(t.size(), 3u);
+    EXPECT_EQ(scalar(db, "SELECT count(*) FROM sweep_runs"), 4);
+    EXPECT_EQ(scalar(db, "SELECT count(*) FROM results"), 3);
+    EXPECT_EQ(worker_starts(t.at(ida[1]).run_dir, ida[1]), 1u);
+
+    // run again: nothing to do, for both
+    const Ran again = run(args, tmp.file("again"));
+    EXPECT_EQ(again.code, 0) << again.err;
+    EXPECT_THAT(again.out, HasSubstr("sweeps queue_a, queue_b: all 3 runs done; nothing to do"));
+
+    // a bad spec anywhere in the list: refused, naming it, before anything is written
+    const std::string bad = tmp.file("bad.json");
+    std::ofstream(bad) << R"({"name": "bad", "base": {"particles": 1}})";
+    fs::create_directories(tmp.dir / "fresh");
+    const std::string fresh = (tmp.dir / "fresh" / "results.db").string();
+    std::vector<std::string> bad_args = sweep_run_args(spec_a, fresh);
+    bad_args.insert(bad_args.begin() + 4, bad);
+    const Ran refused = run(bad_args, tmp.file("refused"));
+    EXPECT_EQ(refused.code, 1);
+    EXPECT_THAT(refused.err, AllOf(HasSubstr("rubble: error: "), HasSubstr(bad)));
+    EXPECT_TRUE(fs::is_empty(tmp.dir / "fresh")) << "nothing written";
+
+    // the same sweep name twice is refused too, naming both files
+    std::vector<std::string> twice = sweep_run_args(spec_a, fresh);
+    twice.insert(twice.begin() + 4, spec_a);
+    const Ran dup = run(twice, tmp.file("dup"));
+    EXPECT_EQ(dup.code, 1);
+    EXPECT_THAT(dup.err, HasSubstr("sweep name 'queue_a' is also the name of " + spec_a));
+    EXPECT_TRUE(fs::is_empty(tmp.dir / "fresh"));
 }
 
 // --- a failing run -------------------------------------------------------------------------
