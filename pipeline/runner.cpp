@@ -222,9 +222,11 @@ int run_sweep(const RunnerOptions& o) {
                 c = db.claim_run(plans[k].name, w.id, o.lease_seconds, o.max_attempts);
             if (!c) break;
             w.claim = *c;
-            if (!o.quiet)
+            if (!o.quiet) {
                 std::printf("start %s (attempt %d) in %s\n", c->run_id.c_str(), c->attempts,
                             c->run_dir.c_str());
+                std::fflush(stdout); // before the fork, and for a log that is being followed
+            }
             w.pid = start_worker(o, w.claim, threads, packings);
             w.started = w.last_beat = std::chrono::steady_clock::now();
             workers.push_back(w);
