@@ -166,8 +166,7 @@ int run_sweep(const RunnerOptions& o) {
             }
         return t;
     };
-    Totals st = totals();
-    if (st.done == st.runs) {
+    if (const Totals st = totals(); st.done == st.runs) {
         if (!o.quiet)
             std::printf("%s %s: all %d runs done; nothing to do\n", noun, label.c_str(), st.runs);
         return 0;
@@ -191,7 +190,7 @@ int run_sweep(const RunnerOptions& o) {
     };
     std::vector<Worker> workers;
     std::vector<double> durations;
-    int failures = 0, slot = 0;
+    int slot = 0;
     auto progress = [&] {
         if (o.quiet) return;
         const Totals s = totals();
@@ -273,7 +272,6 @@ int run_sweep(const RunnerOptions& o) {
                                     result.value("critical_hold", -1), format_hms(since(w.started)).c_str());
                 } catch (const std::exception& e) {
                     db.fail_run(w.claim.run_id, w.id, std::string("collecting the result: ") + e.what());
-                    ++failures;
                 }
             } else if (code == 75) {
                 db.release_run(w.claim.run_id, w.id);
@@ -282,7 +280,6 @@ int run_sweep(const RunnerOptions& o) {
                 db.fail_run(w.claim.run_id, w.id,
                             "worker exited with status " + std::to_string(code) + "; end of " + log +
                                 ":\n" + tail_of(log, 15));
-                ++failures;
                 if (!o.quiet)
                     std::printf("fail  %s: exit %d (see %s)\n", w.claim.run_id.c_str(), code, log.c_str());
             }
