@@ -853,17 +853,21 @@ SweepStatus Database::sweep_status(const std::string& name) const {
         RunStatus r{s.text(0), s.text(1), s.integer(2),
                     s.text(3), s.text(4), s.is_null(5) ? 0.0 : s.real(5),
                     s.text(6)};
-        if (r.status == "pending")
-            ++st.pending;
-        else if (r.status == "running")
-            ++st.running;
-        else if (r.status == "done")
-            ++st.done;
-        else
-            ++st.failed;
-        st.runs.push_back(std::move(r));
+        st.add(std::move(r));
     }
     return st;
+}
+
+void SweepStatus::add(RunStatus r) {
+    if (r.status == "pending")
+        ++pending;
+    else if (r.status == "running")
+        ++running;
+    else if (r.status == "done")
+        ++done;
+    else
+        ++failed;
+    runs.push_back(std::move(r));
 }
 
 bool Database::has_result(const std::string& run_id) const {

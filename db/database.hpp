@@ -95,6 +95,8 @@ struct SweepStatus {
     int done = 0;                ///< runs with a result
     int failed = 0;              ///< runs whose last attempt failed
     std::vector<RunStatus> runs; ///< in sweep order
+    /// Appends a run and counts it by its status.
+    void add(RunStatus r);
 };
 
 /// A table of values: column names and rows (JSON null, integers, doubles or strings).

@@ -149,26 +149,20 @@ int run_sweep(const RunnerOptions& o) {
     for (const SweepPlan& plan : plans) label += (label.empty() ? "" : ", ") + plan.name;
     const char* noun = plans.size() > 1 ? "sweeps" : "sweep";
     // The queue's state: runs that two sweeps share count once.
-    struct Totals {
-        int runs = 0, done = 0, running = 0, failed = 0, pending = 0;
-    };
     auto totals = [&] {
-        Totals t;
+        SweepStatus t;
+        t.sweep = label;
         std::set<std::string> seen;
-        for (const SweepPlan& plan : plans)
-            for (const RunStatus& r : db.sweep_status(plan.name).runs) {
-                if (!seen.insert(r.run_id).second) continue;
-                ++t.runs;
-                if (r.status == "done") ++t.done;
-                else if (r.status == "running") ++t.running;
-                else if (r.status == "failed") ++t.failed;
-                else ++t.pending;
-            }
+        for (const SweepPlan& plan : plans) {
+            SweepStatus one = db.sweep_status(plan.name);
+            for (RunStatus& r : one.runs)
+                if (seen.insert(r.run_id).second) t.add(std::move(r));
+        }
         return t;
     };
-    if (const Totals st = totals(); st.done == st.runs) {
+    if (const SweepStatus st = totals(); st.done == int(st.runs.size())) {
         if (!o.quiet)
-            std::printf("%s %s: all %d runs done; nothing to do\n", noun, label.c_str(), st.runs);
+            std::printf("%s %s: all %zu runs done; nothing to do\n", noun, label.c_str(), st.runs.size());
         return 0;
     }
     const int jobs = std::max(1, o.jobs);
@@ -193,10 +187,10 @@ int run_sweep(const RunnerOptions& o) {
     int slot = 0;
     auto progress = [&] {
         if (o.quiet) return;
-        const Totals s = totals();
+        const SweepStatus s = totals();
         double mean = 0.0;
         for (double d : durations) mean += d;
-        const int left = s.pending + s.running + 0;
+        const int left = s.pending + s.running;
         std::string eta = "--:--:--";
         if (!durations.empty()) {
             mean /= double(durations.size());
