@@ -90,6 +90,9 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     // added after the format's first files: a file without them loads (optional())
     v.optional("sim/skin_min", sim.skin_min);
     v.optional("sim/skin_max", sim.skin_max);
+    // the near part's length (NeighborList): a file without it holds every pair near
+    v.optional("neighbors/near", nl.near);
+    v.optional("neighbors/partitions", nl.partitions);
 
     v("spinup/started", sp.started);
     v("spinup/hold", sp.hold);
@@ -312,8 +315,13 @@ void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
     meta.wall_seconds = f.attr_double("wall_seconds");
     // The gather index is derived: rebuild it exactly as a build makes it.
     NeighborList& nl = sim.neighbors;
+    auto has = [&](const char* name) {
+        return std::find(ld.absent.begin(), ld.absent.end(), name) == ld.absent.end();
+    };
+    const bool has_near = has("neighbors/near");
+    if (!has("neighbors/partitions")) nl.partitions = 0;
     nl.assign(std::move(nl.pi), std::move(nl.pj), std::move(nl.key), std::move(nl.hist),
-              std::move(nl.x_ref), nl.builds, sim.state);
+              std::move(nl.x_ref), nl.builds, sim.state, has_near ? nl.near : ~std::uint64_t(0));
 }
 
 std::vector<std::string> compare_checkpoint_fields(Simulation& a, SpinUpState& sa, Simulation& b,

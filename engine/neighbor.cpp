@@ -42,6 +42,11 @@ bool moved_against_rigid(const State& s, const std::vector<Vec3>& x_ref, double 
     return false;
 }
 
+/// The slots of a pair as one sortable key, lower slot first: the list's order.
+std::uint64_t slot_pair(std::uint64_t a, std::uint64_t b) {
+    return a < b ? (a << 32) | b : (b << 32) | a;
+}
+
 } // namespace
 
 std::uint64_t NeighborList::ids_digest(const State& s) {
@@ -209,10 +214,89 @@ void NeighborList::build(const State& s) {
     key = std::move(nkey);
     hist = std::move(nhist);
     m_ids = ids_digest(s);
-
-    index(s);
     x_ref = s.x;
     ++builds;
+    partition(s, true);
+}
+
+bool NeighborList::far_closed(const State& s) const {
+    const double* __restrict X = reinterpret_cast<const double*>(s.x.data());
+    const double* __restrict R = s.r.data();
+    const std::size_t np = pi.size();
+    // in chunks without a branch, so that the test of a chunk vectorises
+    constexpr std::size_t kChunk = 256;
+    for (std::size_t k0 = near; k0 < np; k0 += kChunk) {
+        const std::size_t k1 = std::min(np, k0 + kChunk);
+        bool any = false;
+        for (std::size_t k = k0; k < k1; ++k) {
+            const std::size_t i3 = 3 * std::size_t(pi[k]), j3 = 3 * std::size_t(pj[k]);
+            const double dx = X[i3] - X[j3], dy = X[i3 + 1] - X[j3 + 1], dz = X[i3 + 2] - X[j3 + 2];
+            const double dist2 = (dx * dx + dy * dy) + dz * dz;
+            const double rs = R[pi[k]] + R[pj[k]];
+            any |= !(dist2 >= rs * rs);
+        }
+        if (any) return true;
+    }
+    return false;
+}
+
+void NeighborList::partition(const State& s, bool fresh) {
+    const std::size_t np = pi.size();
+    const double m = near_margin();
+    // each part in slot order: the two parts as they are merged, or (a list assigned in
+    // another order) sorted
+    std::vector<std::uint32_t> by_slot = slot_order();
+    if (by_slot.size() != np) {
+        by_slot.resize(np);
+        for (std::size_t k = 0; k < np; ++k) by_slot[k] = std::uint32_t(k);
+        std::stable_sort(by_slot.begin(), by_slot.end(), [&](std::uint32_t a, std::uint32_t b) {
+            return slot_pair(pi[a], pj[a]) < slot_pair(pi[b], pj[b]);
+        });
+    }
+    std::vector<std::uint32_t> order;
+    order.reserve(np);
+    std::vector<std::uint32_t> far_pairs;
+    const std::size_t was_near = fresh ? 0 : std::min<std::size_t>(near, np);
+    for (const std::uint32_t k : by_slot) {
+        const std::size_t i = pi[k], j = pj[k];
+        const Vec3 d = s.x[i] - s.x[j];
+        const double dist2 = (d.x() * d.x() + d.y() * d.y()) + d.z() * d.z();
+        const double rs = s.r[i] + s.r[j];
+        const bool keep = !split || k < was_near || !(dist2 >= rs * rs) || dist2 < (rs + m) * (rs + m);
+        (keep ? order : far_pairs).push_back(k);
+    }
+    const std::size_t nnear = order.size();
+    order.insert(order.end(), far_pairs.begin(), far_pairs.end());
+    std::vector<std::uint32_t> npi(np), npj(np);
+    std::vector<std::uint64_t> nkey(np);
+    HistoryColumns nhist;
+    nhist.assign(np);
+    for (std::size_t k = 0; k < np; ++k) {
+        const std::size_t q = order[k];
+        npi[k] = pi[q];
+        npj[k] = pj[q];
+        nkey[k] = key[q];
+        if (k < nnear) nhist.set(k, hist.get(q)); // a far pair's history stays zero
+    }
+    pi = std::move(npi);
+    pj = std::move(npj);
+    key = std::move(nkey);
+    hist = std::move(nhist);
+    near = nnear;
+    ++partitions;
+    index(s);
+}
+
+std::vector<std::uint32_t> NeighborList::slot_order() const {
+    const std::size_t np = pi.size(), nn = std::min<std::size_t>(near, np);
+    auto slots = [&](std::size_t k) { return slot_pair(pi[k], pj[k]); };
+    for (std::size_t k = 1; k < np; ++k)
+        if (k != nn && !(slots(k - 1) < slots(k))) return {};
+    std::vector<std::uint32_t> out(np);
+    std::size_t a = 0, b = nn;
+    for (std::size_t k = 0; k < np; ++k)
+        out[k] = std::uint32_t((b >= np || (a < nn && slots(a) < slots(b))) ? a++ : b++);
+    return out;
 }
 
 void NeighborList::index(const State& s) {
@@ -231,15 +315,17 @@ void NeighborList::index(const State& s) {
         roll_radius[p] = c.roll_radius;
         roll_inertia[p] = c.roll_inertia;
     }
+    // the gather index covers the near pairs, the only ones the pair loop evaluates
+    const std::size_t nn = std::min<std::size_t>(near, np);
     offset.assign(n + 1, 0);
-    for (std::size_t p = 0; p < np; ++p) {
+    for (std::size_t p = 0; p < nn; ++p) {
         ++offset[pi[p] + 1];
         ++offset[pj[p] + 1];
     }
     for (std::size_t i = 0; i < n; ++i) offset[i + 1] += offset[i];
-    entry.resize(2 * np);
+    entry.resize(2 * nn);
     std::vector<std::uint32_t> fill(offset.begin(), offset.end() - 1);
-    for (std::size_t p = 0; p < np; ++p) {
+    for (std::size_t p = 0; p < nn; ++p) {
         entry[fill[pi[p]]++] = std::uint32_t(2 * p);
         entry[fill[pj[p]]++] = std::uint32_t(2 * p + 1);
     }
@@ -247,7 +333,8 @@ void NeighborList::index(const State& s) {
 
 void NeighborList::assign(std::vector<std::uint32_t> pi_, std::vector<std::uint32_t> pj_,
                           std::vector<std::uint64_t> key_, HistoryColumns hist_,
-                          std::vector<Vec3> x_ref_, std::uint64_t builds_, const State& s) {
+                          std::vector<Vec3> x_ref_, std::uint64_t builds_, const State& s,
+                          std::uint64_t near_) {
     const std::size_t np = pi_.size(), n = s.size();
     if (pj_.size() != np || key_.size() != np || hist_.size() != np || x_ref_.size() != n)
         throw std::runtime_error("NeighborList::assign: arrays of inconsistent lengths");
@@ -265,6 +352,7 @@ void NeighborList::assign(std::vector<std::uint32_t> pi_, std::vector<std::uint3
     hist = std::move(hist_);
     x_ref = std::move(x_ref_);
     builds = builds_;
+    near = std::min<std::uint64_t>(near_, np);
     m_ids = ids_digest(s);
     index(s);
 }
@@ -275,26 +363,28 @@ void NeighborList::carry_history(const State& s, const std::vector<std::uint32_t
                                  HistoryColumns& nhist) const {
     // A contact that is no longer a candidate pair has opened by more than the skin and
     // its history is dropped. When the slots still hold the ids they held at the last
-    // build and that list runs in slot order (as build() makes it), the two lists are
-    // merged by (lower slot, higher slot) in one pass; otherwise the history goes over
-    // by key.
+    // build and each part of that list runs in slot order (as build() and partition()
+    // make them), the two lists are merged by (lower slot, higher slot) in one pass;
+    // otherwise the history goes over by key.
     const std::size_t np_old = key.size(), np = nkey.size();
-    auto slots = [](std::uint32_t a, std::uint32_t b) {
-        return a < b ? (std::uint64_t(a) << 32) | b : (std::uint64_t(b) << 32) | a;
-    };
-    bool merge = np_old > 0 && m_ids == ids_digest(s);
-    for (std::size_t q = 1; merge && q < np_old; ++q)
-        merge = slots(pi[q - 1], pj[q - 1]) < slots(pi[q], pj[q]);
-    if (merge) {
-        std::size_t q = 0;
+    const auto slots = slot_pair;
+    const std::vector<std::uint32_t> old_order =
+        np_old > 0 && m_ids == ids_digest(s) ? slot_order() : std::vector<std::uint32_t>{};
+    if (!old_order.empty()) {
+        std::size_t q = 0; // position in old_order
+        auto old_slots = [&](std::size_t u) {
+            const std::size_t k = old_order[u];
+            return slots(pi[k], pj[k]);
+        };
         for (std::size_t p = 0; p < np && q < np_old; ++p) {
             const std::uint64_t t = slots(npi[p], npj[p]);
-            while (q < np_old && slots(pi[q], pj[q]) < t) ++q;
-            if (q < np_old && slots(pi[q], pj[q]) == t && hist.age(q) > 0.0) {
-                if (key[q] != nkey[p])
+            while (q < np_old && old_slots(q) < t) ++q;
+            if (q < np_old && old_slots(q) == t && hist.age(old_order[q]) > 0.0) {
+                const std::size_t k = old_order[q];
+                if (key[k] != nkey[p])
                     throw std::logic_error("NeighborList::build: pair " + std::to_string(p) +
                                            " changed its ids between builds");
-                nhist.set(p, hist.get(q));
+                nhist.set(p, hist.get(k));
             }
         }
         return;

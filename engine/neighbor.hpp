@@ -69,6 +69,15 @@ private:
 /// Candidate pairs within r_i + r_j + skin, with per-pair history and the
 /// per-particle gather index. Pair (i, j) always has id[i] < id[j], and both grains
 /// are active: a grain that leaves (MODEL 6) leaves the list at the rebuild that follows.
+///
+/// The list is held in two parts, each in slot order (ascending lower slot, then higher
+/// slot): the near pairs [0, near), in contact or within near_margin() of it at the
+/// last build, and every pair that has closed since, which the pair loop evaluates
+/// every step; then the far pairs [near, size()), open and with zero history, of which
+/// a step only tests that none has closed (far_closed(); if one has, partition() moves
+/// it near before the forces). A grain's contacts are summed in the order of its
+/// partners' slots whatever the split, so the forces do not depend on it: the same
+/// bits as one list evaluated whole.
 class NeighborList {
 public:
     /// skin: extra distance beyond contact kept in the list [R].
@@ -90,14 +99,32 @@ public:
     std::vector<std::uint32_t> entry;     ///< 2 * pair + (0 if the slot is pi, 1 if pj)
     std::vector<Vec3> x_ref;              ///< positions at the last build
     std::uint64_t builds = 0;             ///< number of builds so far
+    bool split = true;                    ///< false: every pair near (the reference)
+    std::uint64_t near = 0;               ///< pairs [0, near) are near, the rest far
+    std::uint64_t partitions = 0;         ///< partitions without a build (far pairs that closed)
 
     /// True when the list may miss a contact: some active particle has moved more than
     /// skin / 2 from its build position, even after removing the best-fitting rigid
     /// motion of all active particles (which changes no pair distance), or the particle
     /// count changed.
     bool stale(const State& s) const;
-    /// Rebuilds from the state, carrying every closed contact's history over by key.
+    /// Rebuilds from the state, carrying every closed contact's history over by key,
+    /// then partitions.
     void build(const State& s);
+    /// True when some far pair is in contact at the state's positions (the pair loop's
+    /// own test: |d|^2 < (r_i + r_j)^2).
+    bool far_closed(const State& s) const;
+    /// Splits the list anew, keeping the slot order of each part: near are the pairs in
+    /// contact or with a gap below near_margin(), and unless fresh (as after a build)
+    /// the pairs near already; the others go far, their history zeroed (an open pair's
+    /// history ends, as the pair loop would end it). The per-pair constants and the
+    /// gather index (near pairs only) are rebuilt.
+    void partition(const State& s, bool fresh = false);
+    /// Gap below which an open pair is put near at a build: a tenth of the skin, so
+    /// that the contacts about to close are evaluated from the start. On the study's
+    /// N = 3000 aggregate it keeps 3 % more pairs near than are in contact and leaves
+    /// 14 % of the list far, at 9 partitions in 5 holds (with no margin: 396).
+    double near_margin() const { return 0.1 * skin; }
     /// Closed contacts, sorted by key (the canonical contact store).
     std::vector<ContactRecord> contacts() const;
     /// Replaces the history with the given records (after build(); unknown keys are an error).
@@ -106,9 +133,12 @@ public:
     /// gather index and the per-pair constants are rebuilt exactly as build() makes them, so
     /// stepping continues bit for bit. A pair out of range or with an inactive grain is
     /// an error.
+    /// near_: the near part's length as saved (above the pair count: every pair near,
+    /// as lists saved before the partition were).
     void assign(std::vector<std::uint32_t> pi_, std::vector<std::uint32_t> pj_,
                 std::vector<std::uint64_t> key_, HistoryColumns hist_,
-                std::vector<Vec3> x_ref_, std::uint64_t builds_, const State& s);
+                std::vector<Vec3> x_ref_, std::uint64_t builds_, const State& s,
+                std::uint64_t near_ = ~std::uint64_t(0));
     /// Number of pairs in the list.
     std::size_t size() const { return pi.size(); }
 
@@ -117,6 +147,9 @@ private:
                        const std::vector<std::uint32_t>& npj,
                        const std::vector<std::uint64_t>& nkey, HistoryColumns& nhist) const;
     void index(const State& s);
+    /// The pairs' indices in slot order (the near and far parts merged), or nothing when
+    /// a part is not in slot order (a list assigned from elsewhere).
+    std::vector<std::uint32_t> slot_order() const;
     /// A digest of the slots' ids (FNV-1a): equal when no slot changed its grain.
     static std::uint64_t ids_digest(const State& s);
     std::uint64_t m_ids = 0; ///< ids_digest() at the last build or assign

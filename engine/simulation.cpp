@@ -92,14 +92,14 @@ PairLoopArgs pair_loop_args(const State& s, NeighborList& nl) {
     a.rr = nl.roll_radius.data();
     a.ir = nl.roll_inertia.data();
     for (int c = 0; c < HistoryColumns::kColumns; ++c) a.h[c] = nl.hist.column(c);
-    a.np = nl.size();
+    a.np = nl.near; // the far pairs are open: nothing to evaluate
     return a;
 }
 
 void Simulation::contact_forces() {
     State& s = state;
     NeighborList& nl = neighbors;
-    const std::size_t np = nl.size();
+    const std::size_t np = nl.near;
     static_assert(sizeof(PairForce) == 9 * sizeof(double), "PairForce must be 9 packed doubles");
     PairLoopArgs a = pair_loop_args(s, nl);
     // Serial below 20 000 pairs: the study's N = 3000 aggregate (13 657 pairs) gains
@@ -186,6 +186,7 @@ void Simulation::rebuild_neighbors() {
 
 void Simulation::compute_forces() {
     if (neighbors.stale(state)) rebuild_neighbors();
+    else if (neighbors.far_closed(state)) neighbors.partition(state);
     contact_forces();
     preparation_forces();
     forces_valid = true;

@@ -31,6 +31,7 @@ struct StepBenchOptions {
     int repeat = 200;
     std::vector<int> threads{1, 2};
     double skin = 0.0; ///< a fixed skin in mean radii; 0: the run's adaptive skin
+    bool whole_list = false; ///< every pair of the list evaluated (no far part): the reference
 };
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -105,16 +106,21 @@ int bench_step(const StepBenchOptions& o) {
         sim->skin_max = 0.0;
         sim->neighbors.skin = o.skin * rmean;
     }
+    if (o.whole_list) { // the reference: every listed pair evaluated every step
+        sim->neighbors.split = false;
+        sim->rebuild_neighbors();
+    }
     // spin it near the study's failure range so contacts are loaded as in a run
     std::vector<std::uint8_t> all(sim->state.size(), 1);
     spin_up(sim->state, all, Vec3::Zero(), 0.8);
     sim->spin_frame();
     sim->advance(std::uint64_t(o.settle));
     const std::size_t n = sim->state.size();
-    std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu (skin %.3g mean radii, %s), "
+    std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu (%llu near%s; skin %.3g mean radii, %s), "
                 "max overlap %.3g, dt %.4g; pair loop: %s copy (RUBBLE_ISA=base for the other)\n",
                 sim->stats.contacts, 2.0 * double(sim->stats.contacts) / double(n),
-                sim->neighbors.size(), sim->neighbors.skin / rmean,
+                sim->neighbors.size(), static_cast<unsigned long long>(sim->neighbors.near),
+                o.whole_list ? ", --whole-list" : "", sim->neighbors.skin / rmean,
                 sim->skin_max > 0.0 ? "adaptive" : "fixed", sim->stats.max_overlap, sim->dt,
                 pair_loop_isa());
     std::printf("%7s %11s %11s %11s %12s %11s %11s %13s %11s %9s\n", "threads", "contacts_ms",
@@ -176,6 +182,8 @@ void register_bench_commands(CLI::App& app,
     st->add_option("--skin", so.skin, "a fixed Verlet skin in mean radii (0: the run's adaptive skin)")
         ->capture_default_str()
         ->check(CLI::Range(0.0, 10.0));
+    st->add_flag("--whole-list", so.whole_list,
+                 "evaluate every pair of the list every step, far ones too (the reference of the near/far split)");
     bind(st, [] { return bench_step(so); });
     register_gravity_bench(b, bind);
     register_accuracy_bench(b, bind);

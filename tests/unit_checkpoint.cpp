@@ -342,8 +342,9 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
     // state -> state/*, contact -> contact/*, stats, guards, prep -> sim/<group>/* (counted
     // above); gravity is not saved: it is rebuilt from the scene (its choice and theta).
     EXPECT_EQ(entries_under("sim/"), std::size(sim_fields) + 3); // + stats, guards, prep
-    const char* const nl_fields[] = {"neighbors/skin", "neighbors/pi",    "neighbors/pj",
-                                     "neighbors/key",  "neighbors/x_ref", "neighbors/builds"};
+    const char* const nl_fields[] = {"neighbors/skin",   "neighbors/pi",    "neighbors/pj",
+                                     "neighbors/key",    "neighbors/x_ref", "neighbors/builds",
+                                     "neighbors/near",   "neighbors/partitions"};
     for (const char* n : nl_fields)
         EXPECT_TRUE(listed(n)) << n;
     // + hist (a group of columns); offset and entry (the gather index) are derived: rebuilt
@@ -391,6 +392,9 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         std::vector<std::uint32_t> offset, entry;
         std::vector<Vec3> x_ref;
         std::uint64_t builds;
+        bool split; // not saved: the switch of bench step's reference, changes no bit
+        std::uint64_t near;
+        std::uint64_t partitions;
         std::uint64_t m_ids; // derived at assign
     };
     EXPECT_EQ(sizeof(NeighborList), sizeof(NeighborListMirror))
@@ -489,4 +493,8 @@ TEST(CheckpointFiles, AFileWrittenBeforeTheAdaptiveSkinFieldsLoads) {
     EXPECT_EQ(b->skin_min, 7.0);
     EXPECT_EQ(b->skin_max, 7.0);
     EXPECT_GT(b->neighbors.size(), 0u);
+    // nor neighbors/near and neighbors/partitions: every pair near, as such lists were
+    EXPECT_EQ(b->neighbors.near, b->neighbors.size());
+    EXPECT_EQ(b->neighbors.partitions, 0u);
+    EXPECT_EQ(b->neighbors.entry.size(), 2 * b->neighbors.size());
 }

@@ -58,9 +58,12 @@ bool same_history(const History& a, const History& b) {
            std::memcmp(a.n.data(), b.n.data(), 3 * sizeof(double)) == 0 && a.age == b.age;
 }
 
-/// Gives every pair of the list a distinct, recognisable history.
-void stamp_history(NeighborList& nl) {
+/// Gives every pair of the list in contact a distinct, recognisable history (as the
+/// pair loop leaves them: an open pair's history is zero).
+void stamp_history(NeighborList& nl, const State& s) {
     for (std::size_t p = 0; p < nl.size(); ++p) {
+        const std::size_t i = nl.pi[p], j = nl.pj[p];
+        if ((s.x[i] - s.x[j]).norm() >= s.r[i] + s.r[j]) continue;
         const double k = double(nl.key[p] % 100003);
         History h;
         h.s = Vec3(k, 1.0, -2.0) * 1e-6;
@@ -69,6 +72,22 @@ void stamp_history(NeighborList& nl) {
         h.age = 1e-3 * (1.0 + k);
         nl.hist.set(p, h);
     }
+}
+
+/// 3000 steps of a stirred, cohesive, self-gravitating ball of 300 grains on one thread,
+/// configured by `set` before the first step.
+template <class F> std::unique_ptr<Simulation> stirred_ball_run(F&& set) {
+    const int saved_threads = omp_get_max_threads();
+    omp_set_num_threads(1);
+    ContactSettings cs;
+    cs.sigma_yy = 0.05;
+    auto sim = make_ball(300, 11, cs, true);
+    set(*sim);
+    test::stir(sim->state, 0.05, 12, kG);
+    sim->gravity_every = 3;
+    sim->advance(3000);
+    omp_set_num_threads(saved_threads);
+    return sim;
 }
 
 } // namespace
@@ -88,7 +107,8 @@ TEST(NeighborList, ContainsExactlyThePairsWithinRadiiPlusSkin) {
         const auto truth = brute_force(s, skin);
         ASSERT_GT(truth.size(), 1000u);
         EXPECT_EQ(listed, truth) << "skin " << skin;
-        // the gather index lists every pair once under each of its two slots
+        // the gather index lists every near pair once under each of its two slots, and
+        // no far pair
         std::vector<std::size_t> seen(nl.size(), 0);
         for (std::size_t i = 0; i < s.size(); ++i)
             for (std::uint32_t e = nl.offset[i]; e < nl.offset[i + 1]; ++e) {
@@ -96,7 +116,8 @@ TEST(NeighborList, ContainsExactlyThePairsWithinRadiiPlusSkin) {
                 EXPECT_EQ((code & 1u) ? nl.pj[p] : nl.pi[p], i);
                 ++seen[p];
             }
-        EXPECT_TRUE(std::all_of(seen.begin(), seen.end(), [](std::size_t c) { return c == 2; }));
+        for (std::size_t p = 0; p < nl.size(); ++p)
+            EXPECT_EQ(seen[p], p < nl.near ? 2u : 0u) << "pair " << p << ", near " << nl.near;
     }
 }
 
@@ -139,9 +160,9 @@ TEST(NeighborList, HistorySurvivesRebuildMovesAndReordering) {
     const double skin = 0.02;
     NeighborList nl(skin);
     nl.build(s);
-    stamp_history(nl);
+    stamp_history(nl, s);
     const std::vector<ContactRecord> before = nl.contacts();
-    ASSERT_EQ(before.size(), nl.size());
+    ASSERT_GT(before.size(), nl.size() / 2);
     ASSERT_TRUE(std::is_sorted(before.begin(), before.end(),
                                [](const ContactRecord& a, const ContactRecord& b) { return a.key < b.key; }));
 
@@ -310,8 +331,8 @@ TEST(NeighborList, RebuildCarriesHistoryAlikeByMergeAndByKey) {
     const double skin = 0.02;
     NeighborList a(skin);
     a.build(s);
-    stamp_history(a);
-    const std::size_t np = a.size();
+    stamp_history(a, s);
+    const std::size_t np = a.size(), stamped = a.contacts().size();
     std::vector<std::uint32_t> pi(np), pj(np);
     std::vector<std::uint64_t> key(np);
     std::vector<History> rows(np);
@@ -337,7 +358,7 @@ TEST(NeighborList, RebuildCarriesHistoryAlikeByMergeAndByKey) {
         EXPECT_TRUE(same_history(a.hist.get(p), b.hist.get(p))) << "pair " << p;
         carried += a.hist.age(p) > 0.0;
     }
-    EXPECT_GT(carried, np * 8 / 10);
+    EXPECT_GT(carried, stamped * 8 / 10);
 }
 
 TEST(AdaptiveSkin, FollowsTheFastestGrainAgainstTheRigidMotion) {
@@ -372,24 +393,11 @@ TEST(AdaptiveSkin, FollowsTheFastestGrainAgainstTheRigidMotion) {
 TEST(AdaptiveSkin, ChangesNoBitOfARun) {
     // A stirred, cohesive, self-gravitating ball with the run's adaptive skin and with a
     // fixed one: only closed pairs add forces, in pair order, so every bit is the same.
-    const int saved_threads = omp_get_max_threads();
-    omp_set_num_threads(1);
-    auto run = [](bool adaptive) {
-        ContactSettings cs;
-        cs.sigma_yy = 0.05;
-        auto sim = make_ball(300, 11, cs, true);
-        State& s = sim->state;
-        if (!adaptive) {
-            sim->skin_max = 0.0;
-            sim->neighbors.skin = 0.3 * packing_scales(s).mean_radius;
-        }
-        test::stir(s, 0.05, 12, kG);
-        sim->gravity_every = 3;
-        sim->advance(3000);
-        return sim;
-    };
-    auto adaptive = run(true), fixed = run(false);
-    omp_set_num_threads(saved_threads);
+    auto adaptive = stirred_ball_run([](Simulation&) {});
+    auto fixed = stirred_ball_run([](Simulation& sim) {
+        sim.skin_max = 0.0;
+        sim.neighbors.skin = 0.3 * packing_scales(sim.state).mean_radius;
+    });
     std::printf("adaptive: %llu builds, skin %.4g; fixed: %llu builds, skin %.4g\n",
                 static_cast<unsigned long long>(adaptive->neighbors.builds), adaptive->neighbors.skin,
                 static_cast<unsigned long long>(fixed->neighbors.builds), fixed->neighbors.skin);
@@ -397,4 +405,111 @@ TEST(AdaptiveSkin, ChangesNoBitOfARun) {
     ASSERT_NE(adaptive->neighbors.skin, fixed->neighbors.skin);
     ASSERT_GT(adaptive->stats.contacts, 300u);
     EXPECT_EQ(hex_digest(state_digest(*adaptive)), hex_digest(state_digest(*fixed)));
+}
+
+namespace {
+std::uint64_t slots_of(const NeighborList& nl, std::size_t p) {
+    const std::uint64_t a = std::min(nl.pi[p], nl.pj[p]), b = std::max(nl.pi[p], nl.pj[p]);
+    return (a << 32) | b;
+}
+double gap(const State& s, const NeighborList& nl, std::size_t p) {
+    const std::size_t i = nl.pi[p], j = nl.pj[p];
+    return (s.x[i] - s.x[j]).norm() - (s.r[i] + s.r[j]);
+}
+} // namespace
+
+TEST(NeighborList, SplitsIntoNearAndFarPartsEachInSlotOrder) {
+    State s = random_state(1500, 21);
+    const double skin = 0.03;
+    NeighborList nl(skin);
+    nl.build(s);
+    stamp_history(nl, s);
+    const std::size_t np = nl.size();
+    ASSERT_GT(nl.near, np / 4);
+    ASSERT_LT(nl.near, np);
+    const auto pairs_before = brute_force(s, skin);
+    auto check = [&](const char* when) {
+        SCOPED_TRACE(when);
+        for (std::size_t p = 1; p < np; ++p) {
+            if (p == nl.near) continue;
+            ASSERT_LT(slots_of(nl, p - 1), slots_of(nl, p)) << "pair " << p;
+        }
+        for (std::size_t p = nl.near; p < np; ++p) {
+            ASSERT_GT(gap(s, nl, p), 0.0) << "far pair " << p << " is in contact";
+            const History h = nl.hist.get(p);
+            ASSERT_EQ(h.age, 0.0);
+            ASSERT_EQ(h.s.squaredNorm() + h.M.squaredNorm() + h.n.squaredNorm(), 0.0);
+        }
+        std::set<std::pair<std::uint32_t, std::uint32_t>> listed;
+        for (std::size_t p = 0; p < np; ++p) listed.insert({s.id[nl.pi[p]], s.id[nl.pj[p]]});
+        ASSERT_EQ(listed, pairs_before) << "the split only reorders the list";
+    };
+    check("after the build");
+    // at a build, near are exactly the pairs in contact or within the margin
+    for (std::size_t p = 0; p < np; ++p)
+        EXPECT_EQ(p < nl.near, gap(s, nl, p) < nl.near_margin()) << "pair " << p;
+    EXPECT_FALSE(nl.far_closed(s));
+
+    // close a far pair: the test sees it, a partition moves it near with a zero history,
+    // and the pairs that were near stay near (with their histories)
+    const std::size_t q = nl.near + (np - nl.near) / 2;
+    const std::uint64_t key = nl.key[q];
+    const std::size_t i = nl.pi[q], j = nl.pj[q];
+    const Vec3 d = (s.x[j] - s.x[i]).normalized();
+    const double g = gap(s, nl, q);
+    s.x[i] += 0.5 * (g + 1e-4) * d;
+    s.x[j] -= 0.5 * (g + 1e-4) * d;
+    ASSERT_LT(gap(s, nl, q), 0.0);
+    EXPECT_TRUE(nl.far_closed(s));
+    const std::vector<ContactRecord> hist_before = nl.contacts();
+    const std::uint64_t near_before = nl.near, parts = nl.partitions;
+    nl.partition(s);
+    EXPECT_EQ(nl.partitions, parts + 1);
+    EXPECT_GE(nl.near, near_before + 1);
+    EXPECT_FALSE(nl.far_closed(s));
+    const auto at = std::find(nl.key.begin(), nl.key.end(), key);
+    ASSERT_NE(at, nl.key.end());
+    EXPECT_LT(std::size_t(at - nl.key.begin()), nl.near) << "the closed pair is near";
+    const std::vector<ContactRecord> hist_after = nl.contacts();
+    ASSERT_EQ(hist_before.size(), hist_after.size());
+    for (std::size_t k = 0; k < hist_before.size(); ++k) {
+        EXPECT_EQ(hist_before[k].key, hist_after[k].key);
+        EXPECT_TRUE(same_history(hist_before[k].h, hist_after[k].h));
+    }
+    // the moved pair is near, the slot order of each part holds (pairs_before is by id,
+    // and moving two grains a little changed no pair of the list within the test)
+    for (std::size_t p = 1; p < np; ++p) {
+        if (p == nl.near) continue;
+        ASSERT_LT(slots_of(nl, p - 1), slots_of(nl, p)) << "pair " << p;
+    }
+
+    // switched off, every pair is near
+    NeighborList whole(skin);
+    whole.split = false;
+    whole.build(s);
+    EXPECT_EQ(whole.near, whole.size());
+    EXPECT_FALSE(whole.far_closed(s));
+}
+
+TEST(NeighborList, TheSplitChangesNoBitOfARun) {
+    // The stirred ball with the list split into near and far pairs and with every pair
+    // evaluated: a grain's contacts are summed in its partners' slot order either way, so
+    // every bit is the same.
+    auto with_split = [](bool split) {
+        return stirred_ball_run([split](Simulation& sim) {
+            sim.neighbors.split = split;
+            sim.neighbors.builds = 0; // the first step builds the list with this setting
+        });
+    };
+    auto split = with_split(true), whole = with_split(false);
+    const NeighborList& nl = split->neighbors;
+    std::printf("split: %llu builds, %llu partitions, %llu of %zu pairs near, %zu contacts\n",
+                static_cast<unsigned long long>(nl.builds),
+                static_cast<unsigned long long>(nl.partitions),
+                static_cast<unsigned long long>(nl.near), nl.size(), split->stats.contacts);
+    ASSERT_GT(nl.partitions, nl.builds) << "some far pair must close during the run";
+    ASSERT_LT(nl.near, nl.size());
+    ASSERT_EQ(whole->neighbors.near, whole->neighbors.size());
+    ASSERT_GT(split->stats.contacts, 300u);
+    EXPECT_EQ(hex_digest(state_digest(*split)), hex_digest(state_digest(*whole)));
 }
