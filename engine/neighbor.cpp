@@ -13,24 +13,29 @@ namespace rubble {
 
 namespace {
 
-/// Does some active particle lie farther than sqrt(lim2) from where the rigid motion
-/// x -> R (x_ref - c_ref) + c carries it? R is the best-fitting rotation (Kabsch) of the
-/// active particles' positions about their centroids c_ref and c, from the sums of one
-/// pass: the centroids and H = sum (x_ref - c_ref)(x - c)^T = sum x_ref x^T - n c_ref c^T.
-/// Serial, so the same on any thread count.
+/// Does some active particle lie farther than sqrt(lim2) both from its position x_ref
+/// at the last build and from where the rigid motion x -> R (x_ref - c_ref) + c carries
+/// it? R is the best-fitting rotation (Kabsch) of the active particles' positions about
+/// their centroids c_ref and c, from the sums of one pass: the centroids and
+/// H = sum (x_ref - c_ref)(x - c)^T = sum x_ref x^T - n c_ref c^T. The same pass measures
+/// the plain displacements: when none exceeds the limit, the list is fresh without the
+/// fit (a body at rest); otherwise a second pass measures the residuals of the fit (a
+/// spinning body, every step). Serial, so the same on any thread count.
 bool moved_against_rigid(const State& s, const std::vector<Vec3>& x_ref, double lim2) {
     const std::size_t n = s.size();
     Vec3 sum_ref = Vec3::Zero(), sum = Vec3::Zero();
     Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
     std::size_t na = 0;
+    bool moved = false;
     for (std::size_t i = 0; i < n; ++i) {
         if (!s.active[i]) continue;
         sum_ref += x_ref[i];
         sum += s.x[i];
         H.noalias() += x_ref[i] * s.x[i].transpose();
+        moved = moved || (s.x[i] - x_ref[i]).squaredNorm() > lim2;
         ++na;
     }
-    if (na == 0) return false;
+    if (!moved || na == 0) return false;
     const Vec3 c_ref = sum_ref / double(na), c = sum / double(na);
     H.noalias() -= double(na) * c_ref * c.transpose();
     const Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
@@ -57,18 +62,11 @@ std::uint64_t NeighborList::ids_digest(const State& s) {
 
 bool NeighborList::stale(const State& s) const {
     if (x_ref.size() != s.size() || builds == 0) return true;
-    const double lim2 = 0.25 * skin * skin;
-    const std::size_t n = s.size();
-    bool out = false;
-#pragma omp parallel for if(n >= 20000) schedule(static) reduction(|| : out)
-    for (std::size_t i = 0; i < n; ++i) {
-        if (s.active[i] && (s.x[i] - x_ref[i]).squaredNorm() > lim2) out = true;
-    }
-    if (!out) return false;
-    // Some grain moved more than skin/2, but a rigid motion of the whole set changes
-    // no pair distance: what counts is the motion left after the best rigid fit. A
-    // spinning body keeps its list until its grains move against each other.
-    return moved_against_rigid(s, x_ref, lim2);
+    // A grain that moved more than skin/2 may have closed a pair the list lacks, but a
+    // rigid motion of the whole set changes no pair distance: what counts is the motion
+    // left after the best rigid fit. A spinning body keeps its list until its grains
+    // move against each other.
+    return moved_against_rigid(s, x_ref, 0.25 * skin * skin);
 }
 
 namespace {

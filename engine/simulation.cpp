@@ -291,13 +291,17 @@ void Simulation::check_state() const {
 }
 
 void Simulation::step() {
+    step_once(false);
+}
+
+void Simulation::step_once(bool may_defer) {
     State& s = state;
     const std::size_t n = s.size();
     if (gravity_every < 1) throw std::invalid_argument("gravity_every must be >= 1");
     if (!forces_valid) compute_forces();
     if (gravity && !gravity_valid) compute_gravity();
     if (gravity && gravity_scheme == GravityScheme::Corotating) {
-        step_corotating();
+        step_corotating(may_defer);
         return;
     }
     const double h = 0.5 * dt;
@@ -334,23 +338,60 @@ void Simulation::step() {
         check_state();
 }
 
-void Simulation::step_corotating() {
+bool Simulation::sound_after_kick() const {
+    const State& s = state;
+    if (stats.max_overlap > guards.max_overlap) return false;
+    // check_state()'s test of every slot's x, v, w, f and tau, with v and w as the half
+    // kick will leave them (an inactive grain's as they are)
+    constexpr std::uint64_t kExp = 0x7ff0000000000000ull;
+    auto bad = [](const Vec3& a) {
+        std::uint64_t any = 0;
+        for (int c = 0; c < 3; ++c)
+            any |= std::uint64_t((std::bit_cast<std::uint64_t>(a[c]) & kExp) == kExp);
+        return any;
+    };
+    const RowMat3 R = as_matrix(gravity_rotation);
+    const double h = 0.5 * dt;
+    const std::size_t n = s.size();
+    std::uint64_t any = 0;
+    for (std::size_t i = 0; i < n; ++i) {
+        Vec3 v = s.v[i], w = s.w[i];
+        if (s.active[i]) {
+            v += (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
+            w += (h / s.inertia(i)) * s.tau[i];
+        }
+        any |= bad(s.x[i]) | bad(v) | bad(w) | bad(s.f[i]) | bad(s.tau[i]);
+    }
+    return any == 0;
+}
+
+void Simulation::step_corotating(bool may_defer) {
     State& s = state;
     const std::size_t n = s.size();
     const double h = 0.5 * dt;
-    // Half kick with the contact forces and the turned gravity, then (if asked) the drift.
-    auto half_kick = [&](bool drift) {
+    // Half kick with the contact forces and the turned gravity, then (if asked) the drift;
+    // twice: the last step's second half kick, put off, and this step's first (the same
+    // forces, and the same rotation: nothing turns it between), in one pass.
+    auto half_kick = [&](bool drift, bool twice) {
         const RowMat3 R = as_matrix(gravity_rotation);
 #pragma omp parallel for if(n >= 20000) schedule(static)
         for (std::size_t i = 0; i < n; ++i) {
             if (!s.active[i]) continue;
-            s.v[i] += (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
-            s.w[i] += (h / s.inertia(i)) * s.tau[i];
+            const Vec3 dv = (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
+            const Vec3 dw = (h / s.inertia(i)) * s.tau[i];
+            s.v[i] += dv;
+            s.w[i] += dw;
+            if (twice) {
+                s.v[i] += dv;
+                s.w[i] += dw;
+            }
             if (drift) s.x[i] += dt * s.v[i];
         }
     };
-    // 1. half kick with the forces of the current positions; 2. drift.
-    half_kick(true);
+    // 1. half kick with the forces of the current positions (after the last step's second,
+    // if it was put off); 2. drift.
+    half_kick(true, m_kick_pending);
+    m_kick_pending = false;
     // The body has turned by its spin over dt.
     {
         const RowMat3 R = turn(Vec3(gravity_spin[0], gravity_spin[1], gravity_spin[2]), dt) *
@@ -389,17 +430,23 @@ void Simulation::step_corotating() {
         }
         gravity_next = step_count + std::uint64_t(gravity_every);
     }
-    // 6. second half kick.
-    half_kick(false);
+    // 6. second half kick, put off to the next step's first when nothing reads the
+    // velocities before it (advance()).
+    const bool check =
+        guards.check_every > 0 && step_count % std::uint64_t(guards.check_every) == 0;
+    if (may_defer && !evaluate && (!check || sound_after_kick())) {
+        m_kick_pending = true;
+        return;
+    }
+    half_kick(false, false);
     // The body's spin for the next interval, from the full-step velocities.
     if (evaluate) spin_frame();
     // 7. guards.
-    if (guards.check_every > 0 && step_count % std::uint64_t(guards.check_every) == 0)
-        check_state();
+    if (check) check_state();
 }
 
 void Simulation::advance(std::uint64_t nsteps) {
-    for (std::uint64_t k = 0; k < nsteps; ++k) step();
+    for (std::uint64_t k = 0; k < nsteps; ++k) step_once(k + 1 < nsteps);
 }
 
 }  // namespace rubble

@@ -121,7 +121,13 @@ public:
     /// half kick, the body's spin measured anew after an evaluation, guards.
     /// state.f holds the non-gravitational forces.
     void step();
-    /// Advances by n steps.
+    /// Advances by n steps, as n calls of step() do, bit for bit. In the corotating scheme
+    /// the second half kick of a step is put off and done in one pass with the next step's
+    /// first (both add the same forces) whenever nothing reads the velocities in between:
+    /// not after a gravity evaluation (the spin is measured), and at a guard check only
+    /// when a read-only pass has found the state the check would see sound (otherwise the
+    /// kick is done at once and the check throws as in step()). The last step's kick is
+    /// never put off: between calls the state is always whole.
     void advance(std::uint64_t n);
     /// Evaluates contact (and preparation) forces and torques at the current positions.
     void compute_forces();
@@ -142,11 +148,15 @@ public:
     void check_time_step() const;
 
 private:
-    void step_corotating();
+    void step_once(bool may_defer);
+    void step_corotating(bool may_defer);
+    /// Would check_state() pass once the second half kick is done? Read-only.
+    bool sound_after_kick() const;
     void contact_forces();
     void preparation_forces();
     void check_state() const;
     std::vector<PairForce> m_pair; ///< per-pair results of the last contact evaluation
+    bool m_kick_pending = false;   ///< the last step's second half kick is not done yet (advance())
 };
 
 }  // namespace rubble

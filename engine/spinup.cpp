@@ -85,9 +85,22 @@ std::uint64_t advance_spinup(Simulation& sim, const SpinUpParams& p, SpinUpState
     const std::uint64_t every = half / std::uint64_t(p.samples);
     std::uint64_t taken = 0;
     while (taken < max_steps && !st.finished) {
-        sim.step();
-        ++st.hold_step;
-        ++taken;
+        // up to the next step after which the protocol looks at the state (the middle of
+        // the hold, a spin sample, the hold's end) in one advance(), which may fuse the
+        // half kicks of the steps between (the same bits as step by step)
+        const std::uint64_t next =
+            std::min(p.hold_steps, st.hold_step < half ? half
+                                                       : half + ((st.hold_step - half) / every + 1) * every);
+        const std::uint64_t k = std::min(next - st.hold_step, max_steps - taken);
+        const std::uint64_t s0 = sim.step_count;
+        try {
+            sim.advance(k);
+        } catch (...) { // the steps taken before the failure count
+            st.hold_step += sim.step_count - s0;
+            throw;
+        }
+        st.hold_step += k;
+        taken += k;
         if (st.hold_step == half) st.sample_body = census(sim, st.initial_mass, p.bulk_density).main;
         if (st.hold_step > half && (st.hold_step - half) % every == 0) {
             st.spin_sum += measure_body(sim.state, st.sample_body, p.bulk_density).omega.z();

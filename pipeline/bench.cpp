@@ -143,7 +143,11 @@ int bench_step(const StepBenchOptions& o) {
         const CallTime tn = time_per_call(std::max(1, o.repeat / 20), [&] { copy.build(s.state); });
         s.forces_valid = false;
         const std::uint64_t b0 = s.neighbors.builds;
-        const CallTime ts = time_per_call(o.repeat, [&] { s.step(); });
+        // whole steps as a run takes them: runs of steps in one advance() (which fuses the
+        // half kicks between steps)
+        CallTime ts = time_per_call(1, [&] { s.advance(std::uint64_t(o.repeat)); });
+        ts.wall /= o.repeat;
+        ts.cpu /= o.repeat;
         const double builds = 1e3 * double(s.neighbors.builds - b0) / (5.0 * o.repeat);
         if (ref == 0.0) ref = ts.wall;
         std::printf("%7d %11.4f %11.4f %11.4f %12.4f %11.4f %11.2f %13.4f %11.4f %9.2f\n", t,
@@ -158,7 +162,7 @@ int bench_step(const StepBenchOptions& o) {
                 "scene's gravity, direct_ms: of direct summation (the reference; 0 = not measured), "
                 "grav/step_ms: gravity_ms over the cadence; builds_ms: one neighbour-list build, "
                 "builds/1e3: builds per 1000 steps; step_ms: one whole step as a run takes it "
-                "(rebuilds and gravity as they fall), step_cpu_ms: its process CPU time (the "
+                "(--repeat steps in one advance(), rebuilds and gravity as they fall), step_cpu_ms: its process CPU time (the "
                 "steadier figure on a shared machine); speedup: the first thread count's step "
                 "over this one's (wall)\n");
     return 0;

@@ -251,6 +251,33 @@ TEST(Determinism, TreeGravityAtItsCadenceOnOneAndTwoThreadsGivesTheSameStateDige
     tree_at_cadence_on_one_and_two_threads(GravityScheme::Impulse);
 }
 
+TEST(Determinism, AdvanceFusingHalfKicksGivesTheBitsOfStepByStep) {
+    // advance() does a step's second half kick in one pass with the next step's first
+    // wherever nothing reads the velocities between (Simulation::advance): the same bits
+    // as step() called as often, with corotating tree gravity re-evaluated at its cadence
+    // (where no kick is put off) and the finite-state guard checking every step.
+    std::uint64_t digest[2] = {0, 0};
+    for (int by_advance = 0; by_advance < 2; ++by_advance) {
+        Threads threads(1);
+        auto owner = pressed_ball(4500, 1.4, 8, std::make_unique<TreeGravity>(kG, 0.5));
+        Simulation& sim = *owner;
+        sim.gravity_every = 7;
+        sim.gravity_scheme = GravityScheme::Corotating;
+        ASSERT_EQ(sim.guards.check_every, 1);
+        stir(sim, 9);
+        if (by_advance) {
+            sim.advance(30);
+            sim.advance(1);
+            sim.advance(39);
+        } else {
+            for (int k = 0; k < 70; ++k) sim.step();
+        }
+        EXPECT_EQ(sim.step_count, 70u);
+        digest[by_advance] = state_digest(sim);
+    }
+    EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]));
+}
+
 TEST(Determinism, CorotatingTreeGravityOnOneAndTwoThreadsGivesTheSameStateDigest) {
     // The corotating hold: the spin I^-1 L and the change are serial sums.
     tree_at_cadence_on_one_and_two_threads(GravityScheme::Corotating);

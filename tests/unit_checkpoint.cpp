@@ -379,6 +379,7 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         double skin_min;
         double skin_max;
         std::vector<PairForce> m_pair; // scratch of the pair loop
+        bool m_kick_pending;           // never true between calls (advance())
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))
         << "Simulation has a member the checkpoint list may not cover";

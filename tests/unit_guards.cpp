@@ -1,6 +1,7 @@
 // The step guards (MODEL.md section 5): the refusal of an unstable step, the runaway-
 // overlap stop and the non-finite-state stop, each naming what went wrong.
 
+#include "engine/gravity.hpp"
 #include "engine/simulation.hpp"
 #include "engine/timestep.hpp"
 
@@ -8,6 +9,8 @@
 #include <omp.h>
 
 #include <cmath>
+#include <cstring>
+#include <functional>
 #include <sstream>
 #include <string>
 
@@ -206,5 +209,80 @@ TEST(FiniteStateGuard, DISABLED_NaNVelocityInContactIsReportedAsVelocityOfItsOwn
     } catch (const SimulationError& e) {
         const std::string m = e.what();
         EXPECT_TRUE(contains(m, "velocity of particle 13")) << m;
+    }
+}
+
+namespace {
+/// What a guard stop leaves: its message and the state it stopped in.
+struct Stop {
+    std::string message;
+    std::vector<Vec3> x, v, w;
+    std::uint64_t step = 0;
+};
+
+/// Runs `go` on a fresh corotating self-gravitating simulation made by `make` until a guard
+/// stops it.
+template <class Make, class Go> Stop stop_of(Make&& make, Go&& go) {
+    std::unique_ptr<Simulation> sim = make();
+    Stop out;
+    try {
+        go(*sim);
+    } catch (const SimulationError& e) {
+        out.message = e.what();
+    }
+    out.x = sim->state.x;
+    out.v = sim->state.v;
+    out.w = sim->state.w;
+    out.step = sim->step_count;
+    return out;
+}
+} // namespace
+
+TEST(Guards, StopAlikeInsideAdvanceWhereHalfKicksAreFused) {
+    // advance() fuses a step's second half kick with the next step's first, but only after
+    // a read-only pass has found that the guards would pass: a stop inside advance() must
+    // name the same step, particles and quantity and leave the same state as step() does.
+    OneThread one_thread;
+    // the runaway overlap of the test above, with corotating gravity held for 50 steps
+    auto overlap = [] {
+        const ContactParams p = params(1e3, 0.0);
+        const double r = 0.05, v = 5.0;
+        State s = pair_at(2.0 * r + 1e-4, 7, 42, r);
+        s.v[0] = Vec3(0.5 * v, 0.0, 0.0);
+        s.v[1] = Vec3(-0.5 * v, 0.0, 0.0);
+        const double mstar = 0.5 * s.m[0];
+        const double dt = std::min(hertz_duration(mstar, p.k_n, v) / 100.0,
+                                   0.5 * stable_time_step(s, p, 0.05));
+        auto sim = std::make_unique<Simulation>(std::move(s), p, std::make_unique<DirectGravity>(1.0),
+                                                dt, 0.1 * r);
+        sim->gravity_scheme = GravityScheme::Corotating;
+        sim->gravity_every = 50;
+        return sim;
+    };
+    // a spin that turns non-finite at the first step
+    auto spin = [] {
+        auto sim = std::make_unique<Simulation>(pair_at(1.0, 5, 13), params(1e5, 0.0),
+                                                std::make_unique<DirectGravity>(1.0), 1e-5, 0.01);
+        sim->gravity_scheme = GravityScheme::Corotating;
+        sim->gravity_every = 50;
+        sim->state.w[1].z() = NAN;
+        return sim;
+    };
+    for (const auto& [name, make] : {std::pair{"overlap", std::function(overlap)},
+                                     std::pair{"spin", std::function(spin)}}) {
+        SCOPED_TRACE(name);
+        const Stop by_step = stop_of(make, [](Simulation& s) {
+            for (int k = 0; k < 100000; ++k) s.step();
+        });
+        const Stop by_advance = stop_of(make, [](Simulation& s) { s.advance(100000); });
+        ASSERT_FALSE(by_step.message.empty()) << "no stop";
+        EXPECT_EQ(by_advance.message, by_step.message);
+        EXPECT_EQ(by_advance.step, by_step.step);
+        for (std::size_t i = 0; i < by_step.x.size(); ++i) {
+            // bit for bit, NaN included
+            EXPECT_EQ(std::memcmp(by_advance.x[i].data(), by_step.x[i].data(), sizeof(Vec3)), 0);
+            EXPECT_EQ(std::memcmp(by_advance.v[i].data(), by_step.v[i].data(), sizeof(Vec3)), 0);
+            EXPECT_EQ(std::memcmp(by_advance.w[i].data(), by_step.w[i].data(), sizeof(Vec3)), 0);
+        }
     }
 }
