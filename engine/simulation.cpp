@@ -339,30 +339,38 @@ void Simulation::step_once(bool may_defer) {
 }
 
 bool Simulation::sound_after_kick() const {
+    // check_state() after the half kick v += (h/m)(f + R f_grav), w += (h/I) tau passes
+    // when the overlap guard passes and every x, v, w, f and tau is finite. A sufficient
+    // test that reads the arrays once, by exponent bits (it vectorises, and does none of
+    // the kick's arithmetic): every value the kick reads below 2^250 in magnitude, every
+    // entry of R below 2, m >= 2^-400, 2^-100 <= r and h <= 2^100. Then h/m <= 2^500,
+    // h/I = h/(0.4 m r^2) < 2^702, |f + R f_grav| < 2^253, and every kicked value stays
+    // below 2^956: finite. When the test fails, the kick is done and check_state() decides.
     const State& s = state;
     if (stats.max_overlap > guards.max_overlap) return false;
-    // check_state()'s test of every slot's x, v, w, f and tau, with v and w as the half
-    // kick will leave them (an inactive grain's as they are)
-    constexpr std::uint64_t kExp = 0x7ff0000000000000ull;
-    auto bad = [](const Vec3& a) {
-        std::uint64_t any = 0;
-        for (int c = 0; c < 3; ++c)
-            any |= std::uint64_t((std::bit_cast<std::uint64_t>(a[c]) & kExp) == kExp);
-        return any;
-    };
-    const RowMat3 R = as_matrix(gravity_rotation);
-    const double h = 0.5 * dt;
     const std::size_t n = s.size();
+    if (f_grav.size() != n || !(0.5 * dt <= 0x1p100)) return false;
+    constexpr std::uint64_t kExp = 0x7ff0000000000000ull, kSign = 0x8000000000000000ull;
+    constexpr std::uint64_t kBias = 1023;
+    auto exponent = [](double x) { return (std::bit_cast<std::uint64_t>(x) & kExp) >> 52; };
+    std::uint64_t bad = 0;
+    for (const double r : gravity_rotation) bad |= std::uint64_t(exponent(r) > kBias);
+    for (const std::vector<Vec3>* a : {&s.x, &s.v, &s.w, &s.f, &s.tau, &f_grav}) {
+        const double* d = reinterpret_cast<const double*>(a->data());
+        const std::size_t m = 3 * a->size();
+        std::uint64_t any = 0;
+        for (std::size_t k = 0; k < m; ++k) any |= std::uint64_t(exponent(d[k]) >= kBias + 250);
+        bad |= any;
+    }
     std::uint64_t any = 0;
     for (std::size_t i = 0; i < n; ++i) {
-        Vec3 v = s.v[i], w = s.w[i];
-        if (s.active[i]) {
-            v += (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
-            w += (h / s.inertia(i)) * s.tau[i];
-        }
-        any |= bad(s.x[i]) | bad(v) | bad(w) | bad(s.f[i]) | bad(s.tau[i]);
+        const std::uint64_t bm = std::bit_cast<std::uint64_t>(s.m[i]);
+        const std::uint64_t br = std::bit_cast<std::uint64_t>(s.r[i]);
+        const std::uint64_t em = (bm & kExp) >> 52, er = (br & kExp) >> 52;
+        any |= std::uint64_t((bm & kSign) != 0 || em < kBias - 400 || em == 0x7ff);
+        any |= std::uint64_t((br & kSign) != 0 || er < kBias - 100 || er >= kBias + 250);
     }
-    return any == 0;
+    return (bad | any) == 0;
 }
 
 void Simulation::step_corotating(bool may_defer) {
