@@ -286,3 +286,31 @@ TEST(Guards, StopAlikeInsideAdvanceWhereHalfKicksAreFused) {
         }
     }
 }
+
+TEST(Guards, AHugeButFiniteVelocityRunsOnInsideAdvanceAsStepByStep) {
+    // sound_after_kick() is a sufficient test: a velocity of 1e80 (finite, but above its
+    // 2^250 bound) fails it, so the kick is done at once and check_state() decides, and
+    // passes.
+    OneThread one_thread;
+    auto make = [] {
+        auto sim = std::make_unique<Simulation>(pair_at(1.0, 5, 13), params(1e5, 0.0),
+                                                std::make_unique<DirectGravity>(1.0), 1e-5, 0.01);
+        sim->gravity_scheme = GravityScheme::Corotating;
+        sim->gravity_every = 50;
+        sim->state.v[0].z() = 1e80;
+        return sim;
+    };
+    const Stop by_step = stop_of(make, [](Simulation& s) {
+        for (int k = 0; k < 120; ++k) s.step();
+    });
+    const Stop by_advance = stop_of(make, [](Simulation& s) { s.advance(120); });
+    EXPECT_EQ(by_step.message, "");
+    EXPECT_EQ(by_advance.message, "");
+    EXPECT_EQ(by_advance.step, 120u);
+    for (std::size_t i = 0; i < by_step.x.size(); ++i) {
+        EXPECT_EQ(std::memcmp(by_advance.x[i].data(), by_step.x[i].data(), sizeof(Vec3)), 0);
+        EXPECT_EQ(std::memcmp(by_advance.v[i].data(), by_step.v[i].data(), sizeof(Vec3)), 0);
+        EXPECT_EQ(std::memcmp(by_advance.w[i].data(), by_step.w[i].data(), sizeof(Vec3)), 0);
+    }
+    EXPECT_GT(by_advance.x[0].z(), 1e75);
+}
