@@ -124,19 +124,26 @@ TEST(TimeStepGuard, LeapfrogTurnsUnstableJustAboveTheLimitAndNotBelow) {
     EXPECT_GT(amplitude(1.03), 1.0);
 }
 
-TEST(OverlapGuard, RunawayOverlapStopsNamingStepParticlesAndOverlap) {
-    OneThread one_thread;
-    // soft contacts and a head-on speed far above what they can take
+namespace {
+/// Soft contacts and a head-on speed far above what they can take (ids 7 and 42).
+std::unique_ptr<Simulation> head_on_pair(std::unique_ptr<Gravity> g) {
     const ContactParams p = params(1e3, 0.0);
     const double r = 0.05, v = 5.0;
     State s = pair_at(2.0 * r + 1e-4, 7, 42, r);
     s.v[0] = Vec3(0.5 * v, 0.0, 0.0);
     s.v[1] = Vec3(-0.5 * v, 0.0, 0.0);
     const double mstar = 0.5 * s.m[0];
-    ASSERT_GT(hertz_max_overlap(mstar, p.k_n, v), 0.2 * r); // it would reach 20 % and more
+    EXPECT_GT(hertz_max_overlap(mstar, p.k_n, v), 0.2 * r); // it would reach 20 % and more
     const double dt = std::min(hertz_duration(mstar, p.k_n, v) / 100.0,
                                0.5 * stable_time_step(s, p, 0.05));
-    Simulation sim(std::move(s), p, nullptr, dt, 0.1 * r);
+    return std::make_unique<Simulation>(std::move(s), p, std::move(g), dt, 0.1 * r);
+}
+} // namespace
+
+TEST(OverlapGuard, RunawayOverlapStopsNamingStepParticlesAndOverlap) {
+    OneThread one_thread;
+    auto owner = head_on_pair(nullptr);
+    Simulation& sim = *owner;
     double last_ok = 0.0;
     std::string message;
     try {
@@ -236,6 +243,26 @@ template <class Make, class Go> Stop stop_of(Make&& make, Go&& go) {
     out.step = sim->step_count;
     return out;
 }
+
+/// The isolated pair of pair_at(1.0, 5, 13) (no contact) with corotating direct gravity
+/// held for 50 steps.
+std::unique_ptr<Simulation> corotating_pair() {
+    auto sim = std::make_unique<Simulation>(pair_at(1.0, 5, 13), params(1e5, 0.0),
+                                            std::make_unique<DirectGravity>(1.0), 1e-5, 0.01);
+    sim->gravity_scheme = GravityScheme::Corotating;
+    sim->gravity_every = 50;
+    return sim;
+}
+
+/// Positions, velocities and spins equal bit for bit, NaN included.
+void expect_same_state(const Stop& a, const Stop& b) {
+    ASSERT_EQ(a.x.size(), b.x.size());
+    for (std::size_t i = 0; i < a.x.size(); ++i) {
+        EXPECT_EQ(std::memcmp(a.x[i].data(), b.x[i].data(), sizeof(Vec3)), 0) << "x of slot " << i;
+        EXPECT_EQ(std::memcmp(a.v[i].data(), b.v[i].data(), sizeof(Vec3)), 0) << "v of slot " << i;
+        EXPECT_EQ(std::memcmp(a.w[i].data(), b.w[i].data(), sizeof(Vec3)), 0) << "w of slot " << i;
+    }
+}
 } // namespace
 
 TEST(Guards, StopAlikeInsideAdvanceWhereHalfKicksAreFused) {
@@ -245,26 +272,14 @@ TEST(Guards, StopAlikeInsideAdvanceWhereHalfKicksAreFused) {
     OneThread one_thread;
     // the runaway overlap of the test above, with corotating gravity held for 50 steps
     auto overlap = [] {
-        const ContactParams p = params(1e3, 0.0);
-        const double r = 0.05, v = 5.0;
-        State s = pair_at(2.0 * r + 1e-4, 7, 42, r);
-        s.v[0] = Vec3(0.5 * v, 0.0, 0.0);
-        s.v[1] = Vec3(-0.5 * v, 0.0, 0.0);
-        const double mstar = 0.5 * s.m[0];
-        const double dt = std::min(hertz_duration(mstar, p.k_n, v) / 100.0,
-                                   0.5 * stable_time_step(s, p, 0.05));
-        auto sim = std::make_unique<Simulation>(std::move(s), p, std::make_unique<DirectGravity>(1.0),
-                                                dt, 0.1 * r);
+        auto sim = head_on_pair(std::make_unique<DirectGravity>(1.0));
         sim->gravity_scheme = GravityScheme::Corotating;
         sim->gravity_every = 50;
         return sim;
     };
     // a spin that turns non-finite at the first step
     auto spin = [] {
-        auto sim = std::make_unique<Simulation>(pair_at(1.0, 5, 13), params(1e5, 0.0),
-                                                std::make_unique<DirectGravity>(1.0), 1e-5, 0.01);
-        sim->gravity_scheme = GravityScheme::Corotating;
-        sim->gravity_every = 50;
+        auto sim = corotating_pair();
         sim->state.w[1].z() = NAN;
         return sim;
     };
@@ -278,12 +293,7 @@ TEST(Guards, StopAlikeInsideAdvanceWhereHalfKicksAreFused) {
         ASSERT_FALSE(by_step.message.empty()) << "no stop";
         EXPECT_EQ(by_advance.message, by_step.message);
         EXPECT_EQ(by_advance.step, by_step.step);
-        for (std::size_t i = 0; i < by_step.x.size(); ++i) {
-            // bit for bit, NaN included
-            EXPECT_EQ(std::memcmp(by_advance.x[i].data(), by_step.x[i].data(), sizeof(Vec3)), 0);
-            EXPECT_EQ(std::memcmp(by_advance.v[i].data(), by_step.v[i].data(), sizeof(Vec3)), 0);
-            EXPECT_EQ(std::memcmp(by_advance.w[i].data(), by_step.w[i].data(), sizeof(Vec3)), 0);
-        }
+        expect_same_state(by_advance, by_step);
     }
 }
 
@@ -293,10 +303,7 @@ TEST(Guards, AHugeButFiniteVelocityRunsOnInsideAdvanceAsStepByStep) {
     // passes.
     OneThread one_thread;
     auto make = [] {
-        auto sim = std::make_unique<Simulation>(pair_at(1.0, 5, 13), params(1e5, 0.0),
-                                                std::make_unique<DirectGravity>(1.0), 1e-5, 0.01);
-        sim->gravity_scheme = GravityScheme::Corotating;
-        sim->gravity_every = 50;
+        auto sim = corotating_pair();
         sim->state.v[0].z() = 1e80;
         return sim;
     };
@@ -307,10 +314,6 @@ TEST(Guards, AHugeButFiniteVelocityRunsOnInsideAdvanceAsStepByStep) {
     EXPECT_EQ(by_step.message, "");
     EXPECT_EQ(by_advance.message, "");
     EXPECT_EQ(by_advance.step, 120u);
-    for (std::size_t i = 0; i < by_step.x.size(); ++i) {
-        EXPECT_EQ(std::memcmp(by_advance.x[i].data(), by_step.x[i].data(), sizeof(Vec3)), 0);
-        EXPECT_EQ(std::memcmp(by_advance.v[i].data(), by_step.v[i].data(), sizeof(Vec3)), 0);
-        EXPECT_EQ(std::memcmp(by_advance.w[i].data(), by_step.w[i].data(), sizeof(Vec3)), 0);
-    }
+    expect_same_state(by_advance, by_step);
     EXPECT_GT(by_advance.x[0].z(), 1e75);
 }
