@@ -36,17 +36,16 @@ find_package(CLI11 CONFIG REQUIRED)
 find_package(nlohmann_json 3 REQUIRED)
 find_package(GTest REQUIRED)
 
-# Source revision for `rubble --version`.
-execute_process(
-    COMMAND git describe --always --dirty --abbrev=12
-    WORKING_DIRECTORY ${CMAKE_SOURCE_DIR}
-    OUTPUT_VARIABLE RUBBLE_REVISION
-    OUTPUT_STRIP_TRAILING_WHITESPACE
-    ERROR_QUIET)
-if(NOT RUBBLE_REVISION)
-    set(RUBBLE_REVISION "unknown")
-endif()
-configure_file(engine/version.hpp.in ${CMAKE_BINARY_DIR}/generated/rubble/version.hpp @ONLY)
+# Source revision for `rubble --version` and result.json: generated at configure time and
+# again at every build (cmake/revision.cmake), so that it follows the source.
+set(RUBBLE_VERSION_HEADER ${CMAKE_BINARY_DIR}/generated/rubble/version.hpp)
+set(RUBBLE_REVISION_ARGS -DSOURCE_DIR=${CMAKE_SOURCE_DIR} -DOUTPUT=${RUBBLE_VERSION_HEADER}
+    -DPROJECT_VERSION=${PROJECT_VERSION} -P ${CMAKE_SOURCE_DIR}/cmake/revision.cmake)
+execute_process(COMMAND ${CMAKE_COMMAND} ${RUBBLE_REVISION_ARGS})
+add_custom_target(rubble_revision
+    COMMAND ${CMAKE_COMMAND} ${RUBBLE_REVISION_ARGS}
+    BYPRODUCTS ${RUBBLE_VERSION_HEADER}
+    COMMENT "source revision")
 
 # --- engine: the physics; links Eigen, OpenMP and (for its state files) HDF5 only.
 file(GLOB RUBBLE_ENGINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/engine/*.cpp)
@@ -81,6 +80,7 @@ target_link_libraries(rubble_db PUBLIC nlohmann_json::nlohmann_json PRIVATE SQLi
 file(GLOB RUBBLE_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline/*.cpp)
 list(FILTER RUBBLE_PIPELINE_SOURCES EXCLUDE REGEX ".*/main\\.cpp$")
 add_library(rubble_pipeline STATIC ${RUBBLE_PIPELINE_SOURCES})
+add_dependencies(rubble_pipeline rubble_revision)
 target_link_libraries(rubble_pipeline PUBLIC rubble_engine rubble_db nlohmann_json::nlohmann_json CLI11::CLI11)
 # tools/plot_*.py of this source tree, the last place `rubble report` and `render` look
 target_compile_definitions(rubble_pipeline PRIVATE RUBBLE_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools")

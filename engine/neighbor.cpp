@@ -221,7 +221,7 @@ bool NeighborList::far_closed(const State& s) const {
     const double* __restrict X = reinterpret_cast<const double*>(s.x.data());
     const double* __restrict R = s.r.data();
     const std::size_t np = pi.size();
-    // in chunks without a branch, so that the test of a chunk vectorises
+    // in chunks, with no branch inside a chunk (one test per chunk, not per pair)
     constexpr std::size_t kChunk = 256;
     for (std::size_t k0 = near; k0 < np; k0 += kChunk) {
         const std::size_t k1 = std::min(np, k0 + kChunk);

@@ -101,7 +101,7 @@ public:
     std::uint64_t builds = 0;             ///< number of builds so far
     bool split = true;                    ///< false: every pair near (the reference)
     std::uint64_t near = 0;               ///< pairs [0, near) are near, the rest far
-    std::uint64_t partitions = 0;         ///< partitions without a build (far pairs that closed)
+    std::uint64_t partitions = 0;         ///< partitions so far: one per build, one per far pair closing
 
     /// True when the list may miss a contact: some active particle has moved more than
     /// skin / 2 from its build position, even after removing the best-fitting rigid
