@@ -298,9 +298,10 @@ TEST(Guards, StopAlikeInsideAdvanceWhereHalfKicksAreFused) {
 }
 
 TEST(Guards, AHugeButFiniteVelocityRunsOnInsideAdvanceAsStepByStep) {
-    // sound_after_kick() is a sufficient test: a velocity of 1e80 (finite, but above its
-    // 2^250 bound) fails it, so the kick is done at once and check_state() decides, and
-    // passes.
+    // sound_after_kick() is a sufficient test only: a velocity of 1e80 (finite, but above
+    // its 2^250 bound) fails it, and the run must then go on exactly as step by step, with
+    // no stop (check_state() decides, and passes). This checks the outcome, not which path
+    // advance() took: both give the same bits here.
     OneThread one_thread;
     auto make = [] {
         auto sim = corotating_pair();
