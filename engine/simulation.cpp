@@ -338,39 +338,47 @@ void Simulation::step_once(bool may_defer) {
         check_state();
 }
 
+namespace {
+constexpr std::uint64_t kExpBits = 0x7ff0000000000000ull, kExpBias = 1023;
+std::uint64_t exponent_of(double x) { return (std::bit_cast<std::uint64_t>(x) & kExpBits) >> 52; }
+} // namespace
+
+bool Simulation::kick_factors_bounded() const {
+    // m >= 2^-400, 2^-100 <= r < 2^250 and h <= 2^100 bound the kick's factors: h/m <= 2^500,
+    // h/I = h/(0.4 m r^2) < 2^702. Masses and radii do not change inside advance(), so this
+    // is tested once per call, not every step.
+    const State& s = state;
+    if (!(0.5 * dt <= 0x1p100)) return false;
+    std::uint64_t any = 0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        const std::uint64_t em = exponent_of(s.m[i]), er = exponent_of(s.r[i]);
+        any |= std::uint64_t(std::signbit(s.m[i]) || em < kExpBias - 400 || em == 0x7ff);
+        any |= std::uint64_t(std::signbit(s.r[i]) || er < kExpBias - 100 || er >= kExpBias + 250);
+    }
+    return any == 0;
+}
+
 bool Simulation::sound_after_kick() const {
     // check_state() after the half kick v += (h/m)(f + R f_grav), w += (h/I) tau passes
     // when the overlap guard passes and every x, v, w, f and tau is finite. A sufficient
     // test that reads the arrays once, by exponent bits (it vectorises, and does none of
-    // the kick's arithmetic): every value the kick reads below 2^250 in magnitude, every
-    // entry of R below 2, m >= 2^-400, 2^-100 <= r and h <= 2^100. Then h/m <= 2^500,
-    // h/I = h/(0.4 m r^2) < 2^702, |f + R f_grav| < 2^253, and every kicked value stays
-    // below 2^956: finite. When the test fails, the kick is done and check_state() decides.
+    // the kick's arithmetic), given kick_factors_bounded(): every value the kick reads
+    // below 2^250 in magnitude and every entry of R below 2. Then |f + R f_grav| < 2^253
+    // and every kicked value stays below 2^956: finite. When the test fails, the kick is
+    // done and check_state() decides.
     const State& s = state;
     if (stats.max_overlap > guards.max_overlap) return false;
-    const std::size_t n = s.size();
-    if (f_grav.size() != n || !(0.5 * dt <= 0x1p100)) return false;
-    constexpr std::uint64_t kExp = 0x7ff0000000000000ull, kSign = 0x8000000000000000ull;
-    constexpr std::uint64_t kBias = 1023;
-    auto exponent = [](double x) { return (std::bit_cast<std::uint64_t>(x) & kExp) >> 52; };
+    if (f_grav.size() != s.size()) return false;
     std::uint64_t bad = 0;
-    for (const double r : gravity_rotation) bad |= std::uint64_t(exponent(r) > kBias);
+    for (const double r : gravity_rotation) bad |= std::uint64_t(exponent_of(r) > kExpBias);
     for (const std::vector<Vec3>* a : {&s.x, &s.v, &s.w, &s.f, &s.tau, &f_grav}) {
         const double* d = reinterpret_cast<const double*>(a->data());
         const std::size_t m = 3 * a->size();
         std::uint64_t any = 0;
-        for (std::size_t k = 0; k < m; ++k) any |= std::uint64_t(exponent(d[k]) >= kBias + 250);
+        for (std::size_t k = 0; k < m; ++k) any |= std::uint64_t(exponent_of(d[k]) >= kExpBias + 250);
         bad |= any;
     }
-    std::uint64_t any = 0;
-    for (std::size_t i = 0; i < n; ++i) {
-        const std::uint64_t bm = std::bit_cast<std::uint64_t>(s.m[i]);
-        const std::uint64_t br = std::bit_cast<std::uint64_t>(s.r[i]);
-        const std::uint64_t em = (bm & kExp) >> 52, er = (br & kExp) >> 52;
-        any |= std::uint64_t((bm & kSign) != 0 || em < kBias - 400 || em == 0x7ff);
-        any |= std::uint64_t((br & kSign) != 0 || er < kBias - 100 || er >= kBias + 250);
-    }
-    return (bad | any) == 0;
+    return bad == 0;
 }
 
 void Simulation::step_corotating(bool may_defer) {
@@ -454,7 +462,9 @@ void Simulation::step_corotating(bool may_defer) {
 }
 
 void Simulation::advance(std::uint64_t nsteps) {
-    for (std::uint64_t k = 0; k < nsteps; ++k) step_once(k + 1 < nsteps);
+    // a kick is put off only when its factors are bounded (sound_after_kick's premise)
+    const bool fuse = nsteps > 1 && kick_factors_bounded();
+    for (std::uint64_t k = 0; k < nsteps; ++k) step_once(fuse && k + 1 < nsteps);
 }
 
 }  // namespace rubble

@@ -150,8 +150,12 @@ public:
 private:
     void step_once(bool may_defer);
     void step_corotating(bool may_defer);
-    /// Would check_state() pass once the second half kick is done? Read-only.
+    /// Would check_state() pass once the second half kick is done? Read-only; sufficient
+    /// only, and only when kick_factors_bounded().
     bool sound_after_kick() const;
+    /// Masses, radii and dt keep the kick's factors below the bounds sound_after_kick()
+    /// assumes (tested once per advance()).
+    bool kick_factors_bounded() const;
     void contact_forces();
     void preparation_forces();
     void check_state() const;
