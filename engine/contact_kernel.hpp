@@ -15,6 +15,10 @@
 #include <cstdint>
 #include <vector>
 
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
 // The namespace of the instruction set this file is compiled for (engine/pair_loop.cpp
 // is compiled once per set): templates of different sets never share a symbol.
 #ifndef RUBBLE_KERNEL_NS
@@ -28,18 +32,48 @@ inline namespace RUBBLE_KERNEL_NS {
 /// list's pairs, their region pairs and their history columns (HistoryColumns order:
 /// sx sy sz Mx My Mz nx ny nz age).
 struct PairSource {
-    const std::uint32_t* pi;  ///< slot i of each pair
-    const std::uint32_t* pj;  ///< slot j of each pair
-    const std::int32_t* rp;   ///< region_pair of each pair (cohesion only)
-    const double* ca;         ///< PairConstants::coh_area of each pair (cohesion only)
-    const double* rr;         ///< PairConstants::roll_radius of each pair (rolling only)
-    const double* ir;         ///< PairConstants::roll_inertia of each pair (rolling only)
-    const double* x;          ///< positions, 3 per slot
-    const double* v;          ///< velocities, 3 per slot
-    const double* w;          ///< spins, 3 per slot
-    const double* r;          ///< radii
-    double* h[10];            ///< history columns, advanced in place
+    const std::uint32_t* pi; ///< slot i of each pair
+    const std::uint32_t* pj; ///< slot j of each pair
+    const std::int32_t* rp;  ///< region_pair of each pair (cohesion only)
+    const double* ca;        ///< PairConstants::coh_area of each pair (cohesion only)
+    const double* rr;        ///< PairConstants::roll_radius of each pair (rolling only)
+    const double* ir;        ///< PairConstants::roll_inertia of each pair (rolling only)
+    const double* x;         ///< positions, 3 per slot
+    const double* v;         ///< velocities, 3 per slot
+    const double* w;         ///< spins, 3 per slot
+    const double* r;         ///< radii
+    double* h[10];           ///< history columns, advanced in place
+    /// Packed grain records (pack_grains()), or nullptr: stage from x, v, w and r.
+    const double* pack = nullptr;
+    std::size_t n = 0; ///< slots (where the packed spins start)
 };
+
+/// The packed grain records the AVX-512 staging reads: for slot i, 8 doubles at
+/// pack + 8 i (x y z r vx vy vz r: one cache line), and 4 at pack + 8 n + 4 i
+/// (wx wy wz 0). The buffer holds 12 doubles per slot (kPackDoubles, pair_loop.hpp) and
+/// starts on 64 bytes. pack_grains fills the records of slots 0 .. n - 1 from x, v, w and r
+/// (copies: the values staged from them are the same bits).
+inline void pack_grains(const double* x, const double* v, const double* w, const double* r,
+                        std::size_t n, double* pack) {
+    double* __restrict P = pack;
+    double* __restrict W = pack + 8 * n;
+    for (std::size_t i = 0; i < n; ++i) {
+        double* p = P + 8 * i;
+        double* q = W + 4 * i;
+        p[0] = x[3 * i];
+        p[1] = x[3 * i + 1];
+        p[2] = x[3 * i + 2];
+        p[3] = r[i];
+        p[4] = v[3 * i];
+        p[5] = v[3 * i + 1];
+        p[6] = v[3 * i + 2];
+        p[7] = r[i];
+        q[0] = w[3 * i];
+        q[1] = w[3 * i + 1];
+        q[2] = w[3 * i + 2];
+        q[3] = 0.0;
+    }
+}
 
 /// What evaluate_pairs() leaves for the pair loop to hand on, for one block of
 /// consecutive pairs of the list: whether each is closed, and a closed pair's force,
@@ -70,19 +104,102 @@ struct ContactBlock {
                                  (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
+#if defined(__AVX512F__)
+// GCC 12 warns that the intrinsics' undefined pass-through operand "may be used
+// uninitialized" (a false positive: the unmasked forms never read it).
+#pragma GCC diagnostic push
+#pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+/// Rows r[0..7] of 8 doubles into columns c[0..7] (c[k][l] = r[l][k]).
+[[gnu::always_inline]] inline void transpose8(const __m512d r[8], __m512d c[8]) {
+    __m512d t[8], u[8];
+    for (int k = 0; k < 4; ++k) {
+        t[2 * k] = _mm512_unpacklo_pd(r[2 * k], r[2 * k + 1]);
+        t[2 * k + 1] = _mm512_unpackhi_pd(r[2 * k], r[2 * k + 1]);
+    }
+    for (int h = 0; h < 2; ++h) { // rows 4h .. 4h + 3
+        const __m512d* a = t + 4 * h;
+        __m512d* o = u + 4 * h;
+        o[0] = _mm512_shuffle_f64x2(a[0], a[2], 0x88);
+        o[1] = _mm512_shuffle_f64x2(a[1], a[3], 0x88);
+        o[2] = _mm512_shuffle_f64x2(a[0], a[2], 0xDD);
+        o[3] = _mm512_shuffle_f64x2(a[1], a[3], 0xDD);
+    }
+    for (int k = 0; k < 4; ++k) {
+        c[k] = _mm512_shuffle_f64x2(u[k], u[k + 4], 0x88);
+        c[k + 4] = _mm512_shuffle_f64x2(u[k], u[k + 4], 0xDD);
+    }
+}
+
+/// stage_pairs() from the packed records, eight pairs at a time: per pair one record
+/// row of i and one of j (a cache line each), the differences taken in the row
+/// (x_i - x_j and v_i - v_j: the same subtractions), then transposed into the block's
+/// columns; the spins likewise. Returns how many pairs it staged (a multiple of 8).
+template <bool kSpins>
+std::size_t stage_packed(const PairSource& src, std::size_t k0, std::size_t count, ContactBlock& B,
+                         std::size_t n) {
+    const std::uint32_t* __restrict Pi = src.pi + k0;
+    const std::uint32_t* __restrict Pj = src.pj + k0;
+    const double* P = src.pack;
+    const double* W = src.pack + 8 * n;
+    std::size_t b = 0;
+    for (; b + 8 <= count; b += 8) {
+        __m512d row[8], col[8];
+        for (int l = 0; l < 8; ++l) {
+            const __m512d gi = _mm512_load_pd(P + 8 * std::size_t(Pi[b + l]));
+            const __m512d gj = _mm512_load_pd(P + 8 * std::size_t(Pj[b + l]));
+            // lanes 0-2, 4-6: i - j; lane 7: r_j; lane 3: r_i
+            const __m512d d = _mm512_mask_sub_pd(gj, 0x77, gi, gj);
+            row[l] = _mm512_mask_mov_pd(d, 0x08, gi);
+        }
+        transpose8(row, col);
+        _mm512_store_pd(B.dx + b, col[0]);
+        _mm512_store_pd(B.dy + b, col[1]);
+        _mm512_store_pd(B.dz + b, col[2]);
+        _mm512_store_pd(B.ri + b, col[3]);
+        _mm512_store_pd(B.vx + b, col[4]);
+        _mm512_store_pd(B.vy + b, col[5]);
+        _mm512_store_pd(B.vz + b, col[6]);
+        _mm512_store_pd(B.rj + b, col[7]);
+        if constexpr (kSpins) {
+            for (int l = 0; l < 8; ++l) {
+                const __m256d wi = _mm256_load_pd(W + 4 * std::size_t(Pi[b + l]));
+                const __m256d wj = _mm256_load_pd(W + 4 * std::size_t(Pj[b + l]));
+                row[l] = _mm512_insertf64x4(_mm512_zextpd256_pd512(wi), wj, 1);
+            }
+            transpose8(row, col);
+            _mm512_store_pd(B.wix + b, col[0]);
+            _mm512_store_pd(B.wiy + b, col[1]);
+            _mm512_store_pd(B.wiz + b, col[2]);
+            _mm512_store_pd(B.wjx + b, col[4]);
+            _mm512_store_pd(B.wjy + b, col[5]);
+            _mm512_store_pd(B.wjz + b, col[6]);
+        }
+    }
+    return b;
+}
+#pragma GCC diagnostic pop
+#endif
+
 /// Stages the pairs k0 .. k0 + count into B, read by slot: d = x_i - x_j, the radii, the
-/// relative velocity and (with kSpins) both spins. Scalar loads and stores: on the
-/// processor measured (AMD Zen 5) they are cheaper than vector gathers (bench/RESULTS.md).
+/// relative velocity and (with kSpins) both spins. With packed records (AVX-512 copy)
+/// stage_packed() takes eight pairs at a time; otherwise, and for the last pairs, scalar
+/// loads and stores (on the processor measured, AMD Zen 5, cheaper than vector gathers:
+/// bench/RESULTS.md).
 template <bool kSpins>
 [[gnu::optimize("no-tree-vectorize")]] void stage_pairs(const PairSource& src, std::size_t k0,
                                                         std::size_t count, ContactBlock& B) {
+    std::size_t b0 = 0;
+#if defined(__AVX512F__)
+    if (src.pack)
+        b0 = stage_packed<kSpins>(src, k0, count, B, src.n);
+#endif
     const std::uint32_t* __restrict Pi = src.pi + k0;
     const std::uint32_t* __restrict Pj = src.pj + k0;
     const double* __restrict X = src.x;
     const double* __restrict V = src.v;
     const double* __restrict W = src.w;
     const double* __restrict R = src.r;
-    for (std::size_t b = 0; b < count; ++b) {
+    for (std::size_t b = b0; b < count; ++b) { // the rest (or all), from the state's arrays
         const std::size_t i = Pi[b], j = Pj[b];
         const std::size_t i3 = 3 * i, j3 = 3 * j;
         B.dx[b] = X[i3] - X[j3];

@@ -40,6 +40,13 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
     }
     PairSource src{a.pi, a.pj, a.rp, a.ca, a.rr, a.ir, a.x, a.v, a.w, a.r, {}};
     for (int c = 0; c < 10; ++c) src.h[c] = a.h[c];
+#if defined(__AVX512F__)
+    if (a.pack) { // records for the vector staging (the base copy stages from the arrays)
+        pack_grains(a.x, a.v, a.w, a.r, a.n, a.pack);
+        src.pack = a.pack;
+        src.n = a.n;
+    }
+#endif
 #pragma omp parallel if(!kDirect)
     {
         double my_max = 0.0;

@@ -11,6 +11,7 @@
 
 #include <cstddef>
 #include <cstdint>
+#include <vector>
 
 namespace rubble {
 
@@ -39,6 +40,25 @@ struct PairLoopArgs {
     double* f = nullptr;          ///< direct: total contact force per slot
     double* tau = nullptr;        ///< direct: total contact torque per slot
     double* out = nullptr;        ///< otherwise: per-pair records
+    /// Scratch for the packed grain records of the AVX-512 staging (kPackDoubles per slot,
+    /// starting on 64 bytes: PackBuffer::get), filled by the loop; nullptr: the loop stages
+    /// from x, v, w and r (the same bits).
+    double* pack = nullptr;
+};
+
+/// Doubles per slot of the pair loop's packed grain records (contact_kernel.hpp,
+/// pack_grains).
+inline constexpr std::size_t kPackDoubles = 12;
+
+/// An aligned scratch buffer for PairLoopArgs::pack, owned outside the loop's copies (no
+/// library code is compiled in them).
+class PackBuffer {
+public:
+    /// kPackDoubles per slot for n slots, starting on 64 bytes (valid until the next call).
+    double* get(std::size_t n);
+
+private:
+    std::vector<double> m_store;
 };
 
 /// What the pair loop measured.

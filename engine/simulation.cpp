@@ -77,6 +77,12 @@ void force_pair_loop(PairLoopFn fn) {
     g_forced_pair_loop = fn;
 }
 
+double* PackBuffer::get(std::size_t n) {
+    m_store.resize(kPackDoubles * n + 8);
+    const std::uintptr_t at = reinterpret_cast<std::uintptr_t>(m_store.data());
+    return m_store.data() + ((64 - at % 64) % 64) / sizeof(double);
+}
+
 PairLoopArgs pair_loop_args(const State& s, NeighborList& nl) {
     static_assert(sizeof(Vec3) == 3 * sizeof(double), "Vec3 must be 3 packed doubles");
     PairLoopArgs a;
@@ -108,6 +114,7 @@ void Simulation::contact_forces() {
     // (172 134 pairs) run 2.0x faster on two. Serially the forces go straight to the
     // grains; in parallel through the per-pair records and the gather (the same bits).
     a.direct = np < 20000 || omp_get_max_threads() == 1;
+    a.pack = m_pack.get(s.size());
     if (a.direct) {
         a.f = reinterpret_cast<double*>(s.f.data());
         a.tau = reinterpret_cast<double*>(s.tau.data());

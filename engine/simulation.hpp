@@ -5,6 +5,7 @@
 #include "engine/contact_law.hpp"
 #include "engine/gravity.hpp"
 #include "engine/neighbor.hpp"
+#include "engine/pair_loop.hpp"
 #include "engine/state.hpp"
 
 #include <array>
@@ -160,6 +161,7 @@ private:
     void preparation_forces();
     void check_state() const;
     std::vector<PairForce> m_pair; ///< per-pair results of the last contact evaluation
+    PackBuffer m_pack;             ///< the pair loop's packed grain records
     bool m_kick_pending = false;   ///< the last step's second half kick is not done yet (advance())
 };
 

@@ -379,6 +379,7 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         double skin_min;
         double skin_max;
         std::vector<PairForce> m_pair; // scratch of the pair loop
+        PackBuffer m_pack;             // scratch of the pair loop (packed grain records)
         bool m_kick_pending;           // never true between calls (advance())
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))

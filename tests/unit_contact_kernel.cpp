@@ -20,6 +20,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <numeric>
 #include <vector>
 
@@ -158,7 +159,8 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
         untouched.M = Vec3(4, 5, 6);
         untouched.n = Vec3(0, 0, 1);
         untouched.age = 7.0;
-        for (std::size_t k = 0; k < k0; ++k) hist.set(k, untouched);
+        for (std::size_t k = 0; k < k0; ++k)
+            hist.set(k, untouched);
         std::vector<RandomPair> pairs(count);
         std::vector<bool> closed(count);
         std::vector<ContactForce> ref(count);
@@ -429,10 +431,12 @@ std::vector<std::pair<const char*, PairLoopFn>> runnable_pair_loops() {
 }
 
 /// One copy of the pair loop, direct or through per-pair records gathered per slot in
-/// pair order, on list `nl` (its history advanced in place): contact forces and torques.
-void run_pair_loop(PairLoopFn fn, bool direct, const State& s, NeighborList& nl,
-                   const ContactParams& p, double dt, std::vector<Vec3>& f,
-                   std::vector<Vec3>& tau, PairLoopResult& res) {
+/// pair order, staging from packed grain records (pack: the buffer) or from the state's
+/// arrays (pack null), on list `nl` (its history advanced in place): contact forces and
+/// torques.
+void run_pair_loop(PairLoopFn fn, bool direct, PackBuffer* pack, const State& s, NeighborList& nl,
+                   const ContactParams& p, double dt, std::vector<Vec3>& f, std::vector<Vec3>& tau,
+                   PairLoopResult& res) {
     const std::size_t n = s.size(), np = nl.size();
     f.assign(n, Vec3::Constant(7.0)); // the direct loop must zero them itself
     tau.assign(n, Vec3::Constant(7.0));
@@ -442,6 +446,11 @@ void run_pair_loop(PairLoopFn fn, bool direct, const State& s, NeighborList& nl,
     a.f = reinterpret_cast<double*>(f.data());
     a.tau = reinterpret_cast<double*>(tau.data());
     a.out = rec.data();
+    if (pack) { // garbage in the buffer: the loop must fill every record it reads
+        double* b = pack->get(n);
+        std::fill(b, b + kPackDoubles * n, std::numeric_limits<double>::quiet_NaN());
+        a.pack = b;
+    }
     res = fn(a, p, dt, law_terms(p));
     if (direct)
         return;
@@ -486,29 +495,34 @@ template <bool kC, bool kF, bool kR> void check_pair_loop(std::uint64_t seed) {
         std::size_t contacts = 0;
         const NeighborList before = ref; // the history the evaluation starts from
         reference_forces<kC, kF, kR>(sim.state, ref, p, dt, f, tau, contacts);
-        // every compiled copy of the loop (base, AVX-512), direct and through the gather
+        // every compiled copy of the loop (base, AVX-512), direct and through the gather,
+        // staging from packed records (the AVX-512 copy's vector staging) or not
+        PackBuffer buffer;
         for (const auto& [name, fn] : runnable_pair_loops())
-            for (bool direct : {true, false}) {
-                SCOPED_TRACE(::testing::Message() << "evaluation " << it << " copy " << name
-                                                  << (direct ? " direct" : " gathered"));
-                NeighborList c = before;
-                std::vector<Vec3> fc, tc;
-                PairLoopResult res;
-                run_pair_loop(fn, direct, sim.state, c, p, dt, fc, tc, res);
-                ASSERT_EQ(res.contacts, contacts);
-                ASSERT_TRUE(same_bits(res.max_overlap, sim.stats.max_overlap));
-                for (std::size_t i = 0; i < fc.size(); ++i) {
-                    ASSERT_TRUE(same_bits(fc[i], f[i])) << "slot " << i;
-                    ASSERT_TRUE(same_bits(tc[i], tau[i])) << "slot " << i;
+            for (bool direct : {true, false})
+                for (bool packed : {false, true}) {
+                    SCOPED_TRACE(::testing::Message() << "evaluation " << it << " copy " << name
+                                                      << (direct ? " direct" : " gathered")
+                                                      << (packed ? " packed" : ""));
+                    NeighborList c = before;
+                    std::vector<Vec3> fc, tc;
+                    PairLoopResult res;
+                    run_pair_loop(fn, direct, packed ? &buffer : nullptr, sim.state, c, p, dt, fc,
+                                  tc, res);
+                    ASSERT_EQ(res.contacts, contacts);
+                    ASSERT_TRUE(same_bits(res.max_overlap, sim.stats.max_overlap));
+                    for (std::size_t i = 0; i < fc.size(); ++i) {
+                        ASSERT_TRUE(same_bits(fc[i], f[i])) << "slot " << i;
+                        ASSERT_TRUE(same_bits(tc[i], tau[i])) << "slot " << i;
+                    }
+                    for (std::size_t k = 0; k < c.size(); ++k) {
+                        const History hc = c.hist.get(k), hr = ref.hist.get(k);
+                        ASSERT_TRUE(same_bits(hc.s, hr.s)) << "pair " << k;
+                        ASSERT_TRUE(same_bits(hc.M, hr.M)) << "pair " << k;
+                        ASSERT_TRUE(same_bits(hc.n, hr.n)) << "pair " << k;
+                        ASSERT_TRUE(same_bits(hc.age, hr.age)) << "pair " << k;
+                    }
                 }
-                for (std::size_t k = 0; k < c.size(); ++k) {
-                    const History hc = c.hist.get(k), hr = ref.hist.get(k);
-                    ASSERT_TRUE(same_bits(hc.s, hr.s)) << "pair " << k;
-                    ASSERT_TRUE(same_bits(hc.M, hr.M)) << "pair " << k;
-                    ASSERT_TRUE(same_bits(hc.n, hr.n)) << "pair " << k;
-                    ASSERT_TRUE(same_bits(hc.age, hr.age)) << "pair " << k;
-                }
-            }
         ASSERT_GT(contacts, 100u);
         ASSERT_EQ(contacts, sim.stats.contacts);
         for (std::size_t i = 0; i < sim.state.size(); ++i) {
