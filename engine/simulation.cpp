@@ -12,6 +12,7 @@
 #include <bit>
 #include <cmath>
 #include <sstream>
+#include <type_traits>
 
 namespace rubble {
 
@@ -395,25 +396,39 @@ void Simulation::step_corotating(bool may_defer) {
     // Half kick with the contact forces and the turned gravity, then (if asked) the drift;
     // twice: the last step's second half kick, put off, and this step's first (the same
     // forces, and the same rotation: nothing turns it between), in one pass.
-    auto half_kick = [&](bool drift, bool twice) {
+    // The kicked velocities are held in registers and stored once (v + dv + dv rounds
+    // as the two passes would); drift and twice are compile-time flags.
+    auto half_kick = [&](auto drift, auto twice) {
         const RowMat3 R = as_matrix(gravity_rotation);
+        Vec3* __restrict X = s.x.data();
+        Vec3* __restrict V = s.v.data();
+        Vec3* __restrict W = s.w.data();
+        const Vec3* __restrict F = s.f.data();
+        const Vec3* __restrict T = s.tau.data();
+        const Vec3* __restrict G = f_grav.data();
+        const std::uint8_t* __restrict A = s.active.data();
 #pragma omp parallel for if(n >= 20000) schedule(static)
         for (std::size_t i = 0; i < n; ++i) {
-            if (!s.active[i]) continue;
-            const Vec3 dv = (h / s.m[i]) * (s.f[i] + R * f_grav[i]);
-            const Vec3 dw = (h / s.inertia(i)) * s.tau[i];
-            s.v[i] += dv;
-            s.w[i] += dw;
-            if (twice) {
-                s.v[i] += dv;
-                s.w[i] += dw;
+            if (!A[i]) continue;
+            const Vec3 dv = (h / s.m[i]) * (F[i] + R * G[i]);
+            const Vec3 dw = (h / s.inertia(i)) * T[i];
+            Vec3 v = V[i] + dv;
+            Vec3 w = W[i] + dw;
+            if constexpr (decltype(twice)::value) {
+                v += dv;
+                w += dw;
             }
-            if (drift) s.x[i] += dt * s.v[i];
+            V[i] = v;
+            W[i] = w;
+            if constexpr (decltype(drift)::value) X[i] += dt * v;
         }
     };
     // 1. half kick with the forces of the current positions (after the last step's second,
     // if it was put off); 2. drift.
-    half_kick(true, m_kick_pending);
+    if (m_kick_pending)
+        half_kick(std::true_type{}, std::true_type{});
+    else
+        half_kick(std::true_type{}, std::false_type{});
     m_kick_pending = false;
     // The body has turned by its spin over dt.
     {
@@ -461,7 +476,7 @@ void Simulation::step_corotating(bool may_defer) {
         m_kick_pending = true;
         return;
     }
-    half_kick(false, false);
+    half_kick(std::false_type{}, std::false_type{});
     // The body's spin for the next interval, from the full-step velocities.
     if (evaluate) spin_frame();
     // 7. guards.
