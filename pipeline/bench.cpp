@@ -16,6 +16,8 @@
 #include <chrono>
 #include <cstdio>
 #include <ctime>
+#include <memory>
+#include <stdexcept>
 #include <vector>
 
 namespace rubble {
@@ -67,26 +69,43 @@ template <class F> CallTime time_per_call(int repeat, F&& f) {
     return {wall[2], cpu[2]};
 }
 
+/// A lattice ball of n equal grains pressed 0.2 % into each other (about as deep as the
+/// study's central contacts: every grain starts in contact with its 12 neighbours), in
+/// Morton order as setup_run leaves a run's, with the scene's contact law, gravity and
+/// cadence, and a run's adaptive skin.
+std::unique_ptr<Simulation> lattice_ball_simulation(const Scene& sc, std::size_t n,
+                                                    std::uint64_t seed) {
+    ContactSettings cs = contact_settings(sc);
+    cs.sigma_yy = contact_tensile_strength(sc.cohesion.shell, sc.contact.friction_angle, 0.63);
+    GrainSpec spec;
+    spec.count = n;
+    spec.size_ratio = 1.0;
+    Rng rng(seed);
+    State st = lattice_ball(spec, -0.002, rng);
+    st.reorder(spatial_order(st, 2.0 * packing_scales(st).mean_radius)); // as setup_run
+    const ContactParams p = calibrated_contact(st, cs);
+    const double dt = calibrated_time_step(st, p, cs);
+    auto sim = std::make_unique<Simulation>(std::move(st), p, nullptr, dt, 0.0);
+    set_run_skin(*sim, packing_scales(sim->state).mean_radius);
+    sim->gravity = make_gravity(sc);
+    set_gravity_cadence(*sim, sc, gravity_every(sc, sim->dt));
+    return sim;
+}
+
+/// Spun near the study's failure range (0.8), so that contacts are loaded as in a run,
+/// then `settle` steps.
+void spin_and_settle(Simulation& sim, int settle) {
+    std::vector<std::uint8_t> all(sim.state.size(), 1);
+    spin_up(sim.state, all, Vec3::Zero(), 0.8);
+    sim.spin_frame();
+    sim.advance(std::uint64_t(settle));
+}
+
 int bench_step(const StepBenchOptions& o) {
     std::unique_ptr<Simulation> sim;
     Scene sc = load_scene(o.scene);
     if (o.ball > 0) {
-        ContactSettings cs = contact_settings(sc);
-        cs.sigma_yy = contact_tensile_strength(sc.cohesion.shell, sc.contact.friction_angle, 0.63);
-        // equal grains on a lattice pressed 0.2 % into each other, about as deep as the
-        // study's central contacts: every grain starts in contact with its 12 neighbours
-        GrainSpec spec;
-        spec.count = o.ball;
-        spec.size_ratio = 1.0;
-        Rng rng(o.seed);
-        State st = lattice_ball(spec, -0.002, rng);
-        st.reorder(spatial_order(st, 2.0 * packing_scales(st).mean_radius)); // as setup_run
-        const ContactParams p = calibrated_contact(st, cs);
-        const double dt = calibrated_time_step(st, p, cs);
-        sim = std::make_unique<Simulation>(std::move(st), p, nullptr, dt, 0.0);
-        set_run_skin(*sim, packing_scales(sim->state).mean_radius);
-        sim->gravity = make_gravity(sc);
-        set_gravity_cadence(*sim, sc, gravity_every(sc, sim->dt));
+        sim = lattice_ball_simulation(sc, o.ball, o.seed);
         std::printf("bench step: lattice ball of %zu equal grains pressed 0.2 %%, the scene's contact law (%s) "
                     "and gravity (%s every %d steps, %s)\n",
                     o.ball, o.scene.c_str(), sim->gravity->name().c_str(), sim->gravity_every,
@@ -110,11 +129,7 @@ int bench_step(const StepBenchOptions& o) {
         sim->neighbors.split = false;
         sim->rebuild_neighbors();
     }
-    // spin it near the study's failure range so contacts are loaded as in a run
-    std::vector<std::uint8_t> all(sim->state.size(), 1);
-    spin_up(sim->state, all, Vec3::Zero(), 0.8);
-    sim->spin_frame();
-    sim->advance(std::uint64_t(o.settle));
+    spin_and_settle(*sim, o.settle);
     const std::size_t n = sim->state.size();
     std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu (%llu near%s; skin %.3g mean radii, %s), "
                 "max overlap %.3g, dt %.4g; pair loop: %s copy (RUBBLE_ISA=base for the other)\n",
@@ -168,6 +183,81 @@ int bench_step(const StepBenchOptions& o) {
     return 0;
 }
 
+struct ScalingBenchOptions {
+    std::string scene = "scenes/homogeneous_0.1.json";
+    std::vector<std::size_t> balls{3000, 30000, 100000};
+    std::uint64_t seed = 1;
+    int settle = 4000;
+    int rounds = 7;
+    double block_steps = 600000.0; ///< grain-steps per timing block
+    int threads = 1;
+};
+
+/// The whole step of lattice balls of several sizes, timed in one process and in turns:
+/// each round times one block of steps of every ball, so a change of the machine's speed
+/// (shared machines swing by tens of per cent within minutes) falls on all sizes alike.
+/// Each round's cost per grain-step is divided by the first ball's of the same round; the
+/// medians of those ratios over the rounds are the figures.
+int bench_scaling(const ScalingBenchOptions& o) {
+    if (o.balls.empty()) throw std::invalid_argument("bench scaling: --balls is empty");
+    if (o.rounds < 1) throw std::invalid_argument("bench scaling: --rounds must be at least 1");
+    const Scene sc = load_scene(o.scene);
+    omp_set_num_threads(o.threads);
+    std::vector<std::unique_ptr<Simulation>> sims;
+    std::printf("bench scaling: lattice balls pressed 0.2 %%, the scene's contact law and gravity "
+                "(%s), spun to 0.8 and settled %d steps, %d thread(s), %d rounds\n",
+                o.scene.c_str(), o.settle, o.threads, o.rounds);
+    std::printf("%9s %9s %9s %11s %9s %12s\n", "grains", "contacts", "pairs", "dt", "K",
+                "settle_s");
+    for (std::size_t n : o.balls) {
+        const auto t0 = std::chrono::steady_clock::now();
+        sims.push_back(lattice_ball_simulation(sc, n, o.seed));
+        spin_and_settle(*sims.back(), o.settle);
+        const Simulation& s = *sims.back();
+        std::printf("%9zu %9zu %9zu %11.4g %9d %12.1f\n", n, s.stats.contacts, s.neighbors.size(),
+                    s.dt, s.gravity_every, seconds_since(t0));
+        std::fflush(stdout);
+    }
+    const std::size_t nb = sims.size();
+    std::vector<std::vector<double>> per_grain(nb), ratio(nb);
+    for (int r = 0; r < o.rounds; ++r) {
+        std::vector<double> t(nb);
+        for (std::size_t b = 0; b < nb; ++b) {
+            Simulation& s = *sims[b];
+            // at least two gravity intervals, so that every block pays its share of
+            // the evaluations
+            const std::uint64_t steps = std::max<std::uint64_t>(
+                {10, std::uint64_t(o.block_steps / double(s.state.size())),
+                 2 * std::uint64_t(std::max(1, s.gravity_every))});
+            const double c0 = process_cpu_seconds();
+            s.advance(steps);
+            t[b] = (process_cpu_seconds() - c0) / double(steps) / double(s.state.size());
+            per_grain[b].push_back(t[b]);
+        }
+        for (std::size_t b = 0; b < nb; ++b) ratio[b].push_back(t[b] / t[0]);
+    }
+    auto median = [](std::vector<double> v) {
+        std::sort(v.begin(), v.end());
+        const std::size_t m = v.size() / 2;
+        return v.size() % 2 ? v[m] : 0.5 * (v[m - 1] + v[m]);
+    };
+    std::printf("%9s %14s %14s %12s %12s %12s %9s\n", "grains", "step_ms(med)", "us/grain(med)",
+                "us/grain(min)", "ratio(med)", "ratio(min)", "ratio(max)");
+    for (std::size_t b = 0; b < nb; ++b) {
+        const double n = double(sims[b]->state.size());
+        const double pg = median(per_grain[b]);
+        std::printf("%9zu %14.4f %14.4f %12.4f %12.3f %12.3f %9.3f\n", sims[b]->state.size(),
+                    1e3 * pg * n, 1e6 * pg,
+                    1e6 * *std::min_element(per_grain[b].begin(), per_grain[b].end()),
+                    median(ratio[b]), *std::min_element(ratio[b].begin(), ratio[b].end()),
+                    *std::max_element(ratio[b].begin(), ratio[b].end()));
+    }
+    std::printf("step_ms, us/grain: process CPU time of one whole step (advance(), gravity and list "
+                "rebuilds as they fall), median over the rounds; ratio: cost per grain-step over the "
+                "first ball's in the same round (median, least and largest over the rounds)\n");
+    return 0;
+}
+
 } // namespace
 
 void register_bench_commands(CLI::App& app,
@@ -189,6 +279,28 @@ void register_bench_commands(CLI::App& app,
     st->add_flag("--whole-list", so.whole_list,
                  "evaluate every pair of the list every step, far ones too (the reference of the near/far split)");
     bind(st, [] { return bench_step(so); });
+    static ScalingBenchOptions sc;
+    auto* sg = b->add_subcommand(
+        "scaling", "the whole step's cost per grain against N, balls timed in turns in one process");
+    sg->add_option("--scene", sc.scene, "scene whose contact law and gravity the balls take")
+        ->capture_default_str();
+    sg->add_option("--balls", sc.balls, "ball sizes (grains); the first is the reference")
+        ->capture_default_str()
+        ->check(CLI::Range(std::size_t(1), std::size_t(100000000)));
+    sg->add_option("--seed", sc.seed, "seed")->capture_default_str();
+    sg->add_option("--settle", sc.settle, "steps after the spin-up before timing")
+        ->capture_default_str()
+        ->check(CLI::Range(0, 100000000));
+    sg->add_option("--rounds", sc.rounds, "rounds of timing blocks, every ball once per round")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 100000));
+    sg->add_option("--block", sc.block_steps, "grain-steps per timing block (steps = this / N, at least 10 and two gravity intervals)")
+        ->capture_default_str()
+        ->check(CLI::Range(1.0, 1e13));
+    sg->add_option("--threads", sc.threads, "OpenMP threads")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 1024));
+    bind(sg, [] { return bench_scaling(sc); });
     register_gravity_bench(b, bind);
     register_accuracy_bench(b, bind);
 }
