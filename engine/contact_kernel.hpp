@@ -152,27 +152,18 @@ std::size_t stage_packed(const PairSource& src, std::size_t k0, std::size_t coun
             row[l] = _mm512_mask_mov_pd(d, 0x08, gi);
         }
         transpose8(row, col);
-        _mm512_store_pd(B.dx + b, col[0]);
-        _mm512_store_pd(B.dy + b, col[1]);
-        _mm512_store_pd(B.dz + b, col[2]);
-        _mm512_store_pd(B.ri + b, col[3]);
-        _mm512_store_pd(B.vx + b, col[4]);
-        _mm512_store_pd(B.vy + b, col[5]);
-        _mm512_store_pd(B.vz + b, col[6]);
-        _mm512_store_pd(B.rj + b, col[7]);
+        double* const to[8] = {B.dx, B.dy, B.dz, B.ri, B.vx, B.vy, B.vz, B.rj};
+        for (int c = 0; c < 8; ++c) _mm512_store_pd(to[c] + b, col[c]);
         if constexpr (kSpins) {
             for (int l = 0; l < 8; ++l) {
                 const __m256d wi = _mm256_load_pd(W + 4 * std::size_t(Pi[b + l]));
                 const __m256d wj = _mm256_load_pd(W + 4 * std::size_t(Pj[b + l]));
                 row[l] = _mm512_insertf64x4(_mm512_zextpd256_pd512(wi), wj, 1);
             }
-            transpose8(row, col);
-            _mm512_store_pd(B.wix + b, col[0]);
-            _mm512_store_pd(B.wiy + b, col[1]);
-            _mm512_store_pd(B.wiz + b, col[2]);
-            _mm512_store_pd(B.wjx + b, col[4]);
-            _mm512_store_pd(B.wjy + b, col[5]);
-            _mm512_store_pd(B.wjz + b, col[6]);
+            transpose8(row, col); // columns 3 and 7 are the records' padding
+            double* const tw[8] = {B.wix, B.wiy, B.wiz, nullptr, B.wjx, B.wjy, B.wjz, nullptr};
+            for (int c = 0; c < 8; ++c)
+                if (tw[c]) _mm512_store_pd(tw[c] + b, col[c]);
         }
     }
     return b;
