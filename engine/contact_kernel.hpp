@@ -51,13 +51,13 @@ struct PairSource {
 /// The packed grain records the AVX-512 staging reads: for slot i, 8 doubles at
 /// pack + 8 i (x y z r vx vy vz r: one cache line), and 4 at pack + 8 n + 4 i
 /// (wx wy wz 0). The buffer holds 12 doubles per slot (kPackDoubles, pair_loop.hpp) and
-/// starts on 64 bytes. pack_grains fills the records of slots 0 .. n - 1 from x, v, w and r
-/// (copies: the values staged from them are the same bits).
+/// starts on 64 bytes. pack_grains fills the records of slots lo .. hi - 1 (of n) from x,
+/// v, w and r (copies: the values staged from them are the same bits).
 inline void pack_grains(const double* x, const double* v, const double* w, const double* r,
-                        std::size_t n, double* pack) {
+                        std::size_t n, double* pack, std::size_t lo, std::size_t hi) {
     double* __restrict P = pack;
     double* __restrict W = pack + 8 * n;
-    for (std::size_t i = 0; i < n; ++i) {
+    for (std::size_t i = lo; i < hi; ++i) {
         double* p = P + 8 * i;
         double* q = W + 4 * i;
         p[0] = x[3 * i];
