@@ -72,16 +72,17 @@ say "cluster up: $(sinfo -h -o '%P %D %c %T')"
 slurm_db=$work/slurm/results.db
 mkdir -p "$work/slurm" "$work/local"
 
-# 3 (submitted first): about 220 holds of 400 grains on one CPU, some 50 s of CPU time
-# (110 holds took 25 s after the corotating gravity and the vectorised contacts): longer
-# than the latest the USR1 can come (Slurm checks time limits every 30 s).
+# 3 (submitted first): about 220 holds of 400 grains on one CPU, each of 1.5 time units,
+# some 55 s of CPU time (with holds of 0.75 they took 27 s after the packed staging and
+# the kick in registers, 2026-12-14: too close to the check): longer than the latest the
+# USR1 can come (Slurm checks time limits every 30 s).
 cat > "$work/long.json" << 'EOF'
 {
   "name": "time_limit",
   "base": {
     "particles": 400,
     "cohesion": {"shell": 0.1, "interface": 0.05, "core": 0.01},
-    "spinup": {"omega0": 0.1, "d_omega": 0.005, "hold_time": 0.75},
+    "spinup": {"omega0": 0.1, "d_omega": 0.005, "hold_time": 1.5},
     "stop": {"holds_after_failure": 2},
     "preparation": {"collapse_time": 6.0, "compaction_time": 2.0, "relax_time": 1.0}
   },
