@@ -229,9 +229,14 @@ int bench_scaling(const ScalingBenchOptions& o) {
             const std::uint64_t steps = std::max<std::uint64_t>(
                 {10, std::uint64_t(o.block_steps / double(s.state.size())),
                  2 * std::uint64_t(std::max(1, s.gravity_every))});
+            // one thread: process CPU time (it leaves out the time other processes hold
+            // the core); more: wall time (CPU time would add the threads up)
+            const auto w0 = std::chrono::steady_clock::now();
             const double c0 = process_cpu_seconds();
             s.advance(steps);
-            t[b] = (process_cpu_seconds() - c0) / double(steps) / double(s.state.size());
+            const double took =
+                o.threads == 1 ? process_cpu_seconds() - c0 : seconds_since(w0);
+            t[b] = took / double(steps) / double(s.state.size());
             per_grain[b].push_back(t[b]);
         }
         for (std::size_t b = 0; b < nb; ++b) ratio[b].push_back(t[b] / t[0]);
@@ -252,9 +257,10 @@ int bench_scaling(const ScalingBenchOptions& o) {
                     median(ratio[b]), *std::min_element(ratio[b].begin(), ratio[b].end()),
                     *std::max_element(ratio[b].begin(), ratio[b].end()));
     }
-    std::printf("step_ms, us/grain: process CPU time of one whole step (advance(), gravity and list "
+    std::printf("step_ms, us/grain: %s of one whole step (advance(), gravity and list "
                 "rebuilds as they fall), median over the rounds; ratio: cost per grain-step over the "
-                "first ball's in the same round (median, least and largest over the rounds)\n");
+                "first ball's in the same round (median, least and largest over the rounds)\n",
+                o.threads == 1 ? "process CPU time" : "wall time");
     return 0;
 }
 
