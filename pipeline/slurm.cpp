@@ -318,10 +318,12 @@ note "start on $(hostname), restart ${SLURM_RESTART_COUNT:-0}, $threads thread(s
     --threads "$threads" >> "$log" 2>&1 &
 child=$!
 [ -n "$stop" ] && kill "-$stop" "$child" 2>/dev/null
-# wait returns early (status > 128) when a trapped signal arrives: wait until the run is
-# gone, then once more for its status (bash keeps the status of a reaped child)
+# Poll, then wait once the run is gone: bash reaps it in the background and keeps its
+# status. A `wait "$child"` interrupted by a trapped signal can lose that status (bash
+# 5.2 then reports -1 for the run, seen after scancel); a foreground sleep only defers
+# the trap by at most 0.2 s.
 while kill -0 "$child" 2>/dev/null; do
-    wait "$child"
+    sleep 0.2
 done
 wait "$child"
 code=$?

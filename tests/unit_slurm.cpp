@@ -119,6 +119,54 @@ TEST(SlurmScript, IsValidBash) {
     EXPECT_EQ(std::system(("bash -n " + path).c_str()), 0);
 }
 
+// scancel signals the whole batch step: the task's shell traps TERM and passes it on, and
+// the run gets it a second time from Slurm. The run checkpoints and exits 75; the task
+// must see 75 every time. (Its wait, interrupted by the trap, once lost the status and
+// recorded the cancelled run as a failure with "status -1", in 1 of 5 runs under the real
+// Slurm of tests/integration_slurm.sh; with that wait, this loop saw exit 255 in 4 to 7
+// of its 20 rounds.)
+TEST(SlurmScript, TaskKeepsTheRunsCheckpointStatusWhenSignalledTwice) {
+    TempDir tmp;
+    const std::string run_dir = tmp.file("run");
+    fs::create_directories(run_dir);
+    // a stand-in for `rubble run`: ready once its handler is in place, then "checkpoints"
+    write_file_atomic(tmp.file("fake-rubble"),
+                      "#!/bin/bash\n"
+                      "trap 'exit 75' TERM INT USR1\n"
+                      "touch \"" + tmp.file("ready") + "\"\n"
+                      "while :; do sleep 0.01; done\n");
+    fs::permissions(tmp.file("fake-rubble"), fs::perms::owner_all);
+    SlurmScriptSettings s = settings();
+    s.sweep_dir = tmp.dir.string();
+    s.rubble_binary = tmp.file("fake-rubble");
+    write_file_atomic(tmp.file("job.sbatch"), slurm_script(s, {{"aaaa", run_dir, "a"}}));
+    const int rounds = 20;
+    write_file_atomic(
+        tmp.file("drive.sh"),
+        "cd \"" + tmp.dir.string() + "\"\n"
+        "export SLURM_ARRAY_TASK_ID=0 SLURM_ARRAY_JOB_ID=7 SLURM_JOB_ID=8\n"
+        "for k in $(seq " + std::to_string(rounds) + "); do\n"
+        "    rm -f ready\n"
+        "    setsid bash job.sbatch & p=$!\n"
+        "    until [ -f ready ]; do sleep 0.01; done\n"
+        "    kill -TERM -- -$p\n"
+        "    sleep 0.0$((k % 4))\n"
+        "    kill -TERM -- -$p 2>/dev/null\n"
+        "    wait $p\n"
+        "    echo $? >> codes\n"
+        "done\n");
+    ASSERT_EQ(std::system(("bash " + tmp.file("drive.sh") + " 2>/dev/null").c_str()), 0);
+    const std::string codes = read_file(tmp.file("codes"));
+    std::string expected;
+    for (int k = 0; k < rounds; ++k)
+        expected += "75\n";
+    EXPECT_EQ(codes, expected);
+    const std::string log = read_file(run_dir + "/run.log");
+    EXPECT_THAT(log, Not(HasSubstr("run exited with status")));
+    EXPECT_THAT(log, HasSubstr("checkpointed and stopped by a signal"));
+    EXPECT_FALSE(fs::exists(run_dir + "/" + kTaskFailureFile));
+}
+
 TEST(SlurmScript, BadSettingsAreRefusedNamingTheOptionAndTheValue) {
     SlurmScriptSettings s = settings();
     s.cpus_per_task = 0;
