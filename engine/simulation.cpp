@@ -7,6 +7,8 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <initializer_list>
+#include <utility>
 #include <cstdlib>
 #include <string>
 #include <bit>
@@ -253,10 +255,10 @@ namespace {
 // infinity: an exponent field of all ones. One pass of integer tests that vectorises,
 // instead of five allFinite() per grain; check_state() looks for the culprit only when
 // this fails.
-bool all_finite(const State& s) {
+bool all_finite(std::initializer_list<const std::vector<Vec3>*> arrays) {
     constexpr std::uint64_t kExp = 0x7ff0000000000000ull;
     bool bad = false;
-    for (const std::vector<Vec3>* a : {&s.x, &s.v, &s.w, &s.f, &s.tau}) {
+    for (const std::vector<Vec3>* a : arrays) {
         const double* d = reinterpret_cast<const double*>(a->data());
         const std::size_t m = 3 * a->size();
         std::uint64_t any = 0;
@@ -280,25 +282,47 @@ void Simulation::check_state() const {
           << " (contacts too soft for the impact speed, or the time step too large)";
         throw SimulationError(m.str());
     }
-    const std::size_t n = s.size();
-    if (all_finite(s)) return;
-    for (std::size_t i = 0; i < n; ++i) {
-        const char* what = nullptr;
-        if (!s.x[i].allFinite()) what = "position";
-        else if (!s.v[i].allFinite()) what = "velocity";
-        else if (!s.w[i].allFinite()) what = "spin";
-        else if (!s.f[i].allFinite()) what = "force";
-        else if (!s.tau[i].allFinite()) what = "torque";
-        if (what) {
-            std::ostringstream m;
-            m << "step " << step_count << ": " << what << " of particle " << s.id[i]
-              << " is not finite";
-            throw SimulationError(m.str());
-        }
-    }
+    if (all_finite({&s.x, &s.v, &s.w, &s.f, &s.tau})) return;
+    // Positions, velocities and spins were finite when the step began (check_start()), so
+    // a non-finite value arose in it: first in the forces (contacts, gravity), which the
+    // kick carries into the velocities and the drift into the positions. The first
+    // non-finite quantity in that order names the origin (lowest slot among the grains).
+    struct Kind {
+        const std::vector<Vec3>* values;
+        const char* name;
+    };
+    const Kind kinds[] = {{&s.f, "force"},           {&s.tau, "torque"},
+                          {&f_grav, "gravity"},      {&s.v, "velocity"},
+                          {&s.w, "spin"},            {&s.x, "position"}};
+    for (const Kind& k : kinds)
+        for (std::size_t i = 0; i < k.values->size() && i < s.size(); ++i)
+            if (!(*k.values)[i].allFinite()) {
+                std::ostringstream m;
+                m << "step " << step_count << ": " << k.name << " of particle " << s.id[i]
+                  << " is not finite";
+                throw SimulationError(m.str());
+            }
+    throw SimulationError("step " + std::to_string(step_count) +
+                          ": a position, velocity, spin, force or torque is not finite");
+}
+
+void Simulation::check_start() const {
+    const State& s = state;
+    if (guards.check_every <= 0 || all_finite({&s.x, &s.v, &s.w})) return;
+    const std::pair<const std::vector<Vec3>*, const char*> kinds[] = {
+        {&s.v, "velocity"}, {&s.w, "spin"}, {&s.x, "position"}};
+    for (const auto& [values, name] : kinds)
+        for (std::size_t i = 0; i < s.size(); ++i)
+            if (!(*values)[i].allFinite()) {
+                std::ostringstream m;
+                m << "step " << step_count + 1 << ": " << name << " of particle " << s.id[i]
+                  << " is not finite at the start of the step (set before it)";
+                throw SimulationError(m.str());
+            }
 }
 
 void Simulation::step() {
+    check_start();
     step_once(false);
 }
 
@@ -485,6 +509,7 @@ void Simulation::step_corotating(bool may_defer) {
 
 void Simulation::advance(std::uint64_t nsteps) {
     // a kick is put off only when its factors are bounded (sound_after_kick's premise)
+    if (nsteps > 0) check_start();
     const bool fuse = nsteps > 1 && kick_factors_bounded();
     for (std::uint64_t k = 0; k < nsteps; ++k) step_once(fuse && k + 1 < nsteps);
 }

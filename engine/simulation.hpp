@@ -159,7 +159,13 @@ private:
     bool kick_factors_bounded() const;
     void contact_forces();
     void preparation_forces();
+    /// The guard after a step: the overlap limit, then every position, velocity, spin,
+    /// force and torque finite; a non-finite one is named in the order a step makes them
+    /// (forces first).
     void check_state() const;
+    /// The guard before a step() or advance() call (the state may have been changed
+    /// between calls): every position, velocity and spin finite. One pass per call.
+    void check_start() const;
     std::vector<PairForce> m_pair; ///< per-pair results of the last contact evaluation
     PackBuffer m_pack;             ///< the pair loop's packed grain records
     bool m_kick_pending = false;   ///< the last step's second half kick is not done yet (advance())

@@ -504,3 +504,48 @@ TEST(RunCommand, ExitStatusIs0Finished75Stopped1Error2Usage) {
         << read_file(base + "/usage3.err");
     EXPECT_EQ(rubble_exit("--help", base + "/help"), 0);
 }
+
+// `bench scaling` (bench/README.md): two small balls built, settled and timed in turns in
+// one process; each round's cost per grain over the first ball's. A smoke test of the
+// command and its table (the figures of bench/RESULTS.md come from bench/run).
+TEST(BenchCommand, ScalingTimesBallsInTurnsAndPrintsRatiosToTheFirst) {
+    const std::string base = fresh_dir("bench_scaling");
+    fs::create_directories(base);
+    const std::string scene = std::string(RUBBLE_SOURCE_DIR) + "/scenes/homogeneous_0.1.json";
+    ASSERT_EQ(rubble_exit("bench scaling --scene '" + scene +
+                              "' --balls 200 400 --settle 20 --rounds 3 --block 4000",
+                          base + "/ok"),
+              0)
+        << read_file(base + "/ok.err");
+    std::istringstream out(read_file(base + "/ok.out"));
+    std::string line;
+    std::map<int, std::vector<double>> timed; // grains -> step_ms, us/grain, ratios
+    bool in_timing = false;
+    while (std::getline(out, line)) {
+        if (line.find("ratio(med)") != std::string::npos) in_timing = true;
+        std::istringstream row(line);
+        int grains = 0;
+        if (!in_timing || !(row >> grains)) continue;
+        std::vector<double> v;
+        for (double x; row >> x;) v.push_back(x);
+        timed[grains] = v;
+    }
+    ASSERT_EQ(timed.size(), 2u) << read_file(base + "/ok.out");
+    for (const auto& [grains, v] : timed) {
+        ASSERT_EQ(v.size(), 6u) << grains;
+        EXPECT_GT(v[0], 0.0) << grains;                          // step_ms
+        EXPECT_NEAR(v[1], 1e3 * v[0] / grains, 0.02 * v[1] + 1e-4) << grains; // us per grain
+        EXPECT_LE(v[4], v[3]) << grains;                         // ratio min <= median
+        EXPECT_LE(v[3], v[5]) << grains;                         // median <= max
+    }
+    EXPECT_EQ(timed[200][3], 1.0); // the first ball is the reference of every round
+    EXPECT_GT(timed[400][3], 0.0);
+    // bad input is refused naming the option
+    EXPECT_EQ(rubble_exit("bench scaling --scene '" + scene + "' --rounds 0", base + "/bad"), 2);
+    EXPECT_NE(read_file(base + "/bad.err").find("--rounds"), std::string::npos);
+    EXPECT_NE(rubble_exit("bench scaling --scene '" + base + "/missing.json' --balls 200",
+                          base + "/missing"),
+              0);
+    EXPECT_NE(read_file(base + "/missing.err").find("missing.json"), std::string::npos)
+        << read_file(base + "/missing.err");
+}

@@ -176,12 +176,10 @@ TEST(FiniteStateGuard, NaNVelocityStopsTheSameStepNamingTheParticle) {
         FAIL() << "a NaN velocity went unnoticed";
     } catch (const SimulationError& e) {
         const std::string m = e.what();
-        EXPECT_TRUE(contains(m, "step 2:")) << m;
-        EXPECT_TRUE(contains(m, "particle 13 ")) << m;
-        EXPECT_TRUE(contains(m, "not finite")) << m;
-        // The drift of the same step has already carried the NaN into the position, which
-        // the guard checks first, so today it reports "position of particle 13".
-        EXPECT_TRUE(contains(m, "velocity") || contains(m, "position")) << m;
+        // caught before the step's drift carries it into the position
+        EXPECT_TRUE(contains(m, "step 2: velocity of particle 13 is not finite at the start of the step"))
+            << m;
+        EXPECT_EQ(sim.step_count, 1u);
     }
 }
 
@@ -200,23 +198,47 @@ TEST(FiniteStateGuard, NaNSpinIsReportedAsSpinOfItsParticle) {
     }
 }
 
-// Known bug (see the test report): the finite-state check runs after the whole step and
-// names the first non-finite quantity in slot order. A NaN velocity reaches the partner
-// through the dashpot, and both positions are drifted to NaN before the check, so the
-// message blames the partner: "step 1: position of particle 5 is not finite" for a NaN
-// velocity set on particle 13. Enable once the guard names the origin.
-TEST(FiniteStateGuard, DISABLED_NaNVelocityInContactIsReportedAsVelocityOfItsOwnParticle) {
+// A NaN velocity set on particle 13 of a pair in contact reaches its partner through the
+// contact force within the step, and both positions are drifted to NaN by its end. The
+// check before the step names it where it was set (the check after the step alone named
+// "position of particle 5", the partner, first in slot order).
+TEST(FiniteStateGuard, NaNVelocityInContactIsReportedAsVelocityOfItsOwnParticle) {
+    for (const bool whole_call : {false, true}) {
+        OneThread one_thread;
+        State s = pair_at(2.0 * 0.05 - 1e-5, 5, 13); // in contact
+        Simulation sim(std::move(s), params(1e5, 0.0), nullptr, 1e-5, 0.01);
+        sim.state.v[1].x() = NAN;
+        try {
+            if (whole_call) sim.advance(10);
+            else sim.step();
+            FAIL() << "a NaN velocity went unnoticed";
+        } catch (const SimulationError& e) {
+            const std::string m = e.what();
+            EXPECT_TRUE(contains(m, "step 1: velocity of particle 13 is not finite")) << m;
+        }
+        EXPECT_EQ(sim.step_count, 0u) << "no step is taken from a non-finite state";
+        EXPECT_TRUE(sim.state.x[0].allFinite() && sim.state.x[1].allFinite());
+    }
+}
+
+// A force that overflows inside the step (a finite state, whose relative velocity is
+// beyond the largest double) becomes NaN (inf times 0), then the kick carries it into both
+// velocities and the drift into both positions. The guard names the force, where it arose,
+// not the position of the first grain in slot order.
+TEST(FiniteStateGuard, NonFiniteContactForceIsNamedAsTheOrigin) {
     OneThread one_thread;
     State s = pair_at(2.0 * 0.05 - 1e-5, 5, 13); // in contact
+    s.v[0] = Vec3(1e308, 0.0, 0.0);              // approaching at 2e308: inf
+    s.v[1] = Vec3(-1e308, 0.0, 0.0);
     Simulation sim(std::move(s), params(1e5, 0.0), nullptr, 1e-5, 0.01);
-    sim.state.v[1].x() = NAN;
     try {
         sim.step();
-        FAIL() << "a NaN velocity went unnoticed";
+        FAIL() << "a non-finite force went unnoticed";
     } catch (const SimulationError& e) {
         const std::string m = e.what();
-        EXPECT_TRUE(contains(m, "velocity of particle 13")) << m;
+        EXPECT_TRUE(contains(m, "step 1: force of particle 5 is not finite")) << m;
     }
+    EXPECT_FALSE(sim.state.x[0].allFinite()) << "the test meant the NaN to reach the positions";
 }
 
 namespace {
