@@ -377,7 +377,7 @@ void NeighborList::carry_history(const State& s, const std::vector<std::uint32_t
         for (std::size_t p = 0; p < np && q < np_old; ++p) {
             const std::uint64_t t = slots(npi[p], npj[p]);
             while (q < np_old && old_slots(q) < t) ++q;
-            if (q < np_old && old_slots(q) == t && hist.age(old_order[q]) > 0.0) {
+            if (q < np_old && old_slots(q) == t && hist.exists(old_order[q])) {
                 const std::size_t k = old_order[q];
                 if (key[k] != nkey[p])
                     throw std::logic_error("NeighborList::build: pair " + std::to_string(p) +
@@ -398,7 +398,7 @@ void NeighborList::carry_history(const State& s, const std::vector<std::uint32_t
 std::vector<ContactRecord> NeighborList::contacts() const {
     std::vector<ContactRecord> out;
     for (std::size_t p = 0; p < key.size(); ++p)
-        if (hist.age(p) > 0.0) out.push_back({key[p], hist.get(p)});
+        if (hist.exists(p)) out.push_back({key[p], hist.get(p)});
     std::sort(out.begin(), out.end(),
               [](const ContactRecord& a, const ContactRecord& b) { return a.key < b.key; });
     return out;

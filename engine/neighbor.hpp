@@ -35,6 +35,12 @@ public:
     double* column(int c) { return m_col[std::size_t(c)].data(); }
     const double* column(int c) const { return m_col[std::size_t(c)].data(); }
     double age(std::size_t k) const { return m_col[9][k]; }
+    /// Pair k is a contact with a history: it has been evaluated closed, which sets its
+    /// normal (a unit vector; an open pair's history is zero). Its age may still be 0
+    /// after an evaluation that does not advance the springs (Simulation::refresh_forces).
+    bool exists(std::size_t k) const {
+        return m_col[6][k] != 0.0 || m_col[7][k] != 0.0 || m_col[8][k] != 0.0;
+    }
     History get(std::size_t k) const {
         History h;
         h.s = Vec3(m_col[0][k], m_col[1][k], m_col[2][k]);

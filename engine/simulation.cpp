@@ -105,7 +105,7 @@ PairLoopArgs pair_loop_args(const State& s, NeighborList& nl) {
     return a;
 }
 
-void Simulation::contact_forces() {
+void Simulation::contact_forces(double spring_dt) {
     State& s = state;
     NeighborList& nl = neighbors;
     const std::size_t np = nl.near;
@@ -125,7 +125,7 @@ void Simulation::contact_forces() {
         m_pair.resize(np);
         a.out = reinterpret_cast<double*>(m_pair.data());
     }
-    const PairLoopResult r = select_pair_loop()(a, contact, dt, law_terms(contact));
+    const PairLoopResult r = select_pair_loop()(a, contact, spring_dt, law_terms(contact));
     stats.contacts = r.contacts;
     stats.max_overlap = r.max_overlap;
     stats.max_i = np ? s.id[nl.pi[r.max_pair]] : 0;
@@ -194,10 +194,14 @@ void Simulation::rebuild_neighbors() {
     neighbors.build(state);
 }
 
-void Simulation::compute_forces() {
+void Simulation::compute_forces() { evaluate_forces(dt); }
+
+void Simulation::refresh_forces() { evaluate_forces(0.0); }
+
+void Simulation::evaluate_forces(double spring_dt) {
     if (neighbors.stale(state)) rebuild_neighbors();
     else if (neighbors.far_closed(state)) neighbors.partition(state);
-    contact_forces();
+    contact_forces(spring_dt);
     preparation_forces();
     forces_valid = true;
 }
@@ -330,7 +334,7 @@ void Simulation::step_once(bool may_defer) {
     State& s = state;
     const std::size_t n = s.size();
     if (gravity_every < 1) throw std::invalid_argument("gravity_every must be >= 1");
-    if (!forces_valid) compute_forces();
+    if (!forces_valid) refresh_forces(); // the forces of the state as it is: no spring moves
     if (gravity && !gravity_valid) compute_gravity();
     if (gravity && gravity_scheme == GravityScheme::Corotating) {
         step_corotating(may_defer);

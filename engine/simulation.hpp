@@ -130,8 +130,17 @@ public:
     /// kick is done at once and the check throws as in step()). The last step's kick is
     /// never put off: between calls the state is always whole.
     void advance(std::uint64_t n);
-    /// Evaluates contact (and preparation) forces and torques at the current positions.
+    /// Evaluates contact (and preparation) forces and torques at the current positions, as
+    /// a step does after its drift: the contact springs advance over dt with the current
+    /// (half-step) velocities, s += v_t dt and M -= k_r dt w_rel, and the ages by dt.
     void compute_forces();
+    /// The forces and torques of the state as it is, without moving a spring: the law with
+    /// no spring increment (the springs only turned into the current normals, and a contact
+    /// closed since the last evaluation starting at zero). For the first forces of a run, and
+    /// after the state changed between steps (grains removed); compute_forces() there would
+    /// add one step's spring increment that no step took. step() calls it when forces_valid
+    /// is false.
+    void refresh_forces();
     /// Rebuilds the neighbour list, with the adaptive skin when it is on.
     void rebuild_neighbors();
     /// Evaluates gravity at the current positions into f_grav (corotating: R = 1 and the
@@ -157,7 +166,8 @@ private:
     /// Masses, radii and dt keep the kick's factors below the bounds sound_after_kick()
     /// assumes (tested once per advance()).
     bool kick_factors_bounded() const;
-    void contact_forces();
+    void evaluate_forces(double spring_dt);
+    void contact_forces(double spring_dt);
     void preparation_forces();
     /// The guard after a step: the overlap limit, then every position, velocity, spin,
     /// force and torque finite; a non-finite one is named in the order a step makes them

@@ -44,7 +44,7 @@ void end_hold(Simulation& sim, const SpinUpParams& p, SpinUpState& st) {
         for (std::uint32_t i : gone) sim.state.active[i] = 0;
         st.escaped += gone.size();
         sim.rebuild_neighbors();
-        sim.compute_forces();
+        sim.refresh_forces(); // the same positions: no spring may move again
         if (sim.gravity) sim.compute_gravity();
     }
 

@@ -67,7 +67,7 @@ int demo(const DemoOptions& o) {
     const auto t0 = std::chrono::steady_clock::now();
     const std::uint64_t nsteps = std::uint64_t(o.time / dt);
     const std::uint64_t every = std::max<std::uint64_t>(1, nsteps / 12);
-    sim.compute_forces();
+    sim.refresh_forces();
     print_energies(sim);
     for (std::uint64_t k = 1; k <= nsteps; ++k) {
         sim.step();

@@ -451,6 +451,34 @@ TEST(SlidingFriction, PressedPairSticksBelowMuFnAndSlidesAtMuFnInEngine) {
     RecordProperty("slide_displacement", std::to_string(slide_disp));
 }
 
+// The spring integrates the tangential velocity, s += v_t dt, once per step (MODEL.md 3.2):
+// after k steps at a constant tangential velocity u it holds u k dt. The first forces of a
+// run (step() with forces_valid false) and the forces after grains are removed between
+// holds (refresh_forces) are those of the state as it is: they must not add an increment
+// of their own (they did, and the first step's spring held 2 u dt).
+TEST(SlidingFriction, SpringHoldsTheTangentialDisplacementOfTheStepsTaken) {
+    OneThread one_thread;
+    ContactParams p = normal_only(1e6, 0.0, true);
+    p.mu = 1e6; // sticking throughout
+    const double r = 1.0, m = 1.0, dt = 1e-4, u = 1e-3;
+    const double xi0 = 1e-4;
+    for (const int steps : {1, 3}) {
+        Simulation sim(two_particles(r, r, m, m, 2.0 * r - xi0), p, nullptr, dt, 0.1);
+        sim.state.v[0] = Vec3(0.0, 0.5 * u, 0.0); // slot 0 (id 0, the pair's i) moves +y
+        sim.state.v[1] = Vec3(0.0, -0.5 * u, 0.0);
+        sim.advance(std::uint64_t(steps));
+        ASSERT_EQ(sim.neighbors.hist.size(), 1u);
+        const double sy = sim.neighbors.hist.column(1)[0];
+        // the spring's own force slows the slip by a relative k_t dt^2 / m per step: 1e-4
+        EXPECT_NEAR(sy, u * steps * dt, 1e-3 * u * steps * dt) << steps << " steps";
+        // the forces of the same state again: the spring stays where it is
+        const double before = sy;
+        sim.refresh_forces();
+        EXPECT_NEAR(sim.neighbors.hist.column(1)[0], before, 1e-15) << steps << " steps";
+        EXPECT_NEAR(sim.neighbors.hist.age(0), steps * dt, 1e-12) << steps << " steps";
+    }
+}
+
 // ---------------------------------------------------------------------------------------
 // Rolling and twisting resistance (MODEL.md 3.3).
 
