@@ -146,7 +146,9 @@ int bench_step(const StepBenchOptions& o) {
     for (int t : o.threads) {
         omp_set_num_threads(t);
         Simulation& s = *sim;
-        const CallTime tc = time_per_call(o.repeat, [&] { s.compute_forces(); });
+        // the forces of the state as it is (the same pair loop as a step's; compute_forces()
+        // would advance the springs by one increment a call, thousands before the steps)
+        const CallTime tc = time_per_call(o.repeat, [&] { s.refresh_forces(); });
         std::vector<Vec3> fg;
         const int rep_g = std::max(1, o.repeat / 20);
         const CallTime tg = time_per_call(rep_g, [&] { s.gravity->forces(s.state, fg); });
