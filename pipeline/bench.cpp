@@ -101,6 +101,42 @@ void spin_and_settle(Simulation& sim, int settle) {
     sim.advance(std::uint64_t(settle));
 }
 
+/// The pair loop alone over the list's near pairs, as `Simulation::contact_forces` calls it
+/// on one thread (forces straight to the grains), with the law's terms given: the scene's
+/// own variant (law_terms) or every term compiled in (7: cohesion, friction, rolling,
+/// with the scene's values, zero where the scene has none). The forces go to scratch
+/// arrays and the spring increments are 0, so the state and its history are left as they
+/// are but for the springs' turn into the current normals. Timed in alternating blocks of
+/// `repeat` calls (6 of each, each variant first in every other block), so that both
+/// see the same machine; medians of wall time
+/// (the loop runs serially; idle OpenMP threads would add their spinning to CPU time).
+struct LoopTimes {
+    double scene = 0.0; ///< the scene's variant [s per call]
+    double every = 0.0; ///< every term compiled in
+};
+
+LoopTimes time_pair_loop_variants(Simulation& s, int repeat) {
+    PairLoopArgs a = pair_loop_args(s.state, s.neighbors);
+    PackBuffer pack;
+    std::vector<double> f(3 * s.state.size()), tau(3 * s.state.size());
+    a.direct = true;
+    a.pack = pack.get(s.state.size());
+    a.f = f.data();
+    a.tau = tau.data();
+    const PairLoopFn loop = select_pair_loop();
+    const int variants[2] = {law_terms(s.contact), 7};
+    std::vector<double> t[2];
+    for (int b = 0; b < 6; ++b)
+        for (int u = 0; u < 2; ++u) {
+            const int v = (b + u) % 2; // each variant first in every other block
+            const auto t0 = std::chrono::steady_clock::now();
+            for (int k = 0; k < repeat; ++k) (void)loop(a, s.contact, 0.0, variants[v]);
+            t[v].push_back(seconds_since(t0) / repeat);
+        }
+    for (auto& x : t) std::sort(x.begin(), x.end());
+    return {0.5 * (t[0][2] + t[0][3]), 0.5 * (t[1][2] + t[1][3])};
+}
+
 int bench_step(const StepBenchOptions& o) {
     std::unique_ptr<Simulation> sim;
     Scene sc = load_scene(o.scene);
@@ -138,9 +174,13 @@ int bench_step(const StepBenchOptions& o) {
                 o.whole_list ? ", --whole-list" : "", sim->neighbors.skin / rmean,
                 sim->skin_max > 0.0 ? "adaptive" : "fixed", sim->stats.max_overlap, sim->dt,
                 pair_loop_isa());
-    std::printf("%7s %11s %11s %11s %12s %11s %11s %13s %11s %9s\n", "threads", "contacts_ms",
-                "gravity_ms", "direct_ms", "grav/step_ms", "builds_ms", "builds/1e3",
-                "step_ms", "step_cpu_ms", "speedup");
+    std::printf("pair loop alone, serial: the scene's variant (terms %d: cohesion %s, "
+                "friction %s, rolling %s) against every term compiled in (its reference)\n",
+                law_terms(sim->contact), sim->contact.cohesion() ? "on" : "off",
+                sim->contact.friction() ? "on" : "off", sim->contact.rolling() ? "on" : "off");
+    std::printf("%7s %11s %9s %10s %11s %11s %11s %12s %11s %11s %13s %11s %9s\n", "threads",
+                "contacts_ms", "loop_ms", "every_ms", "loop_ratio", "gravity_ms", "direct_ms",
+                "grav/step_ms", "builds_ms", "builds/1e3", "step_ms", "step_cpu_ms", "speedup");
     double ref = 0.0;
     DirectGravity direct(kG);
     for (int t : o.threads) {
@@ -149,6 +189,7 @@ int bench_step(const StepBenchOptions& o) {
         // the forces of the state as it is (the same pair loop as a step's; compute_forces()
         // would advance the springs by one increment a call, thousands before the steps)
         const CallTime tc = time_per_call(o.repeat, [&] { s.refresh_forces(); });
+        const LoopTimes tl = time_pair_loop_variants(s, o.repeat);
         std::vector<Vec3> fg;
         const int rep_g = std::max(1, o.repeat / 20);
         const CallTime tg = time_per_call(rep_g, [&] { s.gravity->forces(s.state, fg); });
@@ -167,15 +208,20 @@ int bench_step(const StepBenchOptions& o) {
         ts.cpu /= o.repeat;
         const double builds = 1e3 * double(s.neighbors.builds - b0) / (5.0 * o.repeat);
         if (ref == 0.0) ref = ts.wall;
-        std::printf("%7d %11.4f %11.4f %11.4f %12.4f %11.4f %11.2f %13.4f %11.4f %9.2f\n", t,
-                    1e3 * tc.wall, 1e3 * tg.wall, 1e3 * td.wall, 1e3 * tg.wall / s.gravity_every,
-                    1e3 * tn.wall, builds, 1e3 * ts.wall, 1e3 * ts.cpu, ref / ts.wall);
+        std::printf("%7d %11.4f %9.4f %10.4f %11.3f %11.4f %11.4f %12.4f %11.4f %11.2f %13.4f "
+                    "%11.4f %9.2f\n",
+                    t, 1e3 * tc.wall, 1e3 * tl.scene, 1e3 * tl.every, tl.scene / tl.every,
+                    1e3 * tg.wall, 1e3 * td.wall, 1e3 * tg.wall / s.gravity_every, 1e3 * tn.wall,
+                    builds, 1e3 * ts.wall, 1e3 * ts.cpu, ref / ts.wall);
     }
     if (sim->gravity_scheme == GravityScheme::Corotating)
         std::printf("corotating gravity: rms change from the held force over the last interval "
                     "of %d steps %.3g\n",
                     sim->gravity_every, sim->gravity_change);
-    std::printf("contacts_ms: one contact force evaluation; gravity_ms: one evaluation of the "
+    std::printf("contacts_ms: one contact force evaluation (list check, pair loop, preparation "
+                "forces); loop_ms: the pair loop alone, the scene's variant, every_ms: with every "
+                "term compiled in (the reference), loop_ratio: loop_ms / every_ms (serial, wall "
+                "time, in alternating blocks); gravity_ms: one evaluation of the "
                 "scene's gravity, direct_ms: of direct summation (the reference; 0 = not measured), "
                 "grav/step_ms: gravity_ms over the cadence; builds_ms: one neighbour-list build, "
                 "builds/1e3: builds per 1000 steps; step_ms: one whole step as a run takes it "
