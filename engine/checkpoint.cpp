@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <initializer_list>
 #include <stdexcept>
 #include <type_traits>
 
@@ -187,6 +188,19 @@ std::uint64_t checksum(Simulation& sim, SpinUpState& sp,
     return h.value();
 }
 
+/// FNV-1a over the root attributes that are not fields: for each of scene, run_id,
+/// version and model_version its length (8 bytes) and bytes, then wall_seconds' 8 bytes.
+std::uint64_t meta_checksum(const CheckpointMeta& m) {
+    Hasher h;
+    for (const std::string* s : {&m.scene, &m.run_id, &m.version, &m.model_version}) {
+        const std::uint64_t n = s->size();
+        h.add(&n, sizeof n);
+        h.add(s->data(), s->size());
+    }
+    h.add(&m.wall_seconds, sizeof m.wall_seconds);
+    return h.value();
+}
+
 // Scalars are stored as one-element datasets so the whole state is in datasets that
 // h5py users can read uniformly; strings as root attributes.
 struct Save : ColumnSupport<Save> {
@@ -287,6 +301,7 @@ void save_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
         f.set_attr("model_version", meta.model_version);
         f.set_attr("wall_seconds", meta.wall_seconds);
         f.set_attr("checksum", checksum(sim, spin));
+        f.set_attr("meta_checksum", meta_checksum(meta));
         f.flush();
     }
     fsync_file(tmp);
@@ -313,6 +328,16 @@ void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
     meta.version = f.attr_string("version");
     meta.model_version = f.attr_string("model_version");
     meta.wall_seconds = f.attr_double("wall_seconds");
+    // Files written before the attributes had their own checksum load without the check.
+    if (f.has_attr("meta_checksum")) {
+        const std::uint64_t want_meta = f.attr_u64("meta_checksum");
+        const std::uint64_t got_meta = meta_checksum(meta);
+        if (want_meta != got_meta)
+            throw std::runtime_error(
+                "checkpoint " + path + ": meta_checksum mismatch (stored " + hex_digest(want_meta) +
+                ", computed " + hex_digest(got_meta) +
+                "): the scene, run_id, version, model_version or wall_seconds attribute was altered");
+    }
     // The gather index is derived: rebuild it exactly as a build makes it.
     NeighborList& nl = sim.neighbors;
     auto has = [&](const char* name) {

@@ -447,6 +447,33 @@ TEST(CheckpointFiles, TruncatedAlteredAndForeignFilesAreRefused) {
     flip_dataset_bit(flipped, "state/x");
     expect_refused(flipped, "checksum mismatch");
 
+    // the attributes have their own checksum: one byte of the scene or the run id changed
+    // (the same length, so the file stays well-formed HDF5) is refused
+    {
+        CheckpointMeta named{"{\"particles\": 3000}", "run-0123456789ab", "v", "m", 12.5};
+        const std::string src = dir + "/named.h5";
+        save_checkpoint(src, *a, sa, named);
+        const std::string named_bytes = file_bytes(src);
+        for (const auto& [from, to] : {std::pair<std::string, std::string>{"3000}", "3001}"},
+                                       {"run-0123456789ab", "run-0123456789ac"}}) {
+            std::string altered = named_bytes;
+            const std::size_t at = altered.find(from);
+            ASSERT_NE(at, std::string::npos) << from;
+            ASSERT_EQ(altered.find(from, at + 1), std::string::npos) << from << " found twice";
+            altered.replace(at, from.size(), to);
+            const std::string path = dir + "/altered-" + to + ".h5";
+            put_file_bytes(path, altered);
+            expect_refused(path, "meta_checksum mismatch");
+        }
+        auto b = poisoned_simulation();
+        SpinUpState sb;
+        CheckpointMeta mb;
+        load_checkpoint(src, *b, sb, mb); // unaltered: loads, every attribute back
+        EXPECT_EQ(mb.scene, named.scene);
+        EXPECT_EQ(mb.run_id, named.run_id);
+        EXPECT_EQ(mb.wall_seconds, named.wall_seconds);
+    }
+
     const std::string foreign = dir + "/foreign.h5";
     {
         H5File f(foreign, H5File::Mode::Create);
