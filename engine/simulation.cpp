@@ -287,8 +287,10 @@ void Simulation::check_state() const {
         throw SimulationError(m.str());
     }
     if (all_finite({&s.x, &s.v, &s.w, &s.f, &s.tau})) return;
-    // Positions, velocities and spins were finite when the step began (check_start()), so
-    // a non-finite value arose in it: first in the forces (contacts, gravity), which the
+    // Positions, velocities and spins were finite when the step began (check_start() before
+    // a call, this check after each step before it; with check_every > 1 the origin may lie
+    // some steps back), so a non-finite value arose in it: first in the forces (contacts,
+    // gravity), which the
     // kick carries into the velocities and the drift into the positions. The first
     // non-finite quantity in that order names the origin (lowest slot among the grains).
     struct Kind {

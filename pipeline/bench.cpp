@@ -22,6 +22,13 @@
 
 namespace rubble {
 
+double median(std::vector<double> v) {
+    if (v.empty()) return 0.0;
+    std::sort(v.begin(), v.end());
+    const std::size_t m = v.size() / 2;
+    return v.size() % 2 ? v[m] : 0.5 * (v[m - 1] + v[m]);
+}
+
 namespace {
 
 struct StepBenchOptions {
@@ -64,9 +71,7 @@ template <class F> CallTime time_per_call(int repeat, F&& f) {
         cpu.push_back((process_cpu_seconds() - c0) / repeat);
         wall.push_back(seconds_since(t0) / repeat);
     }
-    std::sort(wall.begin(), wall.end());
-    std::sort(cpu.begin(), cpu.end());
-    return {wall[2], cpu[2]};
+    return {median(wall), median(cpu)};
 }
 
 /// A lattice ball of n equal grains pressed 0.2 % into each other (about as deep as the
@@ -133,8 +138,7 @@ LoopTimes time_pair_loop_variants(Simulation& s, int repeat) {
             for (int k = 0; k < repeat; ++k) (void)loop(a, s.contact, 0.0, variants[v]);
             t[v].push_back(seconds_since(t0) / repeat);
         }
-    for (auto& x : t) std::sort(x.begin(), x.end());
-    return {0.5 * (t[0][2] + t[0][3]), 0.5 * (t[1][2] + t[1][3])};
+    return {median(t[0]), median(t[1])};
 }
 
 int bench_step(const StepBenchOptions& o) {
@@ -289,11 +293,6 @@ int bench_scaling(const ScalingBenchOptions& o) {
         }
         for (std::size_t b = 0; b < nb; ++b) ratio[b].push_back(t[b] / t[0]);
     }
-    auto median = [](std::vector<double> v) {
-        std::sort(v.begin(), v.end());
-        const std::size_t m = v.size() / 2;
-        return v.size() % 2 ? v[m] : 0.5 * (v[m - 1] + v[m]);
-    };
     std::printf("%9s %14s %14s %12s %12s %12s %9s\n", "grains", "step_ms(med)", "us/grain(med)",
                 "us/grain(min)", "ratio(med)", "ratio(min)", "ratio(max)");
     for (std::size_t b = 0; b < nb; ++b) {

@@ -4,8 +4,13 @@
 #include <CLI/CLI.hpp>
 
 #include <functional>
+#include <vector>
 
 namespace rubble {
+
+/// The median of v (the mean of the two middle values for an even count; 0 when empty):
+/// the figure every bench reports of its repeated timings.
+double median(std::vector<double> v);
 
 /// Adds the `bench` subcommands; `bind` attaches each leaf's action.
 void register_bench_commands(CLI::App& app,

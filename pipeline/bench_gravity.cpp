@@ -72,10 +72,6 @@ struct Samples {
             if (std::chrono::duration<double>(t1 - start).count() >= budget) break;
         }
     }
-    static double median(std::vector<double> v) {
-        std::sort(v.begin(), v.end());
-        return v.empty() ? 0.0 : v[v.size() / 2];
-    }
 };
 
 int bench_gravity(const GravityBenchOptions& o) {
@@ -128,8 +124,8 @@ int bench_gravity(const GravityBenchOptions& o) {
                 for (std::size_t k = 0; k < trees.size(); ++k)
                     ts[k].take(slice, 1000, [&] { trees[k].forces(s, ft[k]); });
             }
-            const double dw = Samples::median(ds.wall) * (full ? 1.0 : extrapolate);
-            const double dc = Samples::median(ds.cpu) * (full ? 1.0 : extrapolate);
+            const double dw = median(ds.wall) * (full ? 1.0 : extrapolate);
+            const double dc = median(ds.cpu) * (full ? 1.0 : extrapolate);
             for (std::size_t k = 0; k < trees.size(); ++k) {
                 double rms = 0.0, mx = 0.0;
                 for (std::size_t j = 0; j < targets.size(); ++j) {
@@ -138,7 +134,7 @@ int bench_gravity(const GravityBenchOptions& o) {
                     mx = std::max(mx, e);
                 }
                 rms = std::sqrt(rms / double(targets.size()));
-                const double tw = Samples::median(ts[k].wall), tc = Samples::median(ts[k].cpu);
+                const double tw = median(ts[k].wall), tc = median(ts[k].cpu);
                 std::printf("%7zu %3d %5.2f %11.3f%s %10.3f %8.1f %7.1f %10.2e %10.2e %7.0f %7.0f\n",
                             n, t, o.theta[k], 1e3 * dw, full ? " " : "*", 1e3 * tw, dw / tw,
                             tc > 0 ? dc / tc : 0.0, rms, mx, trees[k].stats().node_terms,
@@ -158,8 +154,8 @@ int bench_gravity(const GravityBenchOptions& o) {
                 std::printf("        (check of the extrapolation, N=%zu, %d threads: direct on %zu "
                             "targets x%.0f = %.3f ms; full direct %.3f ms)\n",
                             n, t, sub.size(), double(n) / double(sub.size()),
-                            1e3 * Samples::median(ss.wall) * double(n) / double(sub.size()),
-                            1e3 * Samples::median(ds.wall));
+                            1e3 * median(ss.wall) * double(n) / double(sub.size()),
+                            1e3 * median(ds.wall));
             }
             std::fflush(stdout);
         }

@@ -413,7 +413,7 @@ TEST(SlidingFriction, PressedPairSticksBelowMuFnAndSlidesAtMuFnInEngine) {
         s.w[0].setZero();
         s.w[1].setZero();
     };
-    sim.compute_forces();
+    sim.refresh_forces(); // the forces at t = 0: no spring increment before the first step
     auto [fe, T] = ext(0.0);
     double t = 0.0, worst_ratio = 0.0, worst_stick_err = 0.0, max_stick_disp = 0.0;
     double slide_disp = 0.0, min_slide_ratio = INFINITY;
