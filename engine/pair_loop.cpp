@@ -30,6 +30,8 @@ template <bool kCoh, bool kFric, bool kRoll, bool kDirect>
 PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
     const std::size_t np = a.np;
     constexpr std::size_t kB = ContactBlock::N;
+    constexpr std::size_t kAhead = 2; // blocks
+    const bool prefetch = a.prefetch && a.n >= kPrefetchFrom;
     const std::size_t nblocks = (np + kB - 1) / kB;
     std::size_t contacts = 0;
     double maxov = 0.0;
@@ -59,6 +61,26 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
 #pragma omp for schedule(static) reduction(+ : contacts)
         for (std::size_t blk = 0; blk < nblocks; ++blk) {
             const std::size_t k0 = blk * kB, len = k0 + kB < np ? kB : np - k0;
+            // The grain records of the pairs kAhead blocks on, asked for ahead of their
+            // staging: each pair's upper slot, whose records jump about memory (the list
+            // runs in the order of the lower slot, whose records come in turn). Only from
+            // kPrefetchFrom grains on, where the records are out of the L2 cache. A hint
+            // only: no value changes.
+            if (prefetch && blk + kAhead < nblocks) {
+                const std::size_t q0 = k0 + kAhead * kB, q1 = q0 + kB < np ? q0 + kB : np;
+                for (std::size_t q = q0; q < q1; ++q) {
+                    const std::size_t j = a.pi[q] < a.pj[q] ? a.pj[q] : a.pi[q];
+                    if (src.pack) {
+                        __builtin_prefetch(src.pack + 8 * j, 0, 3);
+                        __builtin_prefetch(src.pack + 8 * a.n + 4 * j, 0, 3);
+                    } else {
+                        __builtin_prefetch(a.x + 3 * j, 0, 3);
+                        __builtin_prefetch(a.v + 3 * j, 0, 3);
+                        __builtin_prefetch(a.w + 3 * j, 0, 3);
+                        __builtin_prefetch(a.r + j, 0, 3);
+                    }
+                }
+            }
             evaluate_pairs<kCoh, kFric, kRoll>(src, k0, len, B, p, dt);
             std::size_t nb = 0, no = 0;
             for (std::size_t b = 0; b < len; ++b) {

@@ -44,7 +44,21 @@ struct PairLoopArgs {
     /// starting on 64 bytes: PackBuffer::get), filled by the loop; nullptr: the loop stages
     /// from x, v, w and r (the same bits).
     double* pack = nullptr;
+    /// Ask for the grain records of the pairs ahead (kPrefetchFrom); a hint, same bits.
+    bool prefetch = true;
 };
+
+/// From this many slots on, the pair loop asks for the grain records of the pairs two
+/// blocks ahead of their staging. The records (96 bytes a grain) outgrow the L2 cache
+/// (1 MB on the machine measured) at about 10 000 grains: there the hints cost 4 %, at
+/// 15 000 they gain 4 %, at 30 000 and 100 000 14 % of the contacts (`bench scaling
+/// --prefetch`, bench/RESULTS.md, "Issue 6, ninth pass").
+inline constexpr std::size_t kPrefetchFrom = 15000;
+
+/// The process-wide default of PairLoopArgs::prefetch (on): `bench scaling --prefetch`
+/// times the contacts with it off and on, in turns.
+void set_partner_prefetch(bool on);
+bool partner_prefetch();
 
 /// Doubles per slot of the pair loop's packed grain records (contact_kernel.hpp,
 /// pack_grains).

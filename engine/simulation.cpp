@@ -80,6 +80,14 @@ void force_pair_loop(PairLoopFn fn) {
     g_forced_pair_loop = fn;
 }
 
+namespace {
+bool g_partner_prefetch = true;
+} // namespace
+
+void set_partner_prefetch(bool on) { g_partner_prefetch = on; }
+
+bool partner_prefetch() { return g_partner_prefetch; }
+
 double* PackBuffer::get(std::size_t n) {
     m_store.resize(kPackDoubles * n + 8);
     const std::uintptr_t at = reinterpret_cast<std::uintptr_t>(m_store.data());
@@ -94,6 +102,7 @@ PairLoopArgs pair_loop_args(const State& s, NeighborList& nl) {
     a.w = reinterpret_cast<const double*>(s.w.data());
     a.r = s.r.data();
     a.n = s.size();
+    a.prefetch = g_partner_prefetch;
     a.pi = nl.pi.data();
     a.pj = nl.pj.data();
     a.rp = nl.regions.data();

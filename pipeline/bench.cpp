@@ -243,7 +243,48 @@ struct ScalingBenchOptions {
     int rounds = 7;
     double block_steps = 600000.0; ///< grain-steps per timing block
     int threads = 1;
+    bool prefetch = false; ///< time the contacts with the partner prefetch off and on instead
 };
+
+/// The contacts alone (one evaluation at the state, as bench step's contacts_ms: the
+/// springs are not advanced) with the pair loop's partner prefetch (pair_loop.hpp,
+/// kPrefetchFrom) off and on: per ball and round one block of each, in alternating order,
+/// in process CPU time; prints each round's on/off ratio and their medians. The hint
+/// applies from kPrefetchFrom grains on; below it both blocks run the same code.
+int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const ScalingBenchOptions& o) {
+    const std::size_t nb = sims.size();
+    std::vector<std::vector<double>> ratio(nb);
+    std::printf("%6s %9s %12s %12s %9s\n", "round", "grains", "off_ms", "on_ms", "on/off");
+    for (int r = 0; r < o.rounds; ++r)
+        for (std::size_t b = 0; b < nb; ++b) {
+            Simulation& s = *sims[b];
+            const std::uint64_t calls =
+                std::max<std::uint64_t>(10, std::uint64_t(o.block_steps / double(s.state.size())));
+            double t[2];
+            for (int u = 0; u < 2; ++u) {
+                const int v = (r + u) % 2; // 0: off, 1: on; each first in every other round
+                set_partner_prefetch(v == 1);
+                const double c0 = process_cpu_seconds();
+                for (std::uint64_t q = 0; q < calls; ++q) s.refresh_forces();
+                t[v] = (process_cpu_seconds() - c0) / double(calls);
+            }
+            ratio[b].push_back(t[1] / t[0]);
+            std::printf("%6d %9zu %12.4f %12.4f %9.3f\n", r, s.state.size(), 1e3 * t[0],
+                        1e3 * t[1], t[1] / t[0]);
+            std::fflush(stdout);
+        }
+    set_partner_prefetch(true);
+    std::printf("%9s %14s %12s %12s\n", "grains", "on/off(med)", "on/off(min)", "on/off(max)");
+    for (std::size_t b = 0; b < nb; ++b) {
+        const auto [lo, hi] = std::minmax_element(ratio[b].begin(), ratio[b].end());
+        std::printf("%9zu %14.3f %12.3f %12.3f\n", sims[b]->state.size(), median(ratio[b]), *lo,
+                    *hi);
+    }
+    std::printf("on/off: contacts with the partner prefetch over without (pair_loop.hpp: from %zu "
+                "grains on; below, the same code twice)\n",
+                kPrefetchFrom);
+    return 0;
+}
 
 /// The whole step of lattice balls of several sizes, timed in one process and in turns:
 /// each round times one block of steps of every ball, so a change of the machine's speed
@@ -271,6 +312,7 @@ int bench_scaling(const ScalingBenchOptions& o) {
         std::fflush(stdout);
     }
     const std::size_t nb = sims.size();
+    if (o.prefetch) return prefetch_turns(sims, o);
     std::vector<std::vector<double>> per_grain(nb), ratio(nb);
     for (int r = 0; r < o.rounds; ++r) {
         std::vector<double> t(nb);
@@ -353,6 +395,9 @@ void register_bench_commands(CLI::App& app,
     sg->add_option("--threads", sc.threads, "OpenMP threads")
         ->capture_default_str()
         ->check(CLI::Range(1, 1024));
+    sg->add_flag("--prefetch", sc.prefetch,
+                 "instead: the contacts alone with the pair loop's partner prefetch off and on, "
+                 "in turns (its gain)");
     bind(sg, [] { return bench_scaling(sc); });
     register_gravity_bench(b, bind);
     register_accuracy_bench(b, bind);

@@ -407,10 +407,10 @@ void reference_forces(const State& s, NeighborList& nl, const ContactParams& p, 
 }
 
 /// A random loose clump: overlapping grains of two regions, some inactive.
-State random_clump(std::size_t n, Rng& rng) {
+State random_clump(std::size_t n, Rng& rng, double side = 6.0) {
     State s;
     for (std::size_t i = 0; i < n; ++i) {
-        const Vec3 x(rng.uniform(0, 6), rng.uniform(0, 6), rng.uniform(0, 6));
+        const Vec3 x(rng.uniform(0, side), rng.uniform(0, side), rng.uniform(0, side));
         const double r = rng.uniform(0.4, 0.6);
         s.add(x, r, r * r * r, std::uint32_t((i * 7919) % n),
               rng.uniform() < 0.5 ? Region::Shell : Region::Core);
@@ -560,4 +560,52 @@ TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithFrictionOnly) {
 }
 TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithCohesionAndRolling) {
     check_pair_loop<true, false, true>(14);
+}
+
+// The partner prefetch (pair_loop.hpp, kPrefetchFrom) is a hint: with it on, every copy
+// of the loop, direct and gathered, packed or not, gives the bits it gives with it off,
+// on a clump large enough for the hint to run.
+TEST(ContactKernel, PartnerPrefetchChangesNoBit) {
+    Rng rng(11);
+    const std::size_t n = kPrefetchFrom + 500;
+    // as dense as the 300-grain clumps above
+    State s = random_clump(n, rng, 6.0 * std::cbrt(double(n) / 300.0));
+    ContactParams p;
+    p.k_n = 1e5;
+    p.gamma_n = 30.0;
+    p.mu = 0.6;
+    p.mu_r = 0.3;
+    p.sigma_yy = {20.0, 40.0, 80.0};
+    NeighborList nl(0.1);
+    nl.build(s);
+    ASSERT_GT(nl.size(), 4 * ContactBlock::N); // more blocks than the hint looks ahead
+    PackBuffer buffer;
+    for (const auto& [name, fn] : runnable_pair_loops())
+        for (bool direct : {true, false})
+            for (bool packed : {false, true}) {
+                SCOPED_TRACE(::testing::Message() << "copy " << name
+                                                  << (direct ? " direct" : " gathered")
+                                                  << (packed ? " packed" : ""));
+                NeighborList off = nl, on = nl;
+                std::vector<Vec3> f0, t0, f1, t1;
+                PairLoopResult r0, r1;
+                set_partner_prefetch(false);
+                run_pair_loop(fn, direct, packed ? &buffer : nullptr, s, off, p, 1e-4, f0, t0, r0);
+                set_partner_prefetch(true);
+                run_pair_loop(fn, direct, packed ? &buffer : nullptr, s, on, p, 1e-4, f1, t1, r1);
+                ASSERT_GT(r0.contacts, n);
+                ASSERT_EQ(r0.contacts, r1.contacts);
+                ASSERT_EQ(r0.max_pair, r1.max_pair);
+                ASSERT_TRUE(same_bits(r0.max_overlap, r1.max_overlap));
+                for (std::size_t i = 0; i < n; ++i) {
+                    ASSERT_TRUE(same_bits(f0[i], f1[i])) << "slot " << i;
+                    ASSERT_TRUE(same_bits(t0[i], t1[i])) << "slot " << i;
+                }
+                for (std::size_t k = 0; k < nl.size(); ++k) {
+                    const History a = off.hist.get(k), b = on.hist.get(k);
+                    ASSERT_TRUE(same_bits(a.s, b.s) && same_bits(a.M, b.M) &&
+                                same_bits(a.n, b.n) && same_bits(a.age, b.age))
+                        << "pair " << k;
+                }
+            }
 }
