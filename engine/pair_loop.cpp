@@ -62,14 +62,19 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
         for (std::size_t blk = 0; blk < nblocks; ++blk) {
             const std::size_t k0 = blk * kB, len = k0 + kB < np ? kB : np - k0;
             // The grain records of the pairs kAhead blocks on, asked for ahead of their
-            // staging: each pair's upper slot, whose records jump about memory (the list
-            // runs in the order of the lower slot, whose records come in turn). Only from
+            // staging, and (direct) the force and torque sums the adding will write: of each
+            // pair's upper slot, whose records jump about memory (the list runs in the
+            // order of the lower slot, whose records come in turn). Only from
             // kPrefetchFrom grains on, where the records are out of the L2 cache. A hint
             // only: no value changes.
             if (prefetch && blk + kAhead < nblocks) {
                 const std::size_t q0 = k0 + kAhead * kB, q1 = q0 + kB < np ? q0 + kB : np;
                 for (std::size_t q = q0; q < q1; ++q) {
                     const std::size_t j = a.pi[q] < a.pj[q] ? a.pj[q] : a.pi[q];
+                    if constexpr (kDirect) { // its sums, read and written by the adding
+                        __builtin_prefetch(a.f + 3 * j, 1, 3);
+                        __builtin_prefetch(a.tau + 3 * j, 1, 3);
+                    }
                     if (src.pack) {
                         __builtin_prefetch(src.pack + 8 * j, 0, 3);
                         __builtin_prefetch(src.pack + 8 * a.n + 4 * j, 0, 3);
