@@ -98,12 +98,31 @@ std::unique_ptr<Simulation> lattice_ball_simulation(const Scene& sc, std::size_t
 }
 
 /// Spun near the study's failure range (0.8), so that contacts are loaded as in a run,
-/// then `settle` steps.
-void spin_and_settle(Simulation& sim, int settle) {
+/// then `settle` steps. With `quench` > 0 the first half of the settle is cut into that
+/// many parts, after each of which every grain is set back to the rigid spin 0.8 about the
+/// origin (v = 0.8 z x x, w = 0.8 z): the ringing of the released lattice loses its
+/// kinetic energy each time, and the ball settles towards rest in its frame, as a prepared
+/// aggregate is; the second half runs free.
+void spin_and_settle(Simulation& sim, int settle, int quench = 0) {
     std::vector<std::uint8_t> all(sim.state.size(), 1);
     spin_up(sim.state, all, Vec3::Zero(), 0.8);
     sim.spin_frame();
-    sim.advance(std::uint64_t(settle));
+    if (quench <= 0) {
+        sim.advance(std::uint64_t(settle));
+        return;
+    }
+    const std::uint64_t part = std::uint64_t(settle / 2 / quench);
+    for (int q = 0; q < quench; ++q) {
+        sim.advance(part);
+        for (std::size_t i = 0; i < sim.state.size(); ++i) {
+            sim.state.v[i].setZero();
+            sim.state.w[i].setZero();
+        }
+        spin_up(sim.state, all, Vec3::Zero(), 0.8);
+        sim.forces_valid = false; // the dashpots see the new velocities
+        sim.spin_frame();
+    }
+    sim.advance(std::uint64_t(settle) - part * std::uint64_t(quench));
 }
 
 /// The pair loop alone over the list's near pairs, as `Simulation::contact_forces` calls it
@@ -244,6 +263,7 @@ struct ScalingBenchOptions {
     double block_steps = 600000.0; ///< grain-steps per timing block
     int threads = 1;
     bool prefetch = false; ///< time the contacts with the partner prefetch off and on instead
+    int quench = 0;        ///< velocity resets in the first half of the settle (spin_and_settle)
 };
 
 /// The contacts alone (one evaluation at the state, as bench step's contacts_ms: the
@@ -305,7 +325,7 @@ int bench_scaling(const ScalingBenchOptions& o) {
     for (std::size_t n : o.balls) {
         const auto t0 = std::chrono::steady_clock::now();
         sims.push_back(lattice_ball_simulation(sc, n, o.seed));
-        spin_and_settle(*sims.back(), o.settle);
+        spin_and_settle(*sims.back(), o.settle, o.quench);
         const Simulation& s = *sims.back();
         std::printf("%9zu %9zu %9zu %11.4g %9d %12.1f\n", n, s.stats.contacts, s.neighbors.size(),
                     s.dt, s.gravity_every, seconds_since(t0));
@@ -395,6 +415,11 @@ void register_bench_commands(CLI::App& app,
     sg->add_option("--threads", sc.threads, "OpenMP threads")
         ->capture_default_str()
         ->check(CLI::Range(1, 1024));
+    sg->add_option("--quench", sc.quench,
+                   "reset every grain to the rigid spin this many times in the first half of "
+                   "the settle (0: the released lattice rings on)")
+        ->capture_default_str()
+        ->check(CLI::Range(0, 1000));
     sg->add_flag("--prefetch", sc.prefetch,
                  "instead: the contacts alone with the pair loop's partner prefetch off and on, "
                  "in turns (its gain)");
