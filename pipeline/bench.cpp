@@ -289,7 +289,7 @@ int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const Scaling
                 t[v] = (process_cpu_seconds() - c0) / double(calls);
             }
             ratio[b].push_back(t[1] / t[0]);
-            std::printf("%6d %9zu %12.4f %12.4f %9.3f\n", r, s.state.size(), 1e3 * t[0],
+            std::printf("%6d %9zu %12.6f %12.6f %9.4f\n", r, s.state.size(), 1e3 * t[0],
                         1e3 * t[1], t[1] / t[0]);
             std::fflush(stdout);
         }

@@ -548,4 +548,37 @@ TEST(BenchCommand, ScalingTimesBallsInTurnsAndPrintsRatiosToTheFirst) {
               0);
     EXPECT_NE(read_file(base + "/missing.err").find("missing.json"), std::string::npos)
         << read_file(base + "/missing.err");
+    // the prefetch's turns, on quenched balls: per round and ball an off and an on time,
+    // and per ball the medians of their ratio
+    ASSERT_EQ(rubble_exit("bench scaling --scene '" + scene +
+                              "' --balls 200 400 --settle 40 --quench 2 --rounds 3 --block 4000 "
+                              "--prefetch",
+                          base + "/pf"),
+              0)
+        << read_file(base + "/pf.err");
+    std::istringstream pf(read_file(base + "/pf.out"));
+    int round_rows = 0;
+    std::map<int, std::vector<double>> medians;
+    bool in_medians = false;
+    while (std::getline(pf, line)) {
+        if (line.find("on/off(med)") != std::string::npos) in_medians = true;
+        std::istringstream row(line);
+        std::vector<double> v;
+        for (double x; row >> x;) v.push_back(x);
+        if (!in_medians && v.size() == 5) { // round, grains, off_ms, on_ms, on/off
+            ++round_rows;
+            EXPECT_GT(v[2], 0.0);
+            EXPECT_GT(v[3], 0.0);
+            EXPECT_NEAR(v[4], v[3] / v[2], 2e-3 * v[4] + 1e-3);
+        }
+        if (in_medians && v.size() == 4) medians[int(v[0])] = v;
+    }
+    EXPECT_EQ(round_rows, 6) << read_file(base + "/pf.out");
+    ASSERT_EQ(medians.size(), 2u) << read_file(base + "/pf.out");
+    for (const auto& [grains, v] : medians) {
+        EXPECT_LE(v[2], v[1]) << grains; // min <= median <= max
+        EXPECT_LE(v[1], v[3]) << grains;
+    }
+    EXPECT_EQ(rubble_exit("bench scaling --scene '" + scene + "' --quench -1", base + "/badq"), 2);
+    EXPECT_NE(read_file(base + "/badq.err").find("--quench"), std::string::npos);
 }
