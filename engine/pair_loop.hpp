@@ -51,13 +51,14 @@ struct PairLoopArgs {
 /// From this many slots on, the pair loop asks for the grain records of the pairs two
 /// blocks ahead of their staging (and, adding directly, for their force and torque sums).
 /// The records (96 bytes a grain) outgrow the L2 cache (1 MB on the machine measured) at
-/// about 10 000 grains: there the hints cost 4 %, at 15 000 they gain 4 %, at 30 000 and
-/// 100 000 14 % of the contacts, and the sums' hints 0-7 % more (`bench scaling
-/// --prefetch`, bench/RESULTS.md, "Issue 6, ninth pass").
+/// about 10 000 grains: there the records' hints cost 4 %, at 15 000 they gain 4 %, at
+/// 30 000 and 100 000 13-14 % of the contacts' time; with the sums' hints the contacts take
+/// 0.92 and 0.78 of their time without any (`bench scaling --prefetch`, bench/RESULTS.md,
+/// "Issue 6, ninth pass").
 inline constexpr std::size_t kPrefetchFrom = 15000;
 
-/// The process-wide default of PairLoopArgs::prefetch (on): `bench scaling --prefetch`
-/// times the contacts with it off and on, in turns.
+/// The process-wide default of PairLoopArgs::prefetch (on; pair_loop_args reads it):
+/// `bench scaling --prefetch` times the contacts with it off and on, in turns.
 void set_partner_prefetch(bool on);
 bool partner_prefetch();
 

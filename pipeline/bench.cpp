@@ -273,6 +273,7 @@ struct ScalingBenchOptions {
 /// applies from kPrefetchFrom grains on; below it both blocks run the same code.
 int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const ScalingBenchOptions& o) {
     const std::size_t nb = sims.size();
+    const bool was = partner_prefetch();
     std::vector<std::vector<double>> ratio(nb);
     std::printf("%6s %9s %12s %12s %9s\n", "round", "grains", "off_ms", "on_ms", "on/off");
     for (int r = 0; r < o.rounds; ++r)
@@ -293,7 +294,7 @@ int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const Scaling
                         1e3 * t[1], t[1] / t[0]);
             std::fflush(stdout);
         }
-    set_partner_prefetch(true);
+    set_partner_prefetch(was);
     std::printf("%9s %14s %12s %12s\n", "grains", "on/off(med)", "on/off(min)", "on/off(max)");
     for (std::size_t b = 0; b < nb; ++b) {
         const auto [lo, hi] = std::minmax_element(ratio[b].begin(), ratio[b].end());
