@@ -564,7 +564,8 @@ TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithCohesionAndRolling) {
 
 // The partner prefetch (pair_loop.hpp, kPrefetchFrom) is a hint: with it on, every copy
 // of the loop, direct and gathered, packed or not, gives the bits it gives with it off,
-// on a clump large enough for the hint to run.
+// on a clump large enough for the hint to run; and both give the scalar reference's bits
+// (the clumps of the tests above are too small for the hinted path).
 TEST(ContactKernel, PartnerPrefetchChangesNoBit) {
     Rng rng(11);
     const std::size_t n = kPrefetchFrom + 500;
@@ -579,6 +580,10 @@ TEST(ContactKernel, PartnerPrefetchChangesNoBit) {
     NeighborList nl(0.1);
     nl.build(s);
     ASSERT_GT(nl.size(), 4 * ContactBlock::N); // more blocks than the hint looks ahead
+    NeighborList ref = nl;
+    std::vector<Vec3> fr, tr;
+    std::size_t contacts = 0;
+    reference_forces<true, true, true>(s, ref, p, 1e-4, fr, tr, contacts);
     PackBuffer buffer;
     for (const auto& [name, fn] : runnable_pair_loops())
         for (bool direct : {true, false})
@@ -594,17 +599,23 @@ TEST(ContactKernel, PartnerPrefetchChangesNoBit) {
                 set_partner_prefetch(true);
                 run_pair_loop(fn, direct, packed ? &buffer : nullptr, s, on, p, 1e-4, f1, t1, r1);
                 ASSERT_GT(r0.contacts, n);
+                ASSERT_EQ(r0.contacts, contacts);
                 ASSERT_EQ(r0.contacts, r1.contacts);
                 ASSERT_EQ(r0.max_pair, r1.max_pair);
                 ASSERT_TRUE(same_bits(r0.max_overlap, r1.max_overlap));
                 for (std::size_t i = 0; i < n; ++i) {
                     ASSERT_TRUE(same_bits(f0[i], f1[i])) << "slot " << i;
                     ASSERT_TRUE(same_bits(t0[i], t1[i])) << "slot " << i;
+                    ASSERT_TRUE(same_bits(f1[i], fr[i])) << "slot " << i;
+                    ASSERT_TRUE(same_bits(t1[i], tr[i])) << "slot " << i;
                 }
                 for (std::size_t k = 0; k < nl.size(); ++k) {
-                    const History a = off.hist.get(k), b = on.hist.get(k);
+                    const History a = off.hist.get(k), b = on.hist.get(k), c = ref.hist.get(k);
                     ASSERT_TRUE(same_bits(a.s, b.s) && same_bits(a.M, b.M) &&
                                 same_bits(a.n, b.n) && same_bits(a.age, b.age))
+                        << "pair " << k;
+                    ASSERT_TRUE(same_bits(b.s, c.s) && same_bits(b.M, c.M) &&
+                                same_bits(b.n, c.n) && same_bits(b.age, c.age))
                         << "pair " << k;
                 }
             }
