@@ -14,9 +14,16 @@ namespace {
 
 /// Lanes of the interaction sums: each target sums its lists in kLanes interleaved partial
 /// sums combined in a fixed order, so vectorization never changes the bits.
-constexpr std::size_t kLanes = 4;
-/// Padding entries of the lists: zero mass, far away (contribute exactly zero).
-constexpr double kFar = 1e15;
+constexpr std::size_t kLanes = 8;
+/// The terms are evaluated and summed in single precision (float square root and division
+/// are correctly rounded, so the bits are still fixed), kChunk list entries at a time; each
+/// lane's chunk sum is then added to the lane's double total. Its rounding error, about
+/// 1e-7 of the force, is four orders below the expansion's (theta 0.5: 4e-4 rms).
+constexpr std::size_t kChunk = 64;
+static_assert(kChunk % kLanes == 0);
+/// Padding entries of the lists: zero mass and moments (they contribute exactly zero), at
+/// this offset from the group, where every power of 1/r the sums take is a normal float.
+constexpr float kFar = 1e4f;
 /// An accepted leaf with at most this many particles is summed directly (exact, cheaper).
 constexpr std::int32_t kDirectLeafMax = 2;
 /// Bits of the Morton key per axis.
@@ -49,11 +56,15 @@ struct Group {
     Box box; ///< of the positions
 };
 
-/// One thread's interaction lists (structure of arrays, padded to kLanes). The arrays are
-/// sized once to the largest possible lists and filled by index: no allocation per walk.
+/// One thread's interaction lists (structure of arrays, padded to kLanes), in single
+/// precision, positions relative to the group's box centre (ox, oy, oz): the differences
+/// the sums take then keep the float's relative precision at every distance. The arrays
+/// are sized once to the largest possible lists and filled by index: no allocation per
+/// walk.
 struct Work {
-    std::vector<double> nx, ny, nz, nm, qxx, qyy, qzz, qxy, qxz, qyz; // accepted nodes
-    std::vector<double> sx, sy, sz, sm;                                // direct particles
+    std::vector<float> nx, ny, nz, nm, qxx, qyy, qzz, qxy, qxz, qyz; // accepted nodes
+    std::vector<float> sx, sy, sz, sm;                                // direct particles
+    double ox = 0, oy = 0, oz = 0; ///< origin of the group's lists
     std::size_t nodes = 0;     ///< accepted nodes before padding
     std::size_t particles = 0; ///< direct particles before padding
     std::size_t nn = 0;        ///< accepted nodes after padding
@@ -66,119 +77,153 @@ struct Work {
         if (sx.size() < max_particles + kLanes)
             for (auto* v : {&sx, &sy, &sz, &sm}) v->resize(max_particles + kLanes);
     }
+    /// Empty lists about the centre of the group's box.
+    void start(const Box& b) {
+        ox = 0.5 * (b.lo[0] + b.hi[0]);
+        oy = 0.5 * (b.lo[1] + b.hi[1]);
+        oz = 0.5 * (b.lo[2] + b.hi[2]);
+        nn = np = 0;
+    }
     void push_node(const WalkNode& n, const Multipole& p) {
-        nx[nn] = n.cx;
-        ny[nn] = n.cy;
-        nz[nn] = n.cz;
-        nm[nn] = p.m;
-        qxx[nn] = p.qxx;
-        qyy[nn] = p.qyy;
-        qzz[nn] = p.qzz;
-        qxy[nn] = p.qxy;
-        qxz[nn] = p.qxz;
-        qyz[nn] = p.qyz;
+        nx[nn] = float(n.cx - ox);
+        ny[nn] = float(n.cy - oy);
+        nz[nn] = float(n.cz - oz);
+        nm[nn] = float(p.m);
+        qxx[nn] = float(p.qxx);
+        qyy[nn] = float(p.qyy);
+        qzz[nn] = float(p.qzz);
+        qxy[nn] = float(p.qxy);
+        qxz[nn] = float(p.qxz);
+        qyz[nn] = float(p.qyz);
         ++nn;
     }
     void push_particles(const double* px, const double* py, const double* pz, const double* pm,
                         std::int32_t b, std::int32_t e) {
         for (std::int32_t k = b; k < e; ++k, ++np) {
-            sx[np] = px[k];
-            sy[np] = py[k];
-            sz[np] = pz[k];
-            sm[np] = pm[k];
+            sx[np] = float(px[k] - ox);
+            sy[np] = float(py[k] - oy);
+            sz[np] = float(pz[k] - oz);
+            sm[np] = float(pm[k]);
         }
     }
     void pad() {
         nodes = nn;
-        while (nn % kLanes)
-            push_node(WalkNode{kFar, kFar, kFar, 0, 0, 0, 0, 0}, Multipole{0, 0, 0, 0, 0, 0, 0});
+        for (; nn % kLanes; ++nn) {
+            nx[nn] = ny[nn] = nz[nn] = kFar;
+            nm[nn] = qxx[nn] = qyy[nn] = qzz[nn] = qxy[nn] = qxz[nn] = qyz[nn] = 0.0f;
+        }
         particles = np;
         for (; np % kLanes; ++np) {
             sx[np] = sy[np] = sz[np] = kFar;
-            sm[np] = 0.0;
+            sm[np] = 0.0f;
         }
     }
 };
 
 double lane_sum(const double* l) {
-    static_assert(kLanes == 4);
-    return (l[0] + l[1]) + (l[2] + l[3]);
+    static_assert(kLanes == 8);
+    return ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]));
 }
 
-/// Acceleration / G (and potential / -G) at (x, y, z) from the accepted nodes of w.
+/// Acceleration / G (and potential / -G) at (x, y, z), relative to the lists' origin,
+/// from the accepted nodes of w.
 template <bool Pot>
-inline void sum_nodes(const Work& w, double x, double y, double z, double a[3], double& phi) {
-    alignas(32) double lx[kLanes] = {}, ly[kLanes] = {}, lz[kLanes] = {}, lp[kLanes] = {};
+inline void sum_nodes(const Work& w, float x, float y, float z, double a[3], double& phi) {
+    alignas(64) double tx[kLanes] = {}, ty[kLanes] = {}, tz[kLanes] = {}, tp[kLanes] = {};
     const std::size_t n = w.nn;
-    const double* __restrict cx = w.nx.data();
-    const double* __restrict cy = w.ny.data();
-    const double* __restrict cz = w.nz.data();
-    const double* __restrict cm = w.nm.data();
-    const double* __restrict qxx = w.qxx.data();
-    const double* __restrict qyy = w.qyy.data();
-    const double* __restrict qzz = w.qzz.data();
-    const double* __restrict qxy = w.qxy.data();
-    const double* __restrict qxz = w.qxz.data();
-    const double* __restrict qyz = w.qyz.data();
-    for (std::size_t j = 0; j < n; j += kLanes) {
+    const float* __restrict cx = w.nx.data();
+    const float* __restrict cy = w.ny.data();
+    const float* __restrict cz = w.nz.data();
+    const float* __restrict cm = w.nm.data();
+    const float* __restrict qxx = w.qxx.data();
+    const float* __restrict qyy = w.qyy.data();
+    const float* __restrict qzz = w.qzz.data();
+    const float* __restrict qxy = w.qxy.data();
+    const float* __restrict qxz = w.qxz.data();
+    const float* __restrict qyz = w.qyz.data();
+    for (std::size_t j0 = 0; j0 < n; j0 += kChunk) {
+        const std::size_t j1 = j0 + kChunk < n ? j0 + kChunk : n;
+        alignas(32) float lx[kLanes] = {}, ly[kLanes] = {}, lz[kLanes] = {}, lp[kLanes] = {};
+        for (std::size_t j = j0; j < j1; j += kLanes) {
+#pragma omp simd
+            for (std::size_t l = 0; l < kLanes; ++l) {
+                const std::size_t k = j + l;
+                // d points from the target to the node:
+                // a = M d/r^3 - Q d/r^5 + 5/2 (d.Q.d) d/r^7
+                const float dx = cx[k] - x, dy = cy[k] - y, dz = cz[k] - z;
+                const float r2 = dx * dx + dy * dy + dz * dz;
+                const float rinv = 1.0f / std::sqrt(r2);
+                const float rinv2 = rinv * rinv;
+                const float rinv3 = rinv * rinv2;
+                const float rinv5 = rinv3 * rinv2;
+                const float qdx = qxx[k] * dx + qxy[k] * dy + qxz[k] * dz;
+                const float qdy = qxy[k] * dx + qyy[k] * dy + qyz[k] * dz;
+                const float qdz = qxz[k] * dx + qyz[k] * dy + qzz[k] * dz;
+                const float dqd = dx * qdx + dy * qdy + dz * qdz;
+                const float c = cm[k] * rinv3 + 2.5f * dqd * (rinv5 * rinv2);
+                lx[l] += c * dx - rinv5 * qdx;
+                ly[l] += c * dy - rinv5 * qdy;
+                lz[l] += c * dz - rinv5 * qdz;
+                if constexpr (Pot) lp[l] += cm[k] * rinv + 0.5f * dqd * rinv5;
+            }
+        }
 #pragma omp simd
         for (std::size_t l = 0; l < kLanes; ++l) {
-            const std::size_t k = j + l;
-            // d points from the target to the node: a = M d/r^3 - Q d/r^5 + 5/2 (d.Q.d) d/r^7
-            const double dx = cx[k] - x, dy = cy[k] - y, dz = cz[k] - z;
-            const double r2 = dx * dx + dy * dy + dz * dz;
-            const double rinv = 1.0 / std::sqrt(r2);
-            const double rinv2 = rinv * rinv;
-            const double rinv3 = rinv * rinv2;
-            const double rinv5 = rinv3 * rinv2;
-            const double qdx = qxx[k] * dx + qxy[k] * dy + qxz[k] * dz;
-            const double qdy = qxy[k] * dx + qyy[k] * dy + qyz[k] * dz;
-            const double qdz = qxz[k] * dx + qyz[k] * dy + qzz[k] * dz;
-            const double dqd = dx * qdx + dy * qdy + dz * qdz;
-            const double c = cm[k] * rinv3 + 2.5 * dqd * (rinv5 * rinv2);
-            lx[l] += c * dx - rinv5 * qdx;
-            ly[l] += c * dy - rinv5 * qdy;
-            lz[l] += c * dz - rinv5 * qdz;
-            if constexpr (Pot) lp[l] += cm[k] * rinv + 0.5 * dqd * rinv5;
+            tx[l] += double(lx[l]);
+            ty[l] += double(ly[l]);
+            tz[l] += double(lz[l]);
+            if constexpr (Pot) tp[l] += double(lp[l]);
         }
     }
-    a[0] += lane_sum(lx);
-    a[1] += lane_sum(ly);
-    a[2] += lane_sum(lz);
-    if constexpr (Pot) phi += lane_sum(lp);
+    a[0] += lane_sum(tx);
+    a[1] += lane_sum(ty);
+    a[2] += lane_sum(tz);
+    if constexpr (Pot) phi += lane_sum(tp);
 }
 
-/// Acceleration / G (and potential / -G) at (x, y, z) from the direct particles of w.
-/// The caller replaces the target's own entry by a padding entry (zero mass, far away),
-/// so the self term is exactly zero and the loop has no branch.
+/// Acceleration / G (and potential / -G) at (x, y, z), relative to the lists' origin,
+/// from the direct particles of w. The caller replaces the target's own entry by a
+/// padding entry (zero mass, far away), so the self term is exactly zero and the loop has
+/// no branch.
 template <bool Pot>
-inline void sum_particles(const Work& w, double x, double y, double z, double a[3],
+inline void sum_particles(const Work& w, float x, float y, float z, double a[3],
                           double& phi) {
-    alignas(32) double lx[kLanes] = {}, ly[kLanes] = {}, lz[kLanes] = {}, lp[kLanes] = {};
+    alignas(64) double tx[kLanes] = {}, ty[kLanes] = {}, tz[kLanes] = {}, tp[kLanes] = {};
     const std::size_t n = w.np;
-    const double* __restrict px = w.sx.data();
-    const double* __restrict py = w.sy.data();
-    const double* __restrict pz = w.sz.data();
-    const double* __restrict pm = w.sm.data();
-    for (std::size_t j = 0; j < n; j += kLanes) {
+    const float* __restrict px = w.sx.data();
+    const float* __restrict py = w.sy.data();
+    const float* __restrict pz = w.sz.data();
+    const float* __restrict pm = w.sm.data();
+    for (std::size_t j0 = 0; j0 < n; j0 += kChunk) {
+        const std::size_t j1 = j0 + kChunk < n ? j0 + kChunk : n;
+        alignas(32) float lx[kLanes] = {}, ly[kLanes] = {}, lz[kLanes] = {}, lp[kLanes] = {};
+        for (std::size_t j = j0; j < j1; j += kLanes) {
+#pragma omp simd
+            for (std::size_t l = 0; l < kLanes; ++l) {
+                const std::size_t k = j + l;
+                const float dx = px[k] - x, dy = py[k] - y, dz = pz[k] - z;
+                const float r2 = dx * dx + dy * dy + dz * dz;
+                const float rinv = 1.0f / std::sqrt(r2);
+                const float mr = pm[k] * rinv;
+                const float c = mr * (rinv * rinv);
+                lx[l] += c * dx;
+                ly[l] += c * dy;
+                lz[l] += c * dz;
+                if constexpr (Pot) lp[l] += mr;
+            }
+        }
 #pragma omp simd
         for (std::size_t l = 0; l < kLanes; ++l) {
-            const std::size_t k = j + l;
-            const double dx = px[k] - x, dy = py[k] - y, dz = pz[k] - z;
-            const double r2 = dx * dx + dy * dy + dz * dz;
-            const double rinv = 1.0 / std::sqrt(r2);
-            const double mr = pm[k] * rinv;
-            const double c = mr * (rinv * rinv);
-            lx[l] += c * dx;
-            ly[l] += c * dy;
-            lz[l] += c * dz;
-            if constexpr (Pot) lp[l] += mr;
+            tx[l] += double(lx[l]);
+            ty[l] += double(ly[l]);
+            tz[l] += double(lz[l]);
+            if constexpr (Pot) tp[l] += double(lp[l]);
         }
     }
-    a[0] += lane_sum(lx);
-    a[1] += lane_sum(ly);
-    a[2] += lane_sum(lz);
-    if constexpr (Pot) phi += lane_sum(lp);
+    a[0] += lane_sum(tx);
+    a[1] += lane_sum(ty);
+    a[2] += lane_sum(tz);
+    if constexpr (Pot) phi += lane_sum(tp);
 }
 
 } // namespace
@@ -448,7 +493,7 @@ double TreeGravity::Impl::evaluate(double G, std::vector<Vec3>* force, Stats* st
             const std::int32_t gi = groups[g].first;
             const Box& gb = groups[g].box;
             const std::int32_t gbeg = groups[g].begin, gend = groups[g].end;
-            w.nn = w.np = 0;
+            w.start(gb);
             std::size_t own = 0;
             for (std::int32_t i = 0; i < nn;) {
                 // The group's own leaves follow in pre-order (never accepted, distance 0):
@@ -477,16 +522,19 @@ double TreeGravity::Impl::evaluate(double G, std::vector<Vec3>* force, Stats* st
             for (std::int32_t k = gbeg; k < gend; ++k) {
                 double a[3] = {0, 0, 0};
                 double phi = 0;
-                sum_nodes<Pot>(w, px[k], py[k], pz[k], a, phi);
+                const float tx = float(px[k] - w.ox), ty = float(py[k] - w.oy),
+                            tz = float(pz[k] - w.oz);
+                sum_nodes<Pot>(w, tx, ty, tz, a, phi);
                 const std::size_t self = own + std::size_t(k - gbeg);
-                assert(w.sx[self] == px[k] && w.sm[self] == pm[k]);
+                assert(w.sx[self] == tx && w.sy[self] == ty && w.sz[self] == tz);
+                const float self_m = w.sm[self];
                 w.sx[self] = w.sy[self] = w.sz[self] = kFar;
-                w.sm[self] = 0.0;
-                sum_particles<Pot>(w, px[k], py[k], pz[k], a, phi);
-                w.sx[self] = px[k];
-                w.sy[self] = py[k];
-                w.sz[self] = pz[k];
-                w.sm[self] = pm[k];
+                w.sm[self] = 0.0f;
+                sum_particles<Pot>(w, tx, ty, tz, a, phi);
+                w.sx[self] = tx;
+                w.sy[self] = ty;
+                w.sz[self] = tz;
+                w.sm[self] = self_m;
                 if (force) {
                     const double gm = G * pm[k];
                     (*force)[slot[k]] = Vec3(gm * a[0], gm * a[1], gm * a[2]);

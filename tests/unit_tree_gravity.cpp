@@ -172,16 +172,93 @@ TEST(TreeGravity, InactiveParticlesAreIgnored) {
     EXPECT_LT(relative_errors(full, fd, ff).rms, 1e-3);
 }
 
-TEST(TreeGravity, SmallSystemsAreExactDirectSums) {
-    // Fewer particles than a leaf: one leaf, a direct sum, no self term.
+/// Sum over j != i of G m_i m_j / d_ij^2: the scale of the force on i against which the
+/// rounding of its terms is measured (the vector sum itself may nearly cancel).
+double term_scale(const State& s, std::size_t i) {
+    double t = 0.0;
+    for (std::size_t j = 0; j < s.size(); ++j)
+        if (j != i) t += kG * s.m[i] * s.m[j] / (s.x[j] - s.x[i]).squaredNorm();
+    return t;
+}
+
+TEST(TreeGravity, SmallSystemsAreDirectSumsInSinglePrecision) {
+    // Fewer particles than a leaf: one leaf, a direct sum, no self term. The terms are
+    // evaluated in single precision (tree_gravity.cpp, kChunk): a few float roundings
+    // per term, 1e-7 of the terms' magnitudes, far below the expansion's error.
     const State s = uniform_sphere(10, 3);
     std::vector<Vec3> ft, fd;
-    TreeGravity(kG, TreeGravity::kDefaultTheta).forces(s, ft);
+    TreeGravity tree(kG, TreeGravity::kDefaultTheta);
+    tree.forces(s, ft);
+    EXPECT_EQ(tree.stats().node_terms, 0.0);
     DirectGravity(kG).forces(s, fd);
     for (std::size_t i = 0; i < s.size(); ++i)
-        EXPECT_LT((ft[i] - fd[i]).norm(), 1e-13 * fd[i].norm()) << i;
+        EXPECT_LT((ft[i] - fd[i]).norm(), 1e-6 * term_scale(s, i)) << i;
     EXPECT_NEAR(TreeGravity(kG, 0.5).potential(s), DirectGravity(kG).potential(s),
-                1e-13 * std::abs(DirectGravity(kG).potential(s)));
+                1e-6 * std::abs(DirectGravity(kG).potential(s)));
+}
+
+TEST(TreeGravity, NodeTermIsTheQuadrupoleExpansion) {
+    // A heavy clump of 16 (one leaf) and seven light clumps of 10 (masses 1e-6), one in each
+    // other octant of the root: each light clump is a leaf and a target group of its own,
+    // and its targets sum the heavy clump as one accepted node (monopole + quadrupole, in
+    // single precision). The light clumps' own forces are 1e-6 of that. Against the same
+    // expansion evaluated here in double (and the light clumps summed directly):
+    // a = G M d/r^3 - G Q d/r^5 + 5/2 G (d.Q.d) d/r^7, d from the target to the centre of
+    // mass, Q = sum m (3 r r^T - r^2 I) about it (MODEL.md 4: -grad of the potential
+    // -G (M/r + d.Q.d / (2 r^5))). The clump's size over its distance makes the quadrupole
+    // term about 1e-2 of the monopole's, so a wrong coefficient shows far above the
+    // single-precision rounding (1e-7).
+    Rng rng(11);
+    State s;
+    const Vec3 clump(1.1, 0.9, 1.3);
+    for (int k = 0; k < 16; ++k) {
+        const Vec3 p(rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4));
+        s.add(clump + p, 0.001, rng.uniform(0.5, 1.5), std::uint32_t(s.size()));
+    }
+    const std::size_t lone0 = s.size();
+    for (int o = 0; o < 7; ++o) { // octants ---, +--, -+-, ++-, --+, +-+, -++
+        const Vec3 sign(o & 1 ? 1 : -1, o & 2 ? 1 : -1, o & 4 ? 1 : -1);
+        const Vec3 c = sign.cwiseProduct(Vec3(rng.uniform(1.2, 1.8), rng.uniform(1.2, 1.8),
+                                              rng.uniform(1.2, 1.8)));
+        for (int k = 0; k < 10; ++k) {
+            const Vec3 p(rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1));
+            s.add(c + p, 0.001, 1e-6 * rng.uniform(0.5, 1.5), std::uint32_t(s.size()));
+        }
+    }
+    TreeGravity tree(kG, TreeGravity::kDefaultTheta, 16, 16);
+    std::vector<Vec3> ft, fd;
+    tree.forces(s, ft);
+    ASSERT_GT(tree.stats().node_terms, 0.0);
+    DirectGravity(kG).forces(s, fd);
+    double M = 0.0;
+    Vec3 com = Vec3::Zero();
+    for (std::size_t k = 0; k < lone0; ++k) {
+        M += s.m[k];
+        com += s.m[k] * s.x[k];
+    }
+    com /= M;
+    Eigen::Matrix3d Q = Eigen::Matrix3d::Zero();
+    for (std::size_t k = 0; k < lone0; ++k) {
+        const Vec3 r = s.x[k] - com;
+        Q += s.m[k] * (3.0 * r * r.transpose() - r.squaredNorm() * Eigen::Matrix3d::Identity());
+    }
+    for (std::size_t i = lone0; i < s.size(); ++i) {
+        Vec3 a = Vec3::Zero(); // the light particles, directly
+        for (std::size_t l = lone0; l < s.size(); ++l)
+            if (l != i) {
+                const Vec3 d = s.x[l] - s.x[i];
+                a += s.m[l] * d / std::pow(d.norm(), 3);
+            }
+        const Vec3 d = com - s.x[i];
+        const double r = d.norm();
+        const Vec3 quad = -Q * d / std::pow(r, 5) + 2.5 * d.dot(Q * d) * d / std::pow(r, 7);
+        a += M * d / std::pow(r, 3) + quad;
+        EXPECT_GT(quad.norm(), 3e-3 * M / (r * r)) << "target " << i << ": a weak quadrupole";
+        const Vec3 expect = kG * s.m[i] * a;
+        EXPECT_LT((ft[i] - expect).norm(), 1e-6 * term_scale(s, i)) << "target " << i;
+        // and the expansion is the direct sum to its truncation (the octupole, 1e-3)
+        EXPECT_LT((expect - fd[i]).norm(), 1e-2 * fd[i].norm()) << "target " << i;
+    }
 }
 
 TEST(TreeGravity, DegenerateInputs) {
