@@ -125,47 +125,19 @@ double lane_sum(const double* l) {
     return ((l[0] + l[1]) + (l[2] + l[3])) + ((l[4] + l[5]) + (l[6] + l[7]));
 }
 
-/// Acceleration / G (and potential / -G) at (x, y, z), relative to the lists' origin,
-/// from the accepted nodes of w.
-template <bool Pot>
-inline void sum_nodes(const Work& w, float x, float y, float z, double a[3], double& phi) {
+/// Sums term(k, ax, ay, az, ap) over the list entries k < n (a multiple of kLanes): each
+/// lane adds its entries' terms in single precision, kChunk entries at a time, then adds
+/// the chunk's sum to its double total; the lanes are combined in a fixed order into a
+/// (and phi).
+template <bool Pot, class Term>
+inline void sum_lanes(std::size_t n, Term term, double a[3], double& phi) {
     alignas(64) double tx[kLanes] = {}, ty[kLanes] = {}, tz[kLanes] = {}, tp[kLanes] = {};
-    const std::size_t n = w.nn;
-    const float* __restrict cx = w.nx.data();
-    const float* __restrict cy = w.ny.data();
-    const float* __restrict cz = w.nz.data();
-    const float* __restrict cm = w.nm.data();
-    const float* __restrict qxx = w.qxx.data();
-    const float* __restrict qyy = w.qyy.data();
-    const float* __restrict qzz = w.qzz.data();
-    const float* __restrict qxy = w.qxy.data();
-    const float* __restrict qxz = w.qxz.data();
-    const float* __restrict qyz = w.qyz.data();
     for (std::size_t j0 = 0; j0 < n; j0 += kChunk) {
         const std::size_t j1 = j0 + kChunk < n ? j0 + kChunk : n;
         alignas(32) float lx[kLanes] = {}, ly[kLanes] = {}, lz[kLanes] = {}, lp[kLanes] = {};
         for (std::size_t j = j0; j < j1; j += kLanes) {
 #pragma omp simd
-            for (std::size_t l = 0; l < kLanes; ++l) {
-                const std::size_t k = j + l;
-                // d points from the target to the node:
-                // a = M d/r^3 - Q d/r^5 + 5/2 (d.Q.d) d/r^7
-                const float dx = cx[k] - x, dy = cy[k] - y, dz = cz[k] - z;
-                const float r2 = dx * dx + dy * dy + dz * dz;
-                const float rinv = 1.0f / std::sqrt(r2);
-                const float rinv2 = rinv * rinv;
-                const float rinv3 = rinv * rinv2;
-                const float rinv5 = rinv3 * rinv2;
-                const float qdx = qxx[k] * dx + qxy[k] * dy + qxz[k] * dz;
-                const float qdy = qxy[k] * dx + qyy[k] * dy + qyz[k] * dz;
-                const float qdz = qxz[k] * dx + qyz[k] * dy + qzz[k] * dz;
-                const float dqd = dx * qdx + dy * qdy + dz * qdz;
-                const float c = cm[k] * rinv3 + 2.5f * dqd * (rinv5 * rinv2);
-                lx[l] += c * dx - rinv5 * qdx;
-                ly[l] += c * dy - rinv5 * qdy;
-                lz[l] += c * dz - rinv5 * qdz;
-                if constexpr (Pot) lp[l] += cm[k] * rinv + 0.5f * dqd * rinv5;
-            }
+            for (std::size_t l = 0; l < kLanes; ++l) term(j + l, lx[l], ly[l], lz[l], lp[l]);
         }
 #pragma omp simd
         for (std::size_t l = 0; l < kLanes; ++l) {
@@ -182,48 +154,68 @@ inline void sum_nodes(const Work& w, float x, float y, float z, double a[3], dou
 }
 
 /// Acceleration / G (and potential / -G) at (x, y, z), relative to the lists' origin,
+/// from the accepted nodes of w.
+template <bool Pot>
+inline void sum_nodes(const Work& w, float x, float y, float z, double a[3], double& phi) {
+    const float* __restrict cx = w.nx.data();
+    const float* __restrict cy = w.ny.data();
+    const float* __restrict cz = w.nz.data();
+    const float* __restrict cm = w.nm.data();
+    const float* __restrict qxx = w.qxx.data();
+    const float* __restrict qyy = w.qyy.data();
+    const float* __restrict qzz = w.qzz.data();
+    const float* __restrict qxy = w.qxy.data();
+    const float* __restrict qxz = w.qxz.data();
+    const float* __restrict qyz = w.qyz.data();
+    sum_lanes<Pot>(
+        w.nn,
+        [=](std::size_t k, float& ax, float& ay, float& az, float& ap) {
+            // d points from the target to the node:
+            // a = M d/r^3 - Q d/r^5 + 5/2 (d.Q.d) d/r^7
+            const float dx = cx[k] - x, dy = cy[k] - y, dz = cz[k] - z;
+            const float r2 = dx * dx + dy * dy + dz * dz;
+            const float rinv = 1.0f / std::sqrt(r2);
+            const float rinv2 = rinv * rinv;
+            const float rinv3 = rinv * rinv2;
+            const float rinv5 = rinv3 * rinv2;
+            const float qdx = qxx[k] * dx + qxy[k] * dy + qxz[k] * dz;
+            const float qdy = qxy[k] * dx + qyy[k] * dy + qyz[k] * dz;
+            const float qdz = qxz[k] * dx + qyz[k] * dy + qzz[k] * dz;
+            const float dqd = dx * qdx + dy * qdy + dz * qdz;
+            const float c = cm[k] * rinv3 + 2.5f * dqd * (rinv5 * rinv2);
+            ax += c * dx - rinv5 * qdx;
+            ay += c * dy - rinv5 * qdy;
+            az += c * dz - rinv5 * qdz;
+            if constexpr (Pot) ap += cm[k] * rinv + 0.5f * dqd * rinv5;
+        },
+        a, phi);
+}
+
+/// Acceleration / G (and potential / -G) at (x, y, z), relative to the lists' origin,
 /// from the direct particles of w. The caller replaces the target's own entry by a
 /// padding entry (zero mass, far away), so the self term is exactly zero and the loop has
 /// no branch.
 template <bool Pot>
 inline void sum_particles(const Work& w, float x, float y, float z, double a[3],
                           double& phi) {
-    alignas(64) double tx[kLanes] = {}, ty[kLanes] = {}, tz[kLanes] = {}, tp[kLanes] = {};
-    const std::size_t n = w.np;
     const float* __restrict px = w.sx.data();
     const float* __restrict py = w.sy.data();
     const float* __restrict pz = w.sz.data();
     const float* __restrict pm = w.sm.data();
-    for (std::size_t j0 = 0; j0 < n; j0 += kChunk) {
-        const std::size_t j1 = j0 + kChunk < n ? j0 + kChunk : n;
-        alignas(32) float lx[kLanes] = {}, ly[kLanes] = {}, lz[kLanes] = {}, lp[kLanes] = {};
-        for (std::size_t j = j0; j < j1; j += kLanes) {
-#pragma omp simd
-            for (std::size_t l = 0; l < kLanes; ++l) {
-                const std::size_t k = j + l;
-                const float dx = px[k] - x, dy = py[k] - y, dz = pz[k] - z;
-                const float r2 = dx * dx + dy * dy + dz * dz;
-                const float rinv = 1.0f / std::sqrt(r2);
-                const float mr = pm[k] * rinv;
-                const float c = mr * (rinv * rinv);
-                lx[l] += c * dx;
-                ly[l] += c * dy;
-                lz[l] += c * dz;
-                if constexpr (Pot) lp[l] += mr;
-            }
-        }
-#pragma omp simd
-        for (std::size_t l = 0; l < kLanes; ++l) {
-            tx[l] += double(lx[l]);
-            ty[l] += double(ly[l]);
-            tz[l] += double(lz[l]);
-            if constexpr (Pot) tp[l] += double(lp[l]);
-        }
-    }
-    a[0] += lane_sum(tx);
-    a[1] += lane_sum(ty);
-    a[2] += lane_sum(tz);
-    if constexpr (Pot) phi += lane_sum(tp);
+    sum_lanes<Pot>(
+        w.np,
+        [=](std::size_t k, float& ax, float& ay, float& az, float& ap) {
+            const float dx = px[k] - x, dy = py[k] - y, dz = pz[k] - z;
+            const float r2 = dx * dx + dy * dy + dz * dz;
+            const float rinv = 1.0f / std::sqrt(r2);
+            const float mr = pm[k] * rinv;
+            const float c = mr * (rinv * rinv);
+            ax += c * dx;
+            ay += c * dy;
+            az += c * dz;
+            if constexpr (Pot) ap += mr;
+        },
+        a, phi);
 }
 
 } // namespace

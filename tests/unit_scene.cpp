@@ -219,8 +219,8 @@ TEST(SceneParse, RefusesOutOfRangeValuesNamingKeyRangeAndValue) {
          "scene.contact.friction_angle: must be in (0, 90), got 90"},
         {R"({"contact": {"friction_angle": 0}})",
          "scene.contact.friction_angle: must be in (0, 90), got 0"},
-        {R"({"gravity": {"theta": 0}})", "scene.gravity.theta: must be in (0, 1.5], got 0"},
-        {R"({"gravity": {"theta": 1.6}})", "scene.gravity.theta: must be in (0, 1.5], got 1.6"},
+        {R"({"gravity": {"theta": 0}})", "scene.gravity.theta: must be in (0, 1], got 0"},
+        {R"({"gravity": {"theta": 1.2}})", "scene.gravity.theta: must be in (0, 1], got 1.2"},
         {R"({"gravity": {"every": -1}})", "scene.gravity.every: must be >= 0, got -1"},
         {R"({"gravity": {"accuracy": 0}})", "scene.gravity.accuracy: must be in (0, 0.01], got 0"},
         {R"({"gravity": {"kick_limit": -1}})", "scene.gravity.kick_limit: must be in (0, 100], got -1"},
@@ -255,7 +255,7 @@ TEST(SceneParse, AcceptsTheClosedEndsOfEachRange) {
         "grains": {"size_ratio": 1, "filling_fraction": 0.74},
         "contact": {"overlap": 0.05, "restitution": 1, "mu": 0, "mu_r": 0, "eta_r": 0,
                     "kt_ratio": 1},
-        "gravity": {"method": "tree", "theta": 1.5, "every": 0},
+        "gravity": {"method": "tree", "theta": 1, "every": 0},
         "time": {"steps_per_contact": 5, "max_overlap": 0.5},
         "preparation": {"drag": 0, "gravity_every": 1}
     })"));
