@@ -17,8 +17,10 @@ namespace {
 constexpr std::size_t kLanes = 8;
 /// The terms are evaluated and summed in single precision (float square root and division
 /// are correctly rounded, so the bits are still fixed), kChunk list entries at a time; each
-/// lane's chunk sum is then added to the lane's double total. Its rounding error, about
-/// 1e-7 of the force, is four orders below the expansion's (theta 0.5: 4e-4 rms).
+/// lane's chunk sum is then added to the lane's double total. The rounding, in the worst
+/// case of one group spanning a 3000-point ball, is 5e-7 of the force rms and 7.5e-6 at
+/// most (OneLeafOfThousandsIsTheDirectSumToSinglePrecision): far below the expansion's
+/// error (theta 0.5: 4e-4 rms).
 constexpr std::size_t kChunk = 64;
 static_assert(kChunk % kLanes == 0);
 /// Padding entries of the lists: zero mass and moments (they contribute exactly zero), at

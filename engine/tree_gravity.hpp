@@ -29,16 +29,17 @@
 ///   accepted leaf of one or two particles is also summed directly). Every target of the
 ///   group sums both lists in list order, in a fixed number of interleaved lanes combined
 ///   in a fixed order, so the result depends only on the input, never on the number of
-///   threads or on memory alignment.
+///   threads or on memory alignment. The self term is removed exactly (the target's own
+///   list entry is swapped for a zero-mass padding entry). No softening.
 /// - Precision. The lists hold positions relative to the group's box centre, masses and
 ///   moments in single precision, and the terms are evaluated and summed in single
 ///   precision (IEEE float square root and division are correctly rounded, so the bits are
 ///   as fixed as in double), 64 list entries at a time, each lane's partial sum then added
-///   to its double total. This rounds each force by about 1e-7 of its terms' magnitudes,
-///   four orders below the expansion's error at the default theta, and the float lanes
-///   (twice as many per vector, with a cheaper divider) make the walk's sums about twice
-///   as fast (bench/RESULTS.md, "Issue 6, tenth pass"). Direct summation stays in double. The self term is removed exactly (the target's own
-///   list entry is swapped for a zero-mass padding entry). No softening.
+///   to its double total. The rounding is 5e-7 of a force rms even with one group spanning
+///   a whole 3000-point ball (its worst case; tests/unit_tree_gravity.cpp), far below the
+///   expansion's 4e-4 at the default theta; the float lanes (twice as many per vector,
+///   with a cheaper divider) make the sums about twice as fast (bench/RESULTS.md, "Issue
+///   6, tenth pass"). Direct summation stays in double.
 /// - The build is serial and deterministic; the walks run in parallel over groups, each
 ///   writing only its own particles' forces.
 /// Inactive slots are not in the tree and get zero force.

@@ -137,7 +137,8 @@ constexpr Key kKeys[] = {
 
     {RUBBLE_KEY(gravity.method), unbounded(), "self-gravity by direct summation or a tree",
      kPacking, kGravityMethods},
-    {RUBBLE_KEY(gravity.theta), open_closed(0, 1), "tree opening angle (at most 1, where the expansion converges)", kPacking},
+    {RUBBLE_KEY(gravity.theta), open_closed(0, 1),
+     "tree opening angle (at most 1, where the expansion converges)", kPacking},
     {RUBBLE_KEY(gravity.scheme), unbounded(),
      "between evaluations: impulse kicks at both ends of K steps, or the last evaluation held "
      "every step and turned with the body's spin I^-1 L", kRun, kGravitySchemes},

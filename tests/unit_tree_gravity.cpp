@@ -9,6 +9,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <vector>
 
@@ -184,7 +185,7 @@ double term_scale(const State& s, std::size_t i) {
 TEST(TreeGravity, SmallSystemsAreDirectSumsInSinglePrecision) {
     // Fewer particles than a leaf: one leaf, a direct sum, no self term. The terms are
     // evaluated in single precision (tree_gravity.cpp, kChunk): a few float roundings
-    // per term, 1e-7 of the terms' magnitudes, far below the expansion's error.
+    // per term, about 1e-7 of the terms' magnitudes (the next test measures a long list).
     const State s = uniform_sphere(10, 3);
     std::vector<Vec3> ft, fd;
     TreeGravity tree(kG, TreeGravity::kDefaultTheta);
@@ -197,6 +198,38 @@ TEST(TreeGravity, SmallSystemsAreDirectSumsInSinglePrecision) {
                 1e-6 * std::abs(DirectGravity(kG).potential(s)));
 }
 
+TEST(TreeGravity, OneLeafOfThousandsIsTheDirectSumToSinglePrecision) {
+    // A leaf as large as the system: every force is the direct sum of 2999 terms in float,
+    // through 47 chunks of 64 (tree_gravity.cpp, kChunk), each lane's chunk sums added in
+    // double. The worst case of the scheme: the one group spans the whole ball, so the
+    // positions, relative to its centre, are rounded to 6e-8 of the ball's radius, and a
+    // close pair's term carries that over its distance (random points come within 1e-3).
+    // Measured: rms 2.3e-7 and largest 5.8e-6 of the terms' magnitudes; relative to the
+    // forces themselves rms 5.1e-7, largest 7.5e-6.
+    const State s = uniform_sphere(3000, 9);
+    TreeGravity tree(kG, TreeGravity::kDefaultTheta, 4096, 4096);
+    std::vector<Vec3> ft, fd;
+    tree.forces(s, ft);
+    ASSERT_EQ(tree.stats().leaves, 1u);
+    ASSERT_EQ(tree.stats().node_terms, 0.0);
+    DirectGravity(kG).forces(s, fd);
+    double worst = 0.0, rms = 0.0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        const double e = (ft[i] - fd[i]).norm() / term_scale(s, i);
+        worst = std::max(worst, e);
+        rms += e * e;
+    }
+    rms = std::sqrt(rms / double(s.size()));
+    const Errors rel = relative_errors(s, fd, ft);
+    std::printf("one leaf of 3000 in single precision: rounding / term magnitudes rms %.2e, "
+                "max %.2e; relative force error rms %.2e, max %.2e\n",
+                rms, worst, rel.rms, rel.max);
+    EXPECT_LT(rms, 1e-6);
+    EXPECT_LT(worst, 2e-5);
+    EXPECT_LT(rel.rms, 1e-5);
+    EXPECT_GT(worst, 1e-9) << "the float rounding shows (sums in double would give 1e-15)";
+}
+
 TEST(TreeGravity, NodeTermIsTheQuadrupoleExpansion) {
     // A heavy clump of 16 (one leaf) and seven light clumps of 10 (masses 1e-6), one in each
     // other octant of the root: each light clump is a leaf and a target group of its own,
@@ -207,7 +240,7 @@ TEST(TreeGravity, NodeTermIsTheQuadrupoleExpansion) {
     // mass, Q = sum m (3 r r^T - r^2 I) about it (MODEL.md 4: -grad of the potential
     // -G (M/r + d.Q.d / (2 r^5))). The clump's size over its distance makes the quadrupole
     // term about 1e-2 of the monopole's, so a wrong coefficient shows far above the
-    // single-precision rounding (1e-7).
+    // single-precision rounding (the 1e-6 tolerance below).
     Rng rng(11);
     State s;
     const Vec3 clump(1.1, 0.9, 1.3);
@@ -215,7 +248,7 @@ TEST(TreeGravity, NodeTermIsTheQuadrupoleExpansion) {
         const Vec3 p(rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4), rng.uniform(-0.4, 0.4));
         s.add(clump + p, 0.001, rng.uniform(0.5, 1.5), std::uint32_t(s.size()));
     }
-    const std::size_t lone0 = s.size();
+    const std::size_t light0 = s.size();
     for (int o = 0; o < 7; ++o) { // octants ---, +--, -+-, ++-, --+, +-+, -++
         const Vec3 sign(o & 1 ? 1 : -1, o & 2 ? 1 : -1, o & 4 ? 1 : -1);
         const Vec3 c = sign.cwiseProduct(Vec3(rng.uniform(1.2, 1.8), rng.uniform(1.2, 1.8),
@@ -232,19 +265,19 @@ TEST(TreeGravity, NodeTermIsTheQuadrupoleExpansion) {
     DirectGravity(kG).forces(s, fd);
     double M = 0.0;
     Vec3 com = Vec3::Zero();
-    for (std::size_t k = 0; k < lone0; ++k) {
+    for (std::size_t k = 0; k < light0; ++k) {
         M += s.m[k];
         com += s.m[k] * s.x[k];
     }
     com /= M;
     Eigen::Matrix3d Q = Eigen::Matrix3d::Zero();
-    for (std::size_t k = 0; k < lone0; ++k) {
+    for (std::size_t k = 0; k < light0; ++k) {
         const Vec3 r = s.x[k] - com;
         Q += s.m[k] * (3.0 * r * r.transpose() - r.squaredNorm() * Eigen::Matrix3d::Identity());
     }
-    for (std::size_t i = lone0; i < s.size(); ++i) {
+    for (std::size_t i = light0; i < s.size(); ++i) {
         Vec3 a = Vec3::Zero(); // the light particles, directly
-        for (std::size_t l = lone0; l < s.size(); ++l)
+        for (std::size_t l = light0; l < s.size(); ++l)
             if (l != i) {
                 const Vec3 d = s.x[l] - s.x[i];
                 a += s.m[l] * d / std::pow(d.norm(), 3);
