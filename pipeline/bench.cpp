@@ -74,6 +74,8 @@ template <class F> CallTime time_per_call(int repeat, F&& f) {
     return {median(wall), median(cpu)};
 }
 
+} // namespace
+
 /// A lattice ball of n equal grains pressed 0.2 % into each other (about as deep as the
 /// study's central contacts: every grain starts in contact with its 12 neighbours), in
 /// Morton order as setup_run leaves a run's, with the scene's contact law, gravity and
@@ -103,7 +105,7 @@ std::unique_ptr<Simulation> lattice_ball_simulation(const Scene& sc, std::size_t
 /// origin (v = 0.8 z x x, w = 0.8 z): the ringing of the released lattice loses its
 /// kinetic energy each time, and the ball settles towards rest in its frame, as a prepared
 /// aggregate is; the second half runs free.
-void spin_and_settle(Simulation& sim, int settle, int quench = 0) {
+void spin_and_settle(Simulation& sim, int settle, int quench) {
     std::vector<std::uint8_t> all(sim.state.size(), 1);
     spin_up(sim.state, all, Vec3::Zero(), 0.8);
     sim.spin_frame();
@@ -124,6 +126,8 @@ void spin_and_settle(Simulation& sim, int settle, int quench = 0) {
     }
     sim.advance(std::uint64_t(settle) - part * std::uint64_t(quench));
 }
+
+namespace {
 
 /// The pair loop alone over the list's near pairs, as `Simulation::contact_forces` calls it
 /// on one thread (forces straight to the grains), with the law's terms given: the scene's

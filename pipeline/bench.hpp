@@ -3,10 +3,27 @@
 
 #include <CLI/CLI.hpp>
 
+#include <cstdint>
 #include <functional>
+#include <memory>
 #include <vector>
 
 namespace rubble {
+
+struct Scene;
+class Simulation;
+
+/// A lattice ball of n equal grains pressed 0.2 % into each other (every grain in contact
+/// with its 12 neighbours), in Morton order as setup_run leaves a run's, with the scene's
+/// contact law, gravity and cadence, and a run's adaptive skin: `bench step --ball`,
+/// `bench scaling` and bench/ab_pair_loop time it.
+std::unique_ptr<Simulation> lattice_ball_simulation(const Scene& sc, std::size_t n,
+                                                    std::uint64_t seed);
+
+/// Spins the simulation's grains rigidly to 0.8 about the origin and advances `settle`
+/// steps; with `quench` > 0 the first half of the settle is cut into that many parts, the
+/// grains set back to the rigid spin after each (bench/README.md, `bench scaling --quench`).
+void spin_and_settle(Simulation& sim, int settle, int quench = 0);
 
 /// The median of v (the mean of the two middle values for an even count; 0 when empty):
 /// the figure every bench reports of its repeated timings.
