@@ -95,8 +95,8 @@ int number(const char* s, const char* what) {
 } // namespace
 
 int main(int argc, char** argv) try {
-    // ab_pair_loop SCENE PACKINGS BLOCKS [N ...]: the scene's prepared aggregate, then a
-    // lattice ball of each N, on one thread.
+    // ab_pair_loop SCENE PACKINGS BLOCKS [N ...]: the scene's prepared aggregate (none when
+    // PACKINGS is "-"), then a lattice ball of each N, on one thread.
     if (argc < 4) throw std::invalid_argument("usage: ab_pair_loop SCENE PACKINGS BLOCKS [N ...]");
     omp_set_num_threads(1);
     const Scene sc = load_scene(argv[1]);
@@ -104,7 +104,7 @@ int main(int argc, char** argv) try {
     std::vector<int> balls;
     for (int k = 4; k < argc; ++k) balls.push_back(number(argv[k], "N"));
     std::printf("%-28s %9s %10s %10s %10s %8s %8s\n", "list", "pairs", "a_ms", "b_ms", "b/a", "min", "max");
-    {
+    if (std::string(argv[2]) != "-") {
         PackingReport rep;
         RunSetup run = setup_run(sc, obtain_packing(sc, argv[2], rep, true));
         spin_and_settle(*run.sim, 1000);
