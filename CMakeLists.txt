@@ -111,6 +111,11 @@ add_test(NAME integration_slurm
     COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_slurm.sh ${CMAKE_BINARY_DIR}/rubble ${CMAKE_SOURCE_DIR})
 set_tests_properties(integration_slurm PROPERTIES LABELS integration TIMEOUT 900)
 
+# --- bench step --ball warns when its ball came apart (a scene without cohesion)
+add_test(NAME integration_bench_ball
+    COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_bench_ball.sh ${CMAKE_BINARY_DIR}/rubble ${CMAKE_SOURCE_DIR})
+set_tests_properties(integration_bench_ball PROPERTIES LABELS integration TIMEOUT 120)
+
 # --- bench/ab_pair_loop (two revisions' pair loops in one process) keeps compiling and runs
 add_test(NAME integration_ab_pair_loop
     COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_ab_pair_loop.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})

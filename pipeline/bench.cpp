@@ -194,9 +194,19 @@ int bench_step(const StepBenchOptions& o) {
     }
     spin_and_settle(*sim, o.settle);
     const std::size_t n = sim->state.size();
+    // A pressed lattice starts with about 11 contacts a grain (12 inside); a scene without
+    // the cohesion to hold it, spun to 0.8, comes apart in the settle, and what is timed is
+    // a dispersing cloud, not an aggregate: say so.
+    const double coordination = 2.0 * double(sim->stats.contacts) / double(n);
+    if (o.ball > 0 && coordination < 6.0)
+        std::printf("warning: the ball came apart in its %d settle steps (coordination %.2f, "
+                    "about 11 when pressed): the scene's cohesion (%s) does not hold a lattice "
+                    "pressed 0.2 %% and spun to 0.8, so these times are of a dispersing cloud, "
+                    "not of an aggregate; use the prepared aggregate (no --ball) for this scene\n",
+                    o.settle, coordination, sim->contact.cohesion() ? "on" : "off");
     std::printf("contacts %zu (coordination %.2f), neighbour pairs %zu (%llu near%s; skin %.3g mean radii, %s), "
                 "max overlap %.3g, dt %.4g; pair loop: %s copy (RUBBLE_ISA=base for the other)\n",
-                sim->stats.contacts, 2.0 * double(sim->stats.contacts) / double(n),
+                sim->stats.contacts, coordination,
                 sim->neighbors.size(), static_cast<unsigned long long>(sim->neighbors.near),
                 o.whole_list ? ", --whole-list" : "", sim->neighbors.skin / rmean,
                 sim->skin_max > 0.0 ? "adaptive" : "fixed", sim->stats.max_overlap, sim->dt,
