@@ -24,14 +24,16 @@ using namespace rubble;
 
 namespace {
 
-struct Side {
-    std::vector<std::vector<double>> cols; // a copy of the history columns
+// What both sides read and write: the list's arrays, a copy of its history (the list's
+// columns, then zero columns up to kMaxColumns for a revision that has more), one packed-record
+// buffer.
+struct Input {
+    std::vector<std::vector<double>> cols;
     PackBuffer pack;
     AbInput in;
 };
 
-// The input on the list of sim: the list's arrays, a copy of its history.
-void prepare(Side& sd, Simulation& sim, std::vector<double>& f, std::vector<double>& tau) {
+void prepare(Input& sd, Simulation& sim, std::vector<double>& f, std::vector<double>& tau) {
     const PairLoopArgs a = pair_loop_args(sim.state, sim.neighbors);
     AbInput& in = sd.in;
     in.x = a.x;
@@ -60,16 +62,16 @@ void prepare(Side& sd, Simulation& sim, std::vector<double>& f, std::vector<doub
 }
 
 void compare(const char* name, Simulation& sim, int blocks, int calls) {
-    // Both sides on the same memory: the list's arrays, one copy of the history columns and
-    // one packed-record buffer. At spring dt 0 the loop leaves the history's bits as they
-    // are after its first call (the springs only turn into normals that do not move), so
-    // each side sees the same values. With a copy each, the sides' data lay on different
+    // Both sides on the same memory. With a copy each, the sides' data lay on different
     // physical pages, and at 100 000 grains the same code read 0.89-1.02 (bench/RESULTS.md,
-    // eleventh pass).
+    // eleventh pass). At spring dt 0 the springs only turn into the current normals, but
+    // their values still move in the last bits every call, so each side reads what the
+    // other left. The time does not depend on it: the law is branch-free, and which pairs
+    // are closed depends on the positions only.
     std::vector<double> f(3 * sim.state.size()), tau(3 * sim.state.size());
-    Side shared;
+    Input shared;
     prepare(shared, sim, f, tau);
-    (void)ab_side_a(&shared.in, 1); // to the fixed point
+    (void)ab_side_a(&shared.in, 1); // the first call turns the springs into the normals
     std::vector<double> ta, tb, ratio;
     for (int k = 0; k < blocks; ++k) {
         const bool a_first = k % 2 == 0; // each side first in every other block
