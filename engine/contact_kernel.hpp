@@ -86,6 +86,7 @@ struct ContactBlock {
     alignas(64) double vx[N], vy[N], vz[N];    ///< v_i - v_j
     alignas(64) double wix[N], wiy[N], wiz[N]; ///< spin of i (friction, rolling)
     alignas(64) double wjx[N], wjy[N], wjz[N]; ///< spin of j
+    alignas(64) double sig[N];                 ///< tensile strength of the pair (cohesion only)
     // results
     alignas(64) double Fx[N], Fy[N], Fz[N];    ///< force on i
     alignas(64) double tix[N], tiy[N], tiz[N]; ///< torque on i
@@ -223,11 +224,18 @@ template <bool kCohesion, bool kFriction, bool kRolling>
 void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, ContactBlock& B,
                     const ContactParams& p, double dt) {
     stage_pairs<kFriction || kRolling>(src, k0, count, B);
+    if constexpr (kCohesion) { // the region pair's strength, as a double: the vector loop
+        // then holds doubles only (eight pairs to a vector, not sixteen in two halves)
+        const std::int32_t* __restrict RP = src.rp + k0;
+        const double s0 = p.sigma_yy[0], s1 = p.sigma_yy[1], s2 = p.sigma_yy[2];
+        for (std::size_t b = 0; b < count; ++b) {
+            const std::int32_t rp = RP[b];
+            B.sig[b] = rp == 0 ? s0 : (rp == 1 ? s1 : s2);
+        }
+    }
     const double k_n = p.k_n, gamma_n = p.gamma_n, kt_ratio = p.kt_ratio, mu = p.mu;
     const double mu_r = p.mu_r, eta_r = p.eta_r;
-    const double sig0 = p.sigma_yy[0], sig1 = p.sigma_yy[1], sig2 = p.sigma_yy[2];
     const bool clamp = p.clamp_normal;
-    const std::int32_t* __restrict RP = src.rp + k0;
     const double* __restrict CA = src.ca + k0;
     const double* __restrict RR = src.rr + k0;
     const double* __restrict IR = src.ir + k0;
@@ -263,9 +271,7 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
         double fn = k_n * xi * sqrt_xi - gamma_n * vn;
         fn = (clamp && fn < 0.0) ? 0.0 : fn;
         if constexpr (kCohesion) {
-            const std::int32_t rp = RP[b];
-            const double sig = rp == 0 ? sig0 : (rp == 1 ? sig1 : sig2);
-            fn -= CA[b] * sig;
+            fn -= CA[b] * B.sig[b];
         }
         double Fx = fn * nx, Fy = fn * ny, Fz = fn * nz;
         double tix = 0.0, tiy = 0.0, tiz = 0.0;
