@@ -29,8 +29,8 @@ namespace rubble {
 inline namespace RUBBLE_KERNEL_NS {
 
 /// Where the kernel reads and writes: the state's arrays (a Vec3 is 3 doubles), and the
-/// list's pairs, their region pairs and their history columns (HistoryColumns order:
-/// sx sy sz Mx My Mz nx ny nz age).
+/// list's pairs, their region pairs and their history (HistoryColumns order: sx sy sz Mx My
+/// Mz nx ny nz age), stored in tiles of kHistoryTile pairs (HistoryColumns::tiles()).
 struct PairSource {
     const std::uint32_t* pi; ///< slot i of each pair
     const std::uint32_t* pj; ///< slot j of each pair
@@ -42,7 +42,9 @@ struct PairSource {
     const double* v;         ///< velocities, 3 per slot
     const double* w;         ///< spins, 3 per slot
     const double* r;         ///< radii
-    double* h[10];           ///< history columns, advanced in place
+    /// Column c of the history's first tile (HistoryColumns::tiles(c)): pair k's value at
+    /// h[c][(k / kHistoryTile) * 10 kHistoryTile + k % kHistoryTile]; advanced in place.
+    double* h[10];
     /// Packed grain records (pack_grains()), or nullptr: stage from x, v, w and r.
     const double* pack = nullptr;
     std::size_t n = 0; ///< slots (where the packed spins start)
@@ -79,7 +81,7 @@ inline void pack_grains(const double* x, const double* v, const double* w, const
 /// consecutive pairs of the list: whether each is closed, and a closed pair's force,
 /// torques and overlap (an open pair's values are undefined).
 struct ContactBlock {
-    static constexpr std::size_t N = 128;      ///< pairs per block
+    static constexpr std::size_t N = 128; ///< pairs per block
     // inputs, read by slot (stage_pairs)
     alignas(64) double dx[N], dy[N], dz[N];    ///< x_i - x_j
     alignas(64) double ri[N], rj[N];           ///< radii
@@ -154,7 +156,8 @@ std::size_t stage_packed(const PairSource& src, std::size_t k0, std::size_t coun
         }
         transpose8(row, col);
         double* const to[8] = {B.dx, B.dy, B.dz, B.ri, B.vx, B.vy, B.vz, B.rj};
-        for (int c = 0; c < 8; ++c) _mm512_store_pd(to[c] + b, col[c]);
+        for (int c = 0; c < 8; ++c)
+            _mm512_store_pd(to[c] + b, col[c]);
         if constexpr (kSpins) {
             for (int l = 0; l < 8; ++l) {
                 const __m256d wi = _mm256_load_pd(W + 4 * std::size_t(Pi[b + l]));
@@ -164,7 +167,8 @@ std::size_t stage_packed(const PairSource& src, std::size_t k0, std::size_t coun
             transpose8(row, col); // columns 3 and 7 are the records' padding
             double* const tw[8] = {B.wix, B.wiy, B.wiz, nullptr, B.wjx, B.wjy, B.wjz, nullptr};
             for (int c = 0; c < 8; ++c)
-                if (tw[c]) _mm512_store_pd(tw[c] + b, col[c]);
+                if (tw[c])
+                    _mm512_store_pd(tw[c] + b, col[c]);
         }
     }
     return b;
@@ -214,16 +218,29 @@ template <bool kSpins>
 }
 
 /// evaluate<kCohesion, kFriction, kRolling>() over the pairs k0 .. k0 + count of the
-/// source (count <= ContactBlock::N), closed or open: stage_pairs(), then one vector loop
-/// over the staged pairs, the history columns and the per-pair constants loaded and
-/// stored as whole vectors. A closed pair (|d|^2 < (r_i + r_j)^2, xi = r_i + r_j - |d|,
-/// n = d / |d|) gets the law, bit for bit, and its history advanced (the age too); an
-/// open one (whose lanes compute garbage, then discarded) gets its history zeroed. The
-/// closed flags and results go to B.
+/// source (count <= ContactBlock::N; k0 a multiple of kHistoryTile), closed or open:
+/// stage_pairs(), then one vector loop of kHistoryTile pairs a tile over the staged pairs,
+/// the history (a tile's column) and the per-pair constants loaded and stored as whole
+/// vectors. A closed pair (|d|^2 < (r_i + r_j)^2, xi = r_i + r_j - |d|, n = d / |d|) gets the
+/// law, bit for bit, and its history advanced (the age too); an open one (whose lanes
+/// compute garbage, then discarded) gets its history zeroed. The closed flags and results
+/// go to B. The tile that holds the pair k0 + count - 1 is evaluated whole: its pairs past
+/// the block are staged as open pairs, so their history is zeroed. They must be pairs that
+/// are open with a zero history: past the end of the list (HistoryColumns pads it) or far
+/// (NeighborList: the far pairs follow the near ones, open, with zero history).
 template <bool kCohesion, bool kFriction, bool kRolling>
 void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, ContactBlock& B,
                     const ContactParams& p, double dt) {
     stage_pairs<kFriction || kRolling>(src, k0, count, B);
+    constexpr std::size_t kT = kHistoryTile, kTileDoubles = 10 * kHistoryTile;
+    const std::size_t tiles = (count + kT - 1) / kT;
+    for (std::size_t b = count; b < tiles * kT; ++b) { // the last tile's pairs past the block:
+        B.dx[b] = B.dy[b] = B.dz[b] = 1.0;             // open (|d| > r_i + r_j = 0)
+        B.ri[b] = B.rj[b] = 0.0;
+        B.vx[b] = B.vy[b] = B.vz[b] = 0.0;
+        B.wix[b] = B.wiy[b] = B.wiz[b] = B.wjx[b] = B.wjy[b] = B.wjz[b] = 0.0;
+        B.sig[b] = 0.0;
+    }
     if constexpr (kCohesion) { // the region pair's strength, as a double: the vector loop
         // then holds doubles only (eight pairs to a vector, not sixteen in two halves)
         const std::int32_t* __restrict RP = src.rp + k0;
@@ -236,176 +253,196 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
     const double k_n = p.k_n, gamma_n = p.gamma_n, kt_ratio = p.kt_ratio, mu = p.mu;
     const double mu_r = p.mu_r, eta_r = p.eta_r;
     const bool clamp = p.clamp_normal;
-    const double* __restrict CA = src.ca + k0;
-    const double* __restrict RR = src.rr + k0;
-    const double* __restrict IR = src.ir + k0;
-    double* __restrict Hsx = src.h[0] + k0;
-    double* __restrict Hsy = src.h[1] + k0;
-    double* __restrict Hsz = src.h[2] + k0;
-    double* __restrict HMx = src.h[3] + k0;
-    double* __restrict HMy = src.h[4] + k0;
-    double* __restrict HMz = src.h[5] + k0;
-    double* __restrict Hnx = src.h[6] + k0;
-    double* __restrict Hny = src.h[7] + k0;
-    double* __restrict Hnz = src.h[8] + k0;
-    double* __restrict Hage = src.h[9] + k0;
+    alignas(64) double tail[3][kT]; // the last tile's constants, zero past the block
+    for (std::size_t t = 0; t < tiles; ++t) {
+        const std::size_t b0 = t * kT, at = (k0 / kT + t) * kTileDoubles; // pair k0 + b0's tile
+        const double* ca = src.ca + k0 + b0;
+        const double* rr = src.rr + k0 + b0;
+        const double* ir = src.ir + k0 + b0;
+        if (b0 + kT > count) { // the constants' arrays end with the list: read no further
+            for (std::size_t l = 0; l < kT; ++l) {
+                const bool in = b0 + l < count;
+                tail[0][l] = kCohesion && in ? ca[l] : 0.0;
+                tail[1][l] = kRolling && in ? rr[l] : 0.0;
+                tail[2][l] = kRolling && in ? ir[l] : 0.0;
+            }
+            ca = tail[0];
+            rr = tail[1];
+            ir = tail[2];
+        }
+        const double* __restrict CA = ca;
+        const double* __restrict RR = rr;
+        const double* __restrict IR = ir;
+        double* __restrict Hsx = src.h[0] + at;
+        double* __restrict Hsy = src.h[1] + at;
+        double* __restrict Hsz = src.h[2] + at;
+        double* __restrict HMx = src.h[3] + at;
+        double* __restrict HMy = src.h[4] + at;
+        double* __restrict HMz = src.h[5] + at;
+        double* __restrict Hnx = src.h[6] + at;
+        double* __restrict Hny = src.h[7] + at;
+        double* __restrict Hnz = src.h[8] + at;
+        double* __restrict Hage = src.h[9] + at;
 #pragma omp simd
-    for (std::size_t b = 0; b < count; ++b) {
-        // geometry, as the scalar pair loop computes it
-        const double dx = B.dx[b], dy = B.dy[b], dz = B.dz[b];
-        const double dist2 = (dx * dx + dy * dy) + dz * dz;
-        const double ri = B.ri[b], rj = B.rj[b];
-        const double rs = ri + rj;
-        const bool closed = !(dist2 >= rs * rs);
-        B.closed[b] = closed ? 1 : 0;
-        const double dist = std::sqrt(dist2);
-        const double xi = rs - dist;
-        const double nx = dx / dist, ny = dy / dist, nz = dz / dist;
-        B.ov[b] = xi / (rj < ri ? rj : ri); // std::min(ri, rj)
+        for (std::size_t l = 0; l < kT; ++l) {
+            const std::size_t b = b0 + l; // the pair in the block (B), lane l of the tile
+            // geometry, as the scalar pair loop computes it
+            const double dx = B.dx[b], dy = B.dy[b], dz = B.dz[b];
+            const double dist2 = (dx * dx + dy * dy) + dz * dz;
+            const double ri = B.ri[b], rj = B.rj[b];
+            const double rs = ri + rj;
+            const bool closed = !(dist2 >= rs * rs);
+            B.closed[b] = closed ? 1 : 0;
+            const double dist = std::sqrt(dist2);
+            const double xi = rs - dist;
+            const double nx = dx / dist, ny = dy / dist, nz = dz / dist;
+            B.ov[b] = xi / (rj < ri ? rj : ri); // std::min(ri, rj)
 
-        const double sqrt_xi = std::sqrt(xi);
-        const double vrx = B.vx[b], vry = B.vy[b], vrz = B.vz[b];
-        const double vn = (vrx * nx + vry * ny) + vrz * nz;
+            const double sqrt_xi = std::sqrt(xi);
+            const double vrx = B.vx[b], vry = B.vy[b], vrz = B.vz[b];
+            const double vn = (vrx * nx + vry * ny) + vrz * nz;
 
-        // 3.1 normal
-        double fn = k_n * xi * sqrt_xi - gamma_n * vn;
-        fn = (clamp && fn < 0.0) ? 0.0 : fn;
-        if constexpr (kCohesion) {
-            fn -= CA[b] * B.sig[b];
-        }
-        double Fx = fn * nx, Fy = fn * ny, Fz = fn * nz;
-        double tix = 0.0, tiy = 0.0, tiz = 0.0;
-        double tjx = 0.0, tjy = 0.0, tjz = 0.0;
-        if constexpr (kFriction || kRolling) {
-            const double fn_abs = std::abs(fn);
-            const double ax = Hnx[b], ay = Hny[b], az = Hnz[b]; // previous normal
-            const bool first = ((ax * ax + ay * ay) + az * az) == 0.0;
-            // NormalRotation(n_prev, n)
-            const double kx = ay * nz - az * ny, ky = az * nx - ax * nz, kz = ax * ny - ay * nx;
-            const double c = (ax * nx + ay * ny) + az * nz;
-            const double opc = 1.0 + c;
-            const double kn_sqrt_xi = k_n * sqrt_xi;
-            const double wix = B.wix[b], wiy = B.wiy[b], wiz = B.wiz[b];
-            const double wjx = B.wjx[b], wjy = B.wjy[b], wjz = B.wjz[b];
-
-            if constexpr (kFriction) {
-                // 3.2 tangential spring
-                const double ai = ri - 0.5 * xi, aj = rj - 0.5 * xi;
-                const double mai = -ai;
-                const double lix = mai * nx, liy = mai * ny, liz = mai * nz;
-                const double ljx = aj * nx, ljy = aj * ny, ljz = aj * nz;
-                // vc = vrel + wi x li - wj x lj
-                const double vcx = (vrx + (wiy * liz - wiz * liy)) - (wjy * ljz - wjz * ljy);
-                const double vcy = (vry + (wiz * lix - wix * liz)) - (wjz * ljx - wjx * ljz);
-                const double vcz = (vrz + (wix * liy - wiy * lix)) - (wjx * ljy - wjy * ljx);
-                const double vcn = (vcx * nx + vcy * ny) + vcz * nz;
-                const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
-                // s = first ? 0 : rot(h.s)
-                const double hx = Hsx[b], hy = Hsy[b], hz = Hsz[b];
-                const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
-                const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
-                const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
-                const double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
-                double sx = blend(first, 0.0, rx);
-                double sy = blend(first, 0.0, ry);
-                double sz = blend(first, 0.0, rz);
-                const double sn = (sx * nx + sy * ny) + sz * nz;
-                sx = sx - sn * nx;
-                sy = sy - sn * ny;
-                sz = sz - sn * nz;
-                sx = sx + vtx * dt;
-                sy = sy + vty * dt;
-                sz = sz + vtz * dt;
-                const double kt = kt_ratio * 1.5 * k_n * sqrt_xi;
-                const double mkt = -kt;
-                double ftx = mkt * sx, fty = mkt * sy, ftz = mkt * sz;
-                const double flim = mu * fn_abs;
-                const double ft2 = (ftx * ftx + fty * fty) + ftz * ftz;
-                const bool slide = ft2 > flim * flim;
-                const double scale = flim / std::sqrt(ft2);
-                const double ftxs = ftx * scale, ftys = fty * scale, ftzs = ftz * scale;
-                const double sxs = sx * scale, sys = sy * scale, szs = sz * scale;
-                ftx = blend(slide, ftxs, ftx);
-                fty = blend(slide, ftys, fty);
-                ftz = blend(slide, ftzs, ftz);
-                sx = blend(slide, sxs, sx);
-                sy = blend(slide, sys, sy);
-                sz = blend(slide, szs, sz);
-                Hsx[b] = blend(closed, sx, 0.0);
-                Hsy[b] = blend(closed, sy, 0.0);
-                Hsz[b] = blend(closed, sz, 0.0);
-                Fx = Fx + ftx;
-                Fy = Fy + fty;
-                Fz = Fz + ftz;
-                tix = liy * ftz - liz * fty;
-                tiy = liz * ftx - lix * ftz;
-                tiz = lix * fty - liy * ftx;
-                tjx = -(ljy * ftz - ljz * fty);
-                tjy = -(ljz * ftx - ljx * ftz);
-                tjz = -(ljx * fty - ljy * ftx);
+            // 3.1 normal
+            double fn = k_n * xi * sqrt_xi - gamma_n * vn;
+            fn = (clamp && fn < 0.0) ? 0.0 : fn;
+            if constexpr (kCohesion) {
+                fn -= CA[l] * B.sig[b];
             }
-            if constexpr (kRolling) {
-                // 3.3 rolling and twisting
-                const double Rr = RR[b];
-                const double kr = 2.25 * kn_sqrt_xi * mu_r * mu_r * Rr * Rr;
-                const double wrx = wix - wjx, wry = wiy - wjy, wrz = wiz - wjz;
-                const double hx = HMx[b], hy = HMy[b], hz = HMz[b];
-                const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
-                const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
-                const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
-                const double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
-                double Mx = blend(first, 0.0, rx);
-                double My = blend(first, 0.0, ry);
-                double Mz = blend(first, 0.0, rz);
-                const double krdt = kr * dt;
-                Mx = Mx - krdt * wrx;
-                My = My - krdt * wry;
-                Mz = Mz - krdt * wrz;
-                const double mmax = mu_r * Rr * fn_abs;
-                const double m2 = (Mx * Mx + My * My) + Mz * Mz;
-                const bool full = m2 >= mmax * mmax;
-                const double fs0 = mmax / std::sqrt(m2);
-                const double fs = blend(m2 > 0.0, fs0, 0.0);
-                const double damp = eta_r * 2.0 * std::sqrt(IR[b] * kr);
-                const double Mxs = Mx * fs, Mys = My * fs, Mzs = Mz * fs;
-                const double Mxd = Mx - damp * wrx, Myd = My - damp * wry, Mzd = Mz - damp * wrz;
-                const double Mtx = blend(full, Mxs, Mxd);
-                const double Mty = blend(full, Mys, Myd);
-                const double Mtz = blend(full, Mzs, Mzd);
-                HMx[b] = blend(closed, blend(full, Mxs, Mx), 0.0);
-                HMy[b] = blend(closed, blend(full, Mys, My), 0.0);
-                HMz[b] = blend(closed, blend(full, Mzs, Mz), 0.0);
-                tix = tix + Mtx;
-                tiy = tiy + Mty;
-                tiz = tiz + Mtz;
-                tjx = tjx - Mtx;
-                tjy = tjy - Mty;
-                tjz = tjz - Mtz;
+            double Fx = fn * nx, Fy = fn * ny, Fz = fn * nz;
+            double tix = 0.0, tiy = 0.0, tiz = 0.0;
+            double tjx = 0.0, tjy = 0.0, tjz = 0.0;
+            if constexpr (kFriction || kRolling) {
+                const double fn_abs = std::abs(fn);
+                const double ax = Hnx[l], ay = Hny[l], az = Hnz[l]; // previous normal
+                const bool first = ((ax * ax + ay * ay) + az * az) == 0.0;
+                // NormalRotation(n_prev, n)
+                const double kx = ay * nz - az * ny, ky = az * nx - ax * nz, kz = ax * ny - ay * nx;
+                const double c = (ax * nx + ay * ny) + az * nz;
+                const double opc = 1.0 + c;
+                const double kn_sqrt_xi = k_n * sqrt_xi;
+                const double wix = B.wix[b], wiy = B.wiy[b], wiz = B.wiz[b];
+                const double wjx = B.wjx[b], wjy = B.wjy[b], wjz = B.wjz[b];
+
+                if constexpr (kFriction) {
+                    // 3.2 tangential spring
+                    const double ai = ri - 0.5 * xi, aj = rj - 0.5 * xi;
+                    const double mai = -ai;
+                    const double lix = mai * nx, liy = mai * ny, liz = mai * nz;
+                    const double ljx = aj * nx, ljy = aj * ny, ljz = aj * nz;
+                    // vc = vrel + wi x li - wj x lj
+                    const double vcx = (vrx + (wiy * liz - wiz * liy)) - (wjy * ljz - wjz * ljy);
+                    const double vcy = (vry + (wiz * lix - wix * liz)) - (wjz * ljx - wjx * ljz);
+                    const double vcz = (vrz + (wix * liy - wiy * lix)) - (wjx * ljy - wjy * ljx);
+                    const double vcn = (vcx * nx + vcy * ny) + vcz * nz;
+                    const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
+                    // s = first ? 0 : rot(h.s)
+                    const double hx = Hsx[l], hy = Hsy[l], hz = Hsz[l];
+                    const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
+                    const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
+                    const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
+                    const double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
+                    double sx = blend(first, 0.0, rx);
+                    double sy = blend(first, 0.0, ry);
+                    double sz = blend(first, 0.0, rz);
+                    const double sn = (sx * nx + sy * ny) + sz * nz;
+                    sx = sx - sn * nx;
+                    sy = sy - sn * ny;
+                    sz = sz - sn * nz;
+                    sx = sx + vtx * dt;
+                    sy = sy + vty * dt;
+                    sz = sz + vtz * dt;
+                    const double kt = kt_ratio * 1.5 * k_n * sqrt_xi;
+                    const double mkt = -kt;
+                    double ftx = mkt * sx, fty = mkt * sy, ftz = mkt * sz;
+                    const double flim = mu * fn_abs;
+                    const double ft2 = (ftx * ftx + fty * fty) + ftz * ftz;
+                    const bool slide = ft2 > flim * flim;
+                    const double scale = flim / std::sqrt(ft2);
+                    const double ftxs = ftx * scale, ftys = fty * scale, ftzs = ftz * scale;
+                    const double sxs = sx * scale, sys = sy * scale, szs = sz * scale;
+                    ftx = blend(slide, ftxs, ftx);
+                    fty = blend(slide, ftys, fty);
+                    ftz = blend(slide, ftzs, ftz);
+                    sx = blend(slide, sxs, sx);
+                    sy = blend(slide, sys, sy);
+                    sz = blend(slide, szs, sz);
+                    Hsx[l] = blend(closed, sx, 0.0);
+                    Hsy[l] = blend(closed, sy, 0.0);
+                    Hsz[l] = blend(closed, sz, 0.0);
+                    Fx = Fx + ftx;
+                    Fy = Fy + fty;
+                    Fz = Fz + ftz;
+                    tix = liy * ftz - liz * fty;
+                    tiy = liz * ftx - lix * ftz;
+                    tiz = lix * fty - liy * ftx;
+                    tjx = -(ljy * ftz - ljz * fty);
+                    tjy = -(ljz * ftx - ljx * ftz);
+                    tjz = -(ljx * fty - ljy * ftx);
+                }
+                if constexpr (kRolling) {
+                    // 3.3 rolling and twisting
+                    const double Rr = RR[l];
+                    const double kr = 2.25 * kn_sqrt_xi * mu_r * mu_r * Rr * Rr;
+                    const double wrx = wix - wjx, wry = wiy - wjy, wrz = wiz - wjz;
+                    const double hx = HMx[l], hy = HMy[l], hz = HMz[l];
+                    const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
+                    const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
+                    const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
+                    const double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
+                    double Mx = blend(first, 0.0, rx);
+                    double My = blend(first, 0.0, ry);
+                    double Mz = blend(first, 0.0, rz);
+                    const double krdt = kr * dt;
+                    Mx = Mx - krdt * wrx;
+                    My = My - krdt * wry;
+                    Mz = Mz - krdt * wrz;
+                    const double mmax = mu_r * Rr * fn_abs;
+                    const double m2 = (Mx * Mx + My * My) + Mz * Mz;
+                    const bool full = m2 >= mmax * mmax;
+                    const double fs0 = mmax / std::sqrt(m2);
+                    const double fs = blend(m2 > 0.0, fs0, 0.0);
+                    const double damp = eta_r * 2.0 * std::sqrt(IR[l] * kr);
+                    const double Mxs = Mx * fs, Mys = My * fs, Mzs = Mz * fs;
+                    const double Mxd = Mx - damp * wrx, Myd = My - damp * wry,
+                                 Mzd = Mz - damp * wrz;
+                    const double Mtx = blend(full, Mxs, Mxd);
+                    const double Mty = blend(full, Mys, Myd);
+                    const double Mtz = blend(full, Mzs, Mzd);
+                    HMx[l] = blend(closed, blend(full, Mxs, Mx), 0.0);
+                    HMy[l] = blend(closed, blend(full, Mys, My), 0.0);
+                    HMz[l] = blend(closed, blend(full, Mzs, Mz), 0.0);
+                    tix = tix + Mtx;
+                    tiy = tiy + Mty;
+                    tiz = tiz + Mtz;
+                    tjx = tjx - Mtx;
+                    tjy = tjy - Mty;
+                    tjz = tjz - Mtz;
+                }
             }
+            if constexpr (!kFriction) { // unused, but an open pair's history ends whole
+                Hsx[l] = blend(closed, Hsx[l], 0.0);
+                Hsy[l] = blend(closed, Hsy[l], 0.0);
+                Hsz[l] = blend(closed, Hsz[l], 0.0);
+            }
+            if constexpr (!kRolling) {
+                HMx[l] = blend(closed, HMx[l], 0.0);
+                HMy[l] = blend(closed, HMy[l], 0.0);
+                HMz[l] = blend(closed, HMz[l], 0.0);
+            }
+            Hnx[l] = blend(closed, nx, 0.0);
+            Hny[l] = blend(closed, ny, 0.0);
+            Hnz[l] = blend(closed, nz, 0.0);
+            Hage[l] = blend(closed, Hage[l] + dt, 0.0);
+            B.Fx[b] = Fx;
+            B.Fy[b] = Fy;
+            B.Fz[b] = Fz;
+            B.tix[b] = tix;
+            B.tiy[b] = tiy;
+            B.tiz[b] = tiz;
+            B.tjx[b] = tjx;
+            B.tjy[b] = tjy;
+            B.tjz[b] = tjz;
         }
-        if constexpr (!kFriction) { // unused, but an open pair's history ends whole
-            Hsx[b] = blend(closed, Hsx[b], 0.0);
-            Hsy[b] = blend(closed, Hsy[b], 0.0);
-            Hsz[b] = blend(closed, Hsz[b], 0.0);
-        }
-        if constexpr (!kRolling) {
-            HMx[b] = blend(closed, HMx[b], 0.0);
-            HMy[b] = blend(closed, HMy[b], 0.0);
-            HMz[b] = blend(closed, HMz[b], 0.0);
-        }
-        Hnx[b] = blend(closed, nx, 0.0);
-        Hny[b] = blend(closed, ny, 0.0);
-        Hnz[b] = blend(closed, nz, 0.0);
-        Hage[b] = blend(closed, Hage[b] + dt, 0.0);
-        B.Fx[b] = Fx;
-        B.Fy[b] = Fy;
-        B.Fz[b] = Fz;
-        B.tix[b] = tix;
-        B.tiy[b] = tiy;
-        B.tiz[b] = tiz;
-        B.tjx[b] = tjx;
-        B.tjy[b] = tjy;
-        B.tjz[b] = tjz;
     }
 }
 

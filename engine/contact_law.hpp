@@ -6,6 +6,7 @@
 
 #include <array>
 #include <cmath>
+#include <cstddef>
 
 namespace rubble {
 
@@ -42,6 +43,9 @@ struct Geometry {
     double sigma_yy;  ///< tensile strength of this contact
     double dt;        ///< time step
 };
+
+/// Pairs a tile of the history store (HistoryColumns): one cache line of doubles a column.
+inline constexpr std::size_t kHistoryTile = 8;
 
 /// History of one contact: lives as long as the contact is closed.
 struct History {

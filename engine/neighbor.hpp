@@ -5,7 +5,9 @@
 #include "engine/state.hpp"
 
 #include <array>
+#include <cstddef>
 #include <cstdint>
+#include <new>
 #include <vector>
 
 namespace rubble {
@@ -22,40 +24,66 @@ struct ContactRecord {
     History h;         ///< history, oriented from the lower id (i) to the higher (j)
 };
 
-/// The pairs' contact histories as ten columns of doubles (s, M and n by component, then
-/// the age), so that the pair loop loads and stores eight pairs' values as one vector.
+/// An allocator whose blocks start on a multiple of kAlign bytes.
+template <class T, std::size_t kAlign> struct AlignedAllocator {
+    using value_type = T;
+    template <class U> struct rebind { using other = AlignedAllocator<U, kAlign>; };
+    AlignedAllocator() = default;
+    template <class U> AlignedAllocator(const AlignedAllocator<U, kAlign>&) {}
+    T* allocate(std::size_t n) {
+        return static_cast<T*>(::operator new(n * sizeof(T), std::align_val_t(kAlign)));
+    }
+    void deallocate(T* p, std::size_t) { ::operator delete(p, std::align_val_t(kAlign)); }
+    template <class U> bool operator==(const AlignedAllocator<U, kAlign>&) const { return true; }
+};
+
+/// The pairs' contact histories, ten values a pair (s, M and n by component, then the age),
+/// stored in tiles of kTile pairs: a tile holds its pairs' values of column 0 (one cache
+/// line of 8 doubles), then of column 1, and so on. The pair loop loads and stores eight
+/// pairs' values of a column as one vector, and walks the history as one stream of tiles
+/// rather than ten streams of columns (at 100 000 grains 0.82-0.87 of the loop's time:
+/// bench/RESULTS.md, "Issue 6, twelfth pass"). The list is padded to whole tiles with zero
+/// histories.
 class HistoryColumns {
 public:
-    static constexpr int kColumns = 10; ///< sx sy sz Mx My Mz nx ny nz age
+    static constexpr int kColumns = 10;       ///< sx sy sz Mx My Mz nx ny nz age
+    static constexpr std::size_t kTile = kHistoryTile;            ///< pairs a tile
+    static constexpr std::size_t kTileDoubles = kTile * kColumns; ///< doubles a tile
     /// np zero histories.
     void assign(std::size_t np) {
-        for (auto& c : m_col) c.assign(np, 0.0);
+        m_np = np;
+        m_data.assign((np + kTile - 1) / kTile * kTileDoubles, 0.0);
     }
-    std::size_t size() const { return m_col[0].size(); }
-    double* column(int c) { return m_col[std::size_t(c)].data(); }
-    const double* column(int c) const { return m_col[std::size_t(c)].data(); }
-    double age(std::size_t k) const { return m_col[9][k]; }
+    std::size_t size() const { return m_np; }
+    /// Column c of the first tile: pair k's value of column c is at
+    /// tiles(c)[(k / kTile) * kTileDoubles + k % kTile] (the pair loop's view).
+    double* tiles(int c) { return m_data.data() + std::size_t(c) * kTile; }
+    const double* tiles(int c) const { return m_data.data() + std::size_t(c) * kTile; }
+    double value(std::size_t k, int c) const { return m_data[index(k, c)]; }
+    double age(std::size_t k) const { return value(k, 9); }
     /// Pair k is a contact with a history: it has been evaluated closed, which sets its
     /// normal (a unit vector; an open pair's history is zero). Its age may still be 0
     /// after an evaluation that does not advance the springs (Simulation::refresh_forces).
     bool exists(std::size_t k) const {
-        return m_col[6][k] != 0.0 || m_col[7][k] != 0.0 || m_col[8][k] != 0.0;
+        return value(k, 6) != 0.0 || value(k, 7) != 0.0 || value(k, 8) != 0.0;
     }
     History get(std::size_t k) const {
+        const double* t = m_data.data() + index(k, 0);
         History h;
-        h.s = Vec3(m_col[0][k], m_col[1][k], m_col[2][k]);
-        h.M = Vec3(m_col[3][k], m_col[4][k], m_col[5][k]);
-        h.n = Vec3(m_col[6][k], m_col[7][k], m_col[8][k]);
-        h.age = m_col[9][k];
+        h.s = Vec3(t[0], t[kTile], t[2 * kTile]);
+        h.M = Vec3(t[3 * kTile], t[4 * kTile], t[5 * kTile]);
+        h.n = Vec3(t[6 * kTile], t[7 * kTile], t[8 * kTile]);
+        h.age = t[9 * kTile];
         return h;
     }
     void set(std::size_t k, const History& h) {
+        double* t = m_data.data() + index(k, 0);
         for (int c = 0; c < 3; ++c) {
-            m_col[std::size_t(c)][k] = h.s[c];
-            m_col[std::size_t(3 + c)][k] = h.M[c];
-            m_col[std::size_t(6 + c)][k] = h.n[c];
+            t[std::size_t(c) * kTile] = h.s[c];
+            t[std::size_t(3 + c) * kTile] = h.M[c];
+            t[std::size_t(6 + c) * kTile] = h.n[c];
         }
-        m_col[9][k] = h.age;
+        t[9 * kTile] = h.age;
     }
     /// The histories as rows (for the checkpoint, which stores them as before).
     std::vector<History> rows() const {
@@ -69,7 +97,11 @@ public:
     }
 
 private:
-    std::array<std::vector<double>, kColumns> m_col;
+    static std::size_t index(std::size_t k, int c) {
+        return (k / kTile) * kTileDoubles + std::size_t(c) * kTile + k % kTile;
+    }
+    std::size_t m_np = 0;
+    std::vector<double, AlignedAllocator<double, 64>> m_data;
 };
 
 /// Candidate pairs within r_i + r_j + skin, with per-pair history and the

@@ -31,7 +31,7 @@ struct PairLoopArgs {
     const double* ca = nullptr;        ///< PairConstants::coh_area of each pair
     const double* rr = nullptr;        ///< PairConstants::roll_radius of each pair
     const double* ir = nullptr;        ///< PairConstants::roll_inertia of each pair
-    double* h[10] = {};                ///< history columns (HistoryColumns), advanced in place
+    double* h[10] = {};                ///< history, HistoryColumns::tiles(c) of each column; advanced in place
     std::size_t np = 0;                ///< pairs
     /// direct: forces and torques added to f and tau (3 per slot, zeroed first), serially
     /// in pair order; otherwise each pair's record goes to out (9 per pair; zero for an

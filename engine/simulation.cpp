@@ -109,7 +109,7 @@ PairLoopArgs pair_loop_args(const State& s, NeighborList& nl) {
     a.ca = nl.coh_area.data();
     a.rr = nl.roll_radius.data();
     a.ir = nl.roll_inertia.data();
-    for (int c = 0; c < HistoryColumns::kColumns; ++c) a.h[c] = nl.hist.column(c);
+    for (int c = 0; c < HistoryColumns::kColumns; ++c) a.h[c] = nl.hist.tiles(c);
     a.np = nl.near; // the far pairs are open: nothing to evaluate
     return a;
 }

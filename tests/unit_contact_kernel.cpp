@@ -133,10 +133,14 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
     for (int trial = 0; trial < 200; ++trial) {
         const ContactParams p = random_params(rng, (kC ? 4 : 0) + (kF ? 2 : 0) + (kR ? 1 : 0));
         const std::size_t count = 1 + std::size_t(rng.next() % ContactBlock::N);
-        // the block starts at list index k0 (the pairs before it must stay untouched); pair
+        // the block starts at list index k0, on a tile of the history (the pairs before it
+        // must stay untouched); after it come the rest of its last tile (far pairs: open, a
+        // zero history, which stays zero) and a tile more, which must stay untouched; pair
         // b's grains sit at shuffled slots, so that the gathers by slot are exercised; one
         // pair in ten is open (a little apart, with a stale history that must end)
-        const std::size_t k0 = std::size_t(rng.next() % 5), np = k0 + count;
+        constexpr std::size_t kT = HistoryColumns::kTile;
+        const std::size_t k0 = kT * std::size_t(rng.next() % 5);
+        const std::size_t end_tile = (k0 + count + kT - 1) / kT * kT, np = end_tile + kT;
         std::vector<std::uint32_t> slot(2 * count);
         std::iota(slot.begin(), slot.end(), 0u);
         for (std::size_t a = slot.size(); a > 1; --a)
@@ -160,6 +164,8 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
         untouched.n = Vec3(0, 0, 1);
         untouched.age = 7.0;
         for (std::size_t k = 0; k < k0; ++k)
+            hist.set(k, untouched);
+        for (std::size_t k = end_tile; k < np; ++k)
             hist.set(k, untouched);
         std::vector<RandomPair> pairs(count);
         std::vector<bool> closed(count);
@@ -266,13 +272,20 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
                        st.r.data(),
                        {}};
         for (int c = 0; c < HistoryColumns::kColumns; ++c)
-            src.h[c] = hist.column(c);
+            src.h[c] = hist.tiles(c);
         evaluate_pairs<kC, kF, kR>(src, k0, count, B, p, dt);
-        for (std::size_t k = 0; k < k0; ++k) {
+        for (std::size_t k = 0; k < np; ++k) {
+            if (k >= k0 && k < k0 + count) continue;
             const History h = hist.get(k);
-            ASSERT_TRUE(same_bits(h.s, untouched.s) && same_bits(h.M, untouched.M) &&
-                        same_bits(h.n, untouched.n) && same_bits(h.age, untouched.age))
-                << "pair " << k << " before the block";
+            if (k < k0 || k >= end_tile)
+                ASSERT_TRUE(same_bits(h.s, untouched.s) && same_bits(h.M, untouched.M) &&
+                            same_bits(h.n, untouched.n) && same_bits(h.age, untouched.age))
+                    << "pair " << k << " outside the block's tiles";
+            else
+                ASSERT_TRUE(same_bits(h.s, Vec3::Zero().eval()) &&
+                            same_bits(h.M, Vec3::Zero().eval()) &&
+                            same_bits(h.n, Vec3::Zero().eval()) && same_bits(h.age, 0.0))
+                    << "far pair " << k << " in the block's last tile: s " << h.s.transpose() << " M " << h.M.transpose() << " n " << h.n.transpose() << " age " << h.age;
         }
         for (std::size_t b = 0; b < count; ++b) {
             SCOPED_TRACE(::testing::Message() << "trial " << trial << " pair " << b

@@ -468,13 +468,13 @@ TEST(SlidingFriction, SpringHoldsTheTangentialDisplacementOfTheStepsTaken) {
         sim.state.v[1] = Vec3(0.0, -0.5 * u, 0.0);
         sim.advance(std::uint64_t(steps));
         ASSERT_EQ(sim.neighbors.hist.size(), 1u);
-        const double sy = sim.neighbors.hist.column(1)[0];
+        const double sy = sim.neighbors.hist.value(0, 1);
         // the spring's own force slows the slip by a relative k_t dt^2 / m per step: 1e-4
         EXPECT_NEAR(sy, u * steps * dt, 1e-3 * u * steps * dt) << steps << " steps";
         // the forces of the same state again: the spring stays where it is
         const double before = sy;
         sim.refresh_forces();
-        EXPECT_NEAR(sim.neighbors.hist.column(1)[0], before, 1e-15) << steps << " steps";
+        EXPECT_NEAR(sim.neighbors.hist.value(0, 1), before, 1e-15) << steps << " steps";
         EXPECT_NEAR(sim.neighbors.hist.age(0), steps * dt, 1e-12) << steps << " steps";
     }
 }

@@ -24,11 +24,12 @@ using namespace rubble;
 
 namespace {
 
-// What both sides read and write: the list's arrays, a copy of its history (the list's
-// columns, then zero columns up to kMaxColumns for a revision that has more), one packed-record
-// buffer.
+// What both sides read and write: the list's arrays, a copy of its history (in the tiles of
+// HistoryColumns: both revisions must store it so), a zero column for each of the columns
+// up to kMaxColumns past the list's (unused), one packed-record buffer.
 struct Input {
-    std::vector<std::vector<double>> cols;
+    std::vector<double, AlignedAllocator<double, 64>> tiles;
+    std::vector<double> zero;
     PackBuffer pack;
     AbInput in;
 };
@@ -49,10 +50,13 @@ void prepare(Input& sd, Simulation& sim, std::vector<double>& f, std::vector<dou
     in.ir = a.ir;
     in.np = a.np;
     const std::size_t np = sim.neighbors.size();
-    sd.cols.assign(AbInput::kMaxColumns, std::vector<double>(np, 0.0));
-    for (int c = 0; c < HistoryColumns::kColumns; ++c)
-        std::copy(a.h[c], a.h[c] + np, sd.cols[std::size_t(c)].begin());
-    for (int c = 0; c < AbInput::kMaxColumns; ++c) in.h[c] = sd.cols[std::size_t(c)].data();
+    constexpr std::size_t kTile = HistoryColumns::kTile;
+    const std::size_t doubles = (np + kTile - 1) / kTile * HistoryColumns::kTileDoubles;
+    sd.tiles.assign(a.h[0], a.h[0] + doubles); // a.h[0]: the start of the list's tiles
+    sd.zero.assign(doubles, 0.0);
+    for (int c = 0; c < AbInput::kMaxColumns; ++c)
+        in.h[c] = c < HistoryColumns::kColumns ? sd.tiles.data() + std::size_t(c) * kTile
+                                               : sd.zero.data();
     in.f = f.data();
     in.tau = tau.data();
     in.pack = sd.pack.get(sim.state.size());
