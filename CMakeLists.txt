@@ -120,3 +120,8 @@ set_tests_properties(integration_bench_ball PROPERTIES LABELS integration TIMEOU
 add_test(NAME integration_ab_pair_loop
     COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_ab_pair_loop.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties(integration_ab_pair_loop PROPERTIES LABELS integration TIMEOUT 600)
+
+# --- the patches of bench/floor_pair_loop still apply to the pair loop
+add_test(NAME unit_floor_patches
+    COMMAND ${CMAKE_SOURCE_DIR}/tests/unit_floor_patches.sh ${CMAKE_SOURCE_DIR})
+set_tests_properties(unit_floor_patches PROPERTIES LABELS unit TIMEOUT 60)
