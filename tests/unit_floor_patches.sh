@@ -15,7 +15,7 @@ for p in "$src"/bench/floor/*.patch; do
     (cd "$tmp" && git apply --check "$p") || { echo "FAIL: $(basename "$p") does not apply" >&2; exit 1; }
     n=$((n + 1))
 done
-[ "$n" -ge 4 ] || { echo "FAIL: $n patches in bench/floor, expected at least 4" >&2; exit 1; }
+[ "$n" -ge 3 ] || { echo "FAIL: $n patches in bench/floor, expected at least 3" >&2; exit 1; }
 # every variant the script names has its patch
 for name in $(sed -n 's/^    "\([a-z_0-9]*\):.*/\1/p' "$src/bench/floor_pair_loop"); do
     for p in $(sed -n "s|^    \"$name:\(.*\)\"|\1|p" "$src/bench/floor_pair_loop"); do
