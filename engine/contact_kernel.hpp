@@ -107,6 +107,20 @@ struct ContactBlock {
                                  (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
+/// A spring (h) turned by NormalRotation(n_prev, n) = (k, c, 1 + c), with its arithmetic,
+/// into o; zero for a contact's first evaluation. Both springs (s and M) turn so.
+[[gnu::always_inline]] inline void turn_spring(bool first, double kx, double ky, double kz,
+                                               double c, double opc, double hx, double hy,
+                                               double hz, double& ox, double& oy, double& oz) {
+    const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
+    const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
+    const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
+    const double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
+    ox = blend(first, 0.0, rx);
+    oy = blend(first, 0.0, ry);
+    oz = blend(first, 0.0, rz);
+}
+
 #if defined(__AVX512F__)
 // GCC 12 warns that the intrinsics' undefined pass-through operand "may be used
 // uninitialized" (a false positive: the unmasked forms never read it).
@@ -336,14 +350,8 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
                     const double vcn = (vcx * nx + vcy * ny) + vcz * nz;
                     const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
                     // s = first ? 0 : rot(h.s)
-                    const double hx = Hsx[l], hy = Hsy[l], hz = Hsz[l];
-                    const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
-                    const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
-                    const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
-                    const double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
-                    double sx = blend(first, 0.0, rx);
-                    double sy = blend(first, 0.0, ry);
-                    double sz = blend(first, 0.0, rz);
+                    double sx, sy, sz;
+                    turn_spring(first, kx, ky, kz, c, opc, Hsx[l], Hsy[l], Hsz[l], sx, sy, sz);
                     const double sn = (sx * nx + sy * ny) + sz * nz;
                     sx = sx - sn * nx;
                     sy = sy - sn * ny;
@@ -384,14 +392,8 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
                     const double Rr = RR[l];
                     const double kr = 2.25 * kn_sqrt_xi * mu_r * mu_r * Rr * Rr;
                     const double wrx = wix - wjx, wry = wiy - wjy, wrz = wiz - wjz;
-                    const double hx = HMx[l], hy = HMy[l], hz = HMz[l];
-                    const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
-                    const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
-                    const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
-                    const double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
-                    double Mx = blend(first, 0.0, rx);
-                    double My = blend(first, 0.0, ry);
-                    double Mz = blend(first, 0.0, rz);
+                    double Mx, My, Mz; // first ? 0 : rot(h.M)
+                    turn_spring(first, kx, ky, kz, c, opc, HMx[l], HMy[l], HMz[l], Mx, My, Mz);
                     const double krdt = kr * dt;
                     Mx = Mx - krdt * wrx;
                     My = My - krdt * wry;
