@@ -56,9 +56,12 @@ public:
     }
     std::size_t size() const { return m_np; }
     /// Column c of the first tile: pair k's value of column c is at
-    /// tiles(c)[(k / kTile) * kTileDoubles + k % kTile] (the pair loop's view).
-    double* tiles(int c) { return m_data.data() + std::size_t(c) * kTile; }
-    const double* tiles(int c) const { return m_data.data() + std::size_t(c) * kTile; }
+    /// tiles(c)[(k / kTile) * kTileDoubles + k % kTile] (the pair loop's view); nullptr for
+    /// an empty list.
+    double* tiles(int c) { return m_np ? m_data.data() + std::size_t(c) * kTile : nullptr; }
+    const double* tiles(int c) const {
+        return m_np ? m_data.data() + std::size_t(c) * kTile : nullptr;
+    }
     double value(std::size_t k, int c) const { return m_data[index(k, c)]; }
     double age(std::size_t k) const { return value(k, 9); }
     /// Pair k is a contact with a history: it has been evaluated closed, which sets its
