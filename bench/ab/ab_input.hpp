@@ -23,7 +23,7 @@ struct AbInput {
     const double* rr = nullptr;
     const double* ir = nullptr;
     static constexpr int kMaxColumns = 16;
-    double* h[kMaxColumns] = {};        ///< history: HistoryColumns::tiles(c) of a copy (then zero), shared by both sides
+    double* h[kMaxColumns] = {};        ///< history: HistoryColumns::tiles(c) of a copy (then null), shared by both sides
     std::size_t np = 0;                 ///< pairs evaluated (the near part)
     double* f = nullptr;                ///< force sums (3 per slot), scratch
     double* tau = nullptr;              ///< torque sums, scratch

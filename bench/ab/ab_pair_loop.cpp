@@ -25,11 +25,11 @@ using namespace rubble;
 namespace {
 
 // What both sides read and write: the list's arrays, a copy of its history (in the tiles of
-// HistoryColumns: both revisions must store it so), a zero column for each of the columns
-// up to kMaxColumns past the list's (unused), one packed-record buffer.
+// HistoryColumns: both revisions must store it so; the entries of AbInput::h past the
+// list's columns are null, as a revision with more columns would need another tile), one
+// packed-record buffer.
 struct Input {
     std::vector<double, AlignedAllocator<double, 64>> tiles;
-    std::vector<double> zero;
     PackBuffer pack;
     AbInput in;
 };
@@ -53,10 +53,9 @@ void prepare(Input& sd, Simulation& sim, std::vector<double>& f, std::vector<dou
     constexpr std::size_t kTile = HistoryColumns::kTile;
     const std::size_t doubles = (np + kTile - 1) / kTile * HistoryColumns::kTileDoubles;
     sd.tiles.assign(a.h[0], a.h[0] + doubles); // a.h[0]: the start of the list's tiles
-    sd.zero.assign(doubles, 0.0);
     for (int c = 0; c < AbInput::kMaxColumns; ++c)
         in.h[c] = c < HistoryColumns::kColumns ? sd.tiles.data() + std::size_t(c) * kTile
-                                               : sd.zero.data();
+                                               : nullptr;
     in.f = f.data();
     in.tau = tau.data();
     in.pack = sd.pack.get(sim.state.size());
