@@ -14,37 +14,71 @@ namespace rubble {
 namespace {
 
 /// Does some active particle lie farther than sqrt(lim2) both from its position x_ref
-/// at the last build and from where the rigid motion x -> R (x_ref - c_ref) + c carries
-/// it? R is the best-fitting rotation (Kabsch) of the active particles' positions about
-/// their centroids c_ref and c, from the sums of one pass: the centroids and
-/// H = sum (x_ref - c_ref)(x - c)^T = sum x_ref x^T - n c_ref c^T. The same pass measures
-/// the plain displacements: when none exceeds the limit, the list is fresh without the
-/// fit (a body at rest); otherwise a second pass measures the residuals of the fit (a
-/// spinning body, every step). Serial, so the same on any thread count.
+/// at the last build and from where a rigid motion x -> R (x_ref - c_ref) + c carries it?
+/// Any rigid motion changes no pair distance, so any one makes the test sufficient; the
+/// one taken is the best fit (Kabsch) of a sample of the active particles, every k-th slot
+/// (k = 1 + n / 1024: all of them up to 1023 particles, about a thousand beyond), about
+/// their centroids c_ref and c, from the sums H = sum (x_ref - c_ref)(x - c)^T =
+/// sum x_ref x^T - n c_ref c^T. One pass over all the active particles then measures both
+/// the plain displacements (a body at rest) and the residuals of the fit (a spinning
+/// body). Serial, so the same on any thread count; the decision moves no bit of a run (the
+/// list's skin and rebuilds are a cost knob), only when the list is rebuilt.
 bool moved_against_rigid(const State& s, const std::vector<Vec3>& x_ref, double lim2) {
     const std::size_t n = s.size();
-    Vec3 sum_ref = Vec3::Zero(), sum = Vec3::Zero();
-    Eigen::Matrix3d H = Eigen::Matrix3d::Zero();
-    std::size_t na = 0;
-    bool moved = false;
-    for (std::size_t i = 0; i < n; ++i) {
-        if (!s.active[i]) continue;
-        sum_ref += x_ref[i];
-        sum += s.x[i];
-        H.noalias() += x_ref[i] * s.x[i].transpose();
-        moved = moved || (s.x[i] - x_ref[i]).squaredNorm() > lim2;
-        ++na;
-    }
-    if (!moved || na == 0) return false;
-    const Vec3 c_ref = sum_ref / double(na), c = sum / double(na);
-    H.noalias() -= double(na) * c_ref * c.transpose();
+    auto fit_sample = [&](std::size_t k, Vec3& c_ref, Vec3& c, Eigen::Matrix3d& H) {
+        Vec3 sum_ref = Vec3::Zero(), sum = Vec3::Zero();
+        H.setZero();
+        std::size_t na = 0;
+        for (std::size_t i = 0; i < n; i += k) {
+            if (!s.active[i]) continue;
+            sum_ref += x_ref[i];
+            sum += s.x[i];
+            H.noalias() += x_ref[i] * s.x[i].transpose();
+            ++na;
+        }
+        if (na == 0) return na;
+        c_ref = sum_ref / double(na);
+        c = sum / double(na);
+        H.noalias() -= double(na) * c_ref * c.transpose();
+        return na;
+    };
+    Vec3 c_ref = Vec3::Zero(), c = Vec3::Zero();
+    Eigen::Matrix3d H;
+    std::size_t na = fit_sample(1 + n / 1024, c_ref, c, H);
+    if (na < 4) na = fit_sample(1, c_ref, c, H); // too few sampled: all of them
+    if (na == 0) return false;
     const Eigen::JacobiSVD<Eigen::Matrix3d> svd(H, Eigen::ComputeFullU | Eigen::ComputeFullV);
     Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
     if ((svd.matrixV() * svd.matrixU().transpose()).determinant() < 0.0) D(2, 2) = -1.0;
     const Eigen::Matrix3d R = svd.matrixV() * D * svd.matrixU().transpose();
-    for (std::size_t i = 0; i < n; ++i)
-        if (s.active[i] && (s.x[i] - c - R * (x_ref[i] - c_ref)).squaredNorm() > lim2) return true;
-    return false;
+    // both tests in one pass, in chunks: stop once both have failed
+    constexpr std::size_t kChunk = 256;
+    const double* __restrict X = s.x.data()->data();
+    const double* __restrict Y = x_ref.data()->data();
+    const std::uint8_t* __restrict A = s.active.data();
+    const double r00 = R(0, 0), r01 = R(0, 1), r02 = R(0, 2), r10 = R(1, 0), r11 = R(1, 1),
+                 r12 = R(1, 2), r20 = R(2, 0), r21 = R(2, 1), r22 = R(2, 2);
+    const double cx = c[0], cy = c[1], cz = c[2], ax = c_ref[0], ay = c_ref[1], az = c_ref[2];
+    bool plain = false, rigid = false; // some particle failed the test
+    for (std::size_t lo = 0; lo < n && !(plain && rigid); lo += kChunk) {
+        const std::size_t hi = lo + kChunk < n ? lo + kChunk : n;
+        int p = 0, q = 0;
+        for (std::size_t i = lo; i < hi; ++i) {
+            const double x = X[3 * i], y = X[3 * i + 1], z = X[3 * i + 2];
+            const double rx = Y[3 * i], ry = Y[3 * i + 1], rz = Y[3 * i + 2];
+            const double dx = x - rx, dy = y - ry, dz = z - rz;
+            const double ux = rx - ax, uy = ry - ay, uz = rz - az;
+            const double ex = (x - cx) - ((r00 * ux + r01 * uy) + r02 * uz);
+            const double ey = (y - cy) - ((r10 * ux + r11 * uy) + r12 * uz);
+            const double ez = (z - cz) - ((r20 * ux + r21 * uy) + r22 * uz);
+            const int act = A[i] != 0;
+            p |= act & int((dx * dx + dy * dy) + dz * dz > lim2);
+            q |= act & int((ex * ex + ey * ey) + ez * ez > lim2);
+        }
+        plain = plain || p != 0;
+        rigid = rigid || q != 0;
+    }
+    return plain && rigid;
 }
 
 /// The slots of a pair as one sortable key, lower slot first: the list's order.

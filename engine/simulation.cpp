@@ -13,6 +13,7 @@
 #include <string>
 #include <bit>
 #include <cmath>
+#include <span>
 #include <sstream>
 #include <type_traits>
 
@@ -405,20 +406,23 @@ bool Simulation::kick_factors_bounded() const {
     return any == 0;
 }
 
-bool Simulation::sound_after_kick() const {
+bool Simulation::sound_after_kick(bool kicked_sound) const {
     // check_state() after the half kick v += (h/m)(f + R f_grav), w += (h/I) tau passes
     // when the overlap guard passes and every x, v, w, f and tau is finite. A sufficient
     // test that reads the arrays once, by exponent bits (it vectorises, and does none of
     // the kick's arithmetic), given kick_factors_bounded(): every value the kick reads
     // below 2^250 in magnitude and every entry of R below 2. Then |f + R f_grav| < 2^253
     // and every kicked value stays below 2^956: finite. When the test fails, the kick is
-    // done and check_state() decides.
+    // done and check_state() decides. With kicked_sound the step's first half kick has
+    // already tested x, v, w and f_grav as it wrote or read them (half_kick's probe), and found
+    // them below the bound: only the forces made since are read here.
     const State& s = state;
     if (stats.max_overlap > guards.max_overlap) return false;
     if (f_grav.size() != s.size()) return false;
     std::uint64_t bad = 0;
     for (const double r : gravity_rotation) bad |= std::uint64_t(exponent_of(r) > kExpBias);
-    for (const std::vector<Vec3>* a : {&s.x, &s.v, &s.w, &s.f, &s.tau, &f_grav}) {
+    const std::vector<Vec3>* all[] = {&s.f, &s.tau, &f_grav, &s.x, &s.v, &s.w};
+    for (const std::vector<Vec3>* a : std::span(all, kicked_sound ? 2 : 6)) {
         const double* d = reinterpret_cast<const double*>(a->data());
         const std::size_t m = 3 * a->size();
         std::uint64_t any = 0;
@@ -432,12 +436,22 @@ void Simulation::step_corotating(bool may_defer) {
     State& s = state;
     const std::size_t n = s.size();
     const double h = 0.5 * dt;
+    // Is this step's end a guard check, a gravity evaluation? Nothing before them moves
+    // step_count, gravity_next or the guards.
+    const std::uint64_t next = step_count + 1;
+    const bool check = guards.check_every > 0 && next % std::uint64_t(guards.check_every) == 0;
+    const bool evaluate = next >= gravity_next;
     // Half kick with the contact forces and the turned gravity, then (if asked) the drift;
     // twice: the last step's second half kick, put off, and this step's first (the same
     // forces, and the same rotation: nothing turns it between), in one pass.
     // The kicked velocities are held in registers and stored once (v + dv + dv rounds
-    // as the two passes would); drift and twice are compile-time flags.
-    auto half_kick = [&](auto drift, auto twice) {
+    // as the two passes would); drift and twice are compile-time flags. The factors h/m
+    // and h/I come from kick_factors() inside advance() (the same divisions, made once a
+    // call). With probe the pass also tests, by exponent bits, what sound_after_kick()
+    // would read of x, v, w (as written) and f_grav (as read): it returns nonzero when
+    // one of them is 2^250 or more in magnitude (or not finite).
+    const bool cached = m_kick_cached;
+    auto half_kick = [&](auto drift, auto twice, auto probe) -> std::uint64_t {
         const RowMat3 R = as_matrix(gravity_rotation);
         Vec3* __restrict X = s.x.data();
         Vec3* __restrict V = s.v.data();
@@ -446,11 +460,28 @@ void Simulation::step_corotating(bool may_defer) {
         const Vec3* __restrict T = s.tau.data();
         const Vec3* __restrict G = f_grav.data();
         const std::uint8_t* __restrict A = s.active.data();
-#pragma omp parallel for if(n >= 20000) schedule(static)
+        const double* __restrict M = s.m.data();
+        const double* __restrict Rad = s.r.data();
+        const double* __restrict KV = m_kick_v.data();
+        const double* __restrict KW = m_kick_w.data();
+        // the probe: a sum of magnitudes, below 2^250 only when every term is (and none
+        // is NaN: a NaN sum fails the comparison)
+        double sum = 0.0;
+        auto mag = [](const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
+            const Vec3 t = (a.cwiseAbs() + b.cwiseAbs()) + (c.cwiseAbs() + d.cwiseAbs());
+            return (t[0] + t[1]) + t[2];
+        };
+#pragma omp parallel for if(n >= 20000) schedule(static) reduction(+ : sum)
         for (std::size_t i = 0; i < n; ++i) {
-            if (!A[i]) continue;
-            const Vec3 dv = (h / s.m[i]) * (F[i] + R * G[i]);
-            const Vec3 dw = (h / s.inertia(i)) * T[i];
+            if (!A[i]) {
+                if constexpr (decltype(probe)::value) sum += mag(X[i], V[i], W[i], G[i]);
+                continue;
+            }
+            // h / s.m[i] and h / s.inertia(i), as kick_factors() makes them
+            const double fv = cached ? KV[i] : h / M[i];
+            const double fw = cached ? KW[i] : h / (0.4 * M[i] * Rad[i] * Rad[i]);
+            const Vec3 dv = fv * (F[i] + R * G[i]);
+            const Vec3 dw = fw * T[i];
             Vec3 v = V[i] + dv;
             Vec3 w = W[i] + dw;
             if constexpr (decltype(twice)::value) {
@@ -460,14 +491,21 @@ void Simulation::step_corotating(bool may_defer) {
             V[i] = v;
             W[i] = w;
             if constexpr (decltype(drift)::value) X[i] += dt * v;
+            if constexpr (decltype(probe)::value) sum += mag(X[i], v, w, G[i]);
         }
+        return std::uint64_t(!(sum < 0x1p250));
     };
     // 1. half kick with the forces of the current positions (after the last step's second,
-    // if it was put off); 2. drift.
-    if (m_kick_pending)
-        half_kick(std::true_type{}, std::true_type{});
+    // if it was put off); 2. drift. The probe when the kick may be put off past a check.
+    const bool probe = may_defer && check && !evaluate;
+    std::uint64_t kicked_bad = 0;
+    if (probe)
+        kicked_bad = m_kick_pending ? half_kick(std::true_type{}, std::true_type{}, std::true_type{})
+                                    : half_kick(std::true_type{}, std::false_type{}, std::true_type{});
+    else if (m_kick_pending)
+        half_kick(std::true_type{}, std::true_type{}, std::false_type{});
     else
-        half_kick(std::true_type{}, std::false_type{});
+        half_kick(std::true_type{}, std::false_type{}, std::false_type{});
     m_kick_pending = false;
     // The body has turned by its spin over dt.
     {
@@ -482,8 +520,7 @@ void Simulation::step_corotating(bool may_defer) {
     // 5. at the end of an interval of K steps, gravity anew; the change from the held force
     // it replaces is the error the hold had reached (one serial pass: the same on any
     // thread count), and with a tolerance it sets the next interval.
-    const bool evaluate = step_count >= gravity_next;
-    if (evaluate) {
+    if (evaluate) { // step_count >= gravity_next
         std::vector<Vec3> held(n);
         const RowMat3 R = as_matrix(gravity_rotation);
         for (std::size_t i = 0; i < n; ++i) held[i] = R * f_grav[i];
@@ -509,13 +546,11 @@ void Simulation::step_corotating(bool may_defer) {
     }
     // 6. second half kick, put off to the next step's first when nothing reads the
     // velocities before it (advance()).
-    const bool check =
-        guards.check_every > 0 && step_count % std::uint64_t(guards.check_every) == 0;
-    if (may_defer && !evaluate && (!check || sound_after_kick())) {
+    if (may_defer && !evaluate && (!check || sound_after_kick(kicked_bad == 0))) {
         m_kick_pending = true;
         return;
     }
-    half_kick(std::false_type{}, std::false_type{});
+    half_kick(std::false_type{}, std::false_type{}, std::false_type{});
     // The body's spin for the next interval, from the full-step velocities.
     if (evaluate) spin_frame();
     // 7. guards.
@@ -526,7 +561,26 @@ void Simulation::advance(std::uint64_t nsteps) {
     // a kick is put off only when its factors are bounded (sound_after_kick's premise)
     if (nsteps > 0) check_start();
     const bool fuse = nsteps > 1 && kick_factors_bounded();
+    // the kick's factors, once for the call (masses and radii do not change inside it)
+    struct Cached {
+        bool& on;
+        ~Cached() { on = false; }
+    } cached{m_kick_cached};
+    if (nsteps > 1 && gravity && gravity_scheme == GravityScheme::Corotating) kick_factors();
     for (std::uint64_t k = 0; k < nsteps; ++k) step_once(fuse && k + 1 < nsteps);
+}
+
+void Simulation::kick_factors() {
+    const State& s = state;
+    const std::size_t n = s.size();
+    const double h = 0.5 * dt;
+    m_kick_v.resize(n);
+    m_kick_w.resize(n);
+    for (std::size_t i = 0; i < n; ++i) {
+        m_kick_v[i] = h / s.m[i];
+        m_kick_w[i] = h / s.inertia(i);
+    }
+    m_kick_cached = true;
 }
 
 }  // namespace rubble

@@ -162,7 +162,11 @@ private:
     void step_corotating(bool may_defer);
     /// Would check_state() pass once the second half kick is done? Read-only; sufficient
     /// only, and only when kick_factors_bounded().
-    bool sound_after_kick() const;
+    /// kicked_sound: the step's first half kick has tested x, v, w and f_grav already.
+    bool sound_after_kick(bool kicked_sound) const;
+    /// h/m and h/I of every grain into m_kick_v and m_kick_w, for the corotating half kicks
+    /// of one advance() call (the divisions the kick would make, the same bits).
+    void kick_factors();
     /// Masses, radii and dt keep the kick's factors below the bounds sound_after_kick()
     /// assumes (tested once per advance()).
     bool kick_factors_bounded() const;
@@ -179,6 +183,8 @@ private:
     std::vector<PairForce> m_pair; ///< per-pair results of the last contact evaluation
     PackBuffer m_pack;             ///< the pair loop's packed grain records
     bool m_kick_pending = false;   ///< the last step's second half kick is not done yet (advance())
+    std::vector<double> m_kick_v, m_kick_w; ///< h/m and h/I per slot (kick_factors())
+    bool m_kick_cached = false;    ///< m_kick_v and m_kick_w hold this advance() call's factors
 };
 
 }  // namespace rubble

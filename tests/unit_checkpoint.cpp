@@ -381,6 +381,8 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         std::vector<PairForce> m_pair; // scratch of the pair loop
         PackBuffer m_pack;             // scratch of the pair loop (packed grain records)
         bool m_kick_pending;           // never true between calls (advance())
+        std::vector<double> m_kick_v, m_kick_w; // scratch of advance() (the kick's factors)
+        bool m_kick_cached;            // never true between calls (advance())
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))
         << "Simulation has a member the checkpoint list may not cover";

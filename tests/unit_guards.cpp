@@ -319,6 +319,30 @@ TEST(Guards, StopAlikeInsideAdvanceWhereHalfKicksAreFused) {
     }
 }
 
+TEST(Guards, ANonFiniteHeldGravityStopsInsideAdvanceAtTheStepOfStepByStep) {
+    // Inside advance() the test before a put-off kick reads x, v, w and the held gravity
+    // through the step's first half kick (its probe), and the forces made since by itself.
+    // The held gravity is the one input no check at the call's start sees: made NaN between
+    // calls, the stop inside advance() must come at the same step, with the same message
+    // and state, as step by step (where the check after the first step names it).
+    OneThread one_thread;
+    auto make = [] {
+        auto sim = corotating_pair();
+        sim->advance(10); // gravity evaluated at the first step, held for 50
+        sim->f_grav[1].x() = NAN;
+        return sim;
+    };
+    const Stop by_step = stop_of(make, [](Simulation& s) {
+        for (int k = 0; k < 100; ++k) s.step();
+    });
+    const Stop by_advance = stop_of(make, [](Simulation& s) { s.advance(100); });
+    EXPECT_NE(by_step.message.find("gravity of particle"), std::string::npos) << by_step.message;
+    EXPECT_EQ(by_step.step, 11u);
+    EXPECT_EQ(by_advance.message, by_step.message);
+    EXPECT_EQ(by_advance.step, by_step.step);
+    expect_same_state(by_advance, by_step);
+}
+
 TEST(Guards, AHugeButFiniteVelocityRunsOnInsideAdvanceAsStepByStep) {
     // sound_after_kick() is a sufficient test only: a velocity of 1e80 (finite, but above
     // its 2^250 bound) fails it, and the run must then go on exactly as step by step, with

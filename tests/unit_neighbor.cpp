@@ -155,6 +155,42 @@ TEST(NeighborList, StaleExactlyWhenAParticleMovesMoreThanHalfTheSkin) {
     EXPECT_TRUE(nl.stale(s));
 }
 
+TEST(NeighborList, StaleOnLargeSetsAgainstTheFitOfASample) {
+    // From 1024 particles on, the rigid motion is fitted to every k-th slot (k = 1 + n/1024;
+    // 3 here) and every active particle is tested against it: any rigid motion keeps every
+    // pair distance, so the test stays sufficient.
+    State s = random_state(3000, 5);
+    const double skin = 0.02;
+    NeighborList nl(skin);
+    nl.build(s);
+    EXPECT_FALSE(nl.stale(s));
+    // a large rigid turn and shift of the whole set: every grain far from where it was built
+    const Eigen::Matrix3d R = Eigen::AngleAxisd(1.1, Vec3(0.3, -1.0, 0.4).normalized()).toRotationMatrix();
+    const Vec3 shift(2.0, -3.0, 0.5);
+    for (auto& x : s.x) x = R * x + shift;
+    EXPECT_FALSE(nl.stale(s)) << "a rigid motion changes no pair distance";
+    const Vec3 dir = Vec3(1.0, 2.0, -0.5).normalized();
+    // slot 1 is not in the sample: the fit does not follow it at all
+    ASSERT_TRUE(s.active[1]);
+    const Vec3 x1 = s.x[1];
+    s.x[1] = x1 + 0.49 * skin * dir;
+    EXPECT_FALSE(nl.stale(s));
+    s.x[1] = x1 + 0.51 * skin * dir;
+    EXPECT_TRUE(nl.stale(s));
+    s.x[1] = x1;
+    // slot 3 is: the fit follows it by about 1/900 of its move, so 0.51 skin still leaves a
+    // residual beyond skin/2
+    ASSERT_TRUE(s.active[3]);
+    s.x[3] += 0.51 * skin * dir;
+    EXPECT_TRUE(nl.stale(s));
+    s.x[3] -= 0.51 * skin * dir;
+    // the last slot, past the last full chunk of the residual pass
+    const std::size_t last = s.size() - 1;
+    ASSERT_TRUE(s.active[last]);
+    s.x[last] += 0.51 * skin * dir;
+    EXPECT_TRUE(nl.stale(s));
+}
+
 TEST(NeighborList, HistorySurvivesRebuildMovesAndReordering) {
     State s = random_state(800, 9);
     const double skin = 0.02;
