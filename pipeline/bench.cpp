@@ -41,6 +41,9 @@ struct StepBenchOptions {
     std::vector<int> threads{1, 2};
     double skin = 0.0; ///< a fixed skin in mean radii; 0: the run's adaptive skin
     bool whole_list = false; ///< every pair of the list evaluated (no far part): the reference
+    /// blocks of --repeat whole steps timed (the median and the least are printed): the
+    /// machine's speed moves by 25 % within minutes, a single block reads whichever it got
+    int step_blocks = 5;
 };
 
 double seconds_since(std::chrono::steady_clock::time_point t0) {
@@ -54,24 +57,26 @@ double process_cpu_seconds() {
     return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
 }
 
-/// Seconds per call: the median over 5 blocks of `repeat` calls, of the wall time and
-/// of the process CPU time. On a shared machine the CPU time of a one-thread run is
-/// the steadier figure: it does not count the time other processes hold the core.
+/// Seconds per call: the median over `blocks` (5) blocks of `repeat` calls, of the wall
+/// time and of the process CPU time, and the least block's wall time. The CPU time leaves
+/// out the time other processes hold the core, but not the slow moments of this virtual
+/// machine (it reads as the wall time then): the least block is the fast moments' figure.
 struct CallTime {
     double wall = 0.0;
     double cpu = 0.0;
+    double wall_min = 0.0;
 };
 
-template <class F> CallTime time_per_call(int repeat, F&& f) {
+template <class F> CallTime time_per_call(int repeat, F&& f, int blocks = 5) {
     std::vector<double> wall, cpu;
-    for (int b = 0; b < 5; ++b) {
+    for (int b = 0; b < blocks; ++b) {
         const auto t0 = std::chrono::steady_clock::now();
         const double c0 = process_cpu_seconds();
         for (int k = 0; k < repeat; ++k) f();
         cpu.push_back((process_cpu_seconds() - c0) / repeat);
         wall.push_back(seconds_since(t0) / repeat);
     }
-    return {median(wall), median(cpu)};
+    return {median(wall), median(cpu), *std::min_element(wall.begin(), wall.end())};
 }
 
 } // namespace
@@ -215,9 +220,10 @@ int bench_step(const StepBenchOptions& o) {
                 "friction %s, rolling %s) against every term compiled in (its reference)\n",
                 law_terms(sim->contact), sim->contact.cohesion() ? "on" : "off",
                 sim->contact.friction() ? "on" : "off", sim->contact.rolling() ? "on" : "off");
-    std::printf("%7s %11s %9s %10s %11s %11s %11s %12s %11s %11s %13s %11s %9s\n", "threads",
+    std::printf("%7s %11s %9s %10s %11s %11s %11s %12s %11s %11s %13s %11s %11s %9s\n", "threads",
                 "contacts_ms", "loop_ms", "every_ms", "loop_ratio", "gravity_ms", "direct_ms",
-                "grav/step_ms", "builds_ms", "builds/1e3", "step_ms", "step_cpu_ms", "speedup");
+                "grav/step_ms", "builds_ms", "builds/1e3", "step_ms", "step_min_ms", "step_cpu_ms",
+                "speedup");
     double ref = 0.0;
     DirectGravity direct(kG);
     for (int t : o.threads) {
@@ -240,16 +246,19 @@ int bench_step(const StepBenchOptions& o) {
         const std::uint64_t b0 = s.neighbors.builds;
         // whole steps as a run takes them: runs of steps in one advance() (which fuses the
         // half kicks between steps)
-        CallTime ts = time_per_call(1, [&] { s.advance(std::uint64_t(o.repeat)); });
+        CallTime ts =
+            time_per_call(1, [&] { s.advance(std::uint64_t(o.repeat)); }, o.step_blocks);
         ts.wall /= o.repeat;
         ts.cpu /= o.repeat;
-        const double builds = 1e3 * double(s.neighbors.builds - b0) / (5.0 * o.repeat);
+        const double least = ts.wall_min / o.repeat;
+        const double builds =
+            1e3 * double(s.neighbors.builds - b0) / (double(o.step_blocks) * o.repeat);
         if (ref == 0.0) ref = ts.wall;
         std::printf("%7d %11.4f %9.4f %10.4f %11.3f %11.4f %11.4f %12.4f %11.4f %11.2f %13.4f "
-                    "%11.4f %9.2f\n",
+                    "%11.4f %11.4f %9.2f\n",
                     t, 1e3 * tc.wall, 1e3 * tl.scene, 1e3 * tl.every, tl.scene / tl.every,
                     1e3 * tg.wall, 1e3 * td.wall, 1e3 * tg.wall / s.gravity_every, 1e3 * tn.wall,
-                    builds, 1e3 * ts.wall, 1e3 * ts.cpu, ref / ts.wall);
+                    builds, 1e3 * ts.wall, 1e3 * least, 1e3 * ts.cpu, ref / ts.wall);
     }
     if (sim->gravity_scheme == GravityScheme::Corotating)
         std::printf("corotating gravity: rms change from the held force over the last interval "
@@ -262,9 +271,10 @@ int bench_step(const StepBenchOptions& o) {
                 "scene's gravity, direct_ms: of direct summation (the reference; 0 = not measured), "
                 "grav/step_ms: gravity_ms over the cadence; builds_ms: one neighbour-list build, "
                 "builds/1e3: builds per 1000 steps; step_ms: one whole step as a run takes it "
-                "(--repeat steps in one advance(), rebuilds and gravity as they fall), step_cpu_ms: its process CPU time (the "
-                "steadier figure on a shared machine); speedup: the first thread count's step "
-                "over this one's (wall)\n");
+                "(--repeat steps in one advance(), rebuilds and gravity as they fall; the median "
+                "of --step-blocks such blocks), step_min_ms: the least block (the machine's fast "
+                "moments), step_cpu_ms: the median block's process CPU time; speedup: the first "
+                "thread count's step over this one's (wall, medians)\n");
     return 0;
 }
 
@@ -406,6 +416,10 @@ void register_bench_commands(CLI::App& app,
     st->add_option("--skin", so.skin, "a fixed Verlet skin in mean radii (0: the run's adaptive skin)")
         ->capture_default_str()
         ->check(CLI::Range(0.0, 10.0));
+    st->add_option("--step-blocks", so.step_blocks,
+                   "blocks of --repeat whole steps timed (median and least printed)")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 1000));
     st->add_flag("--whole-list", so.whole_list,
                  "evaluate every pair of the list every step, far ones too (the reference of the near/far split)");
     bind(st, [] { return bench_step(so); });
