@@ -421,8 +421,8 @@ bool Simulation::sound_after_kick(bool kicked_sound) const {
     // below 2^250 in magnitude and every entry of R below 2. Then |f + R f_grav| < 2^253
     // and every kicked value stays below 2^956: finite. When the test fails, the kick is
     // done and check_state() decides. With kicked_sound the step's first half kick has
-    // already tested x, v, w and f_grav as it wrote or read them (half_kick's probe), and found
-    // them below the bound: only the forces made since are read here.
+    // already bounded x, v, w and f_grav as it wrote or read them (half_kick's probe: their
+    // magnitudes sum to less than 2^250): only the forces made since are read here.
     const State& s = state;
     if (stats.max_overlap > guards.max_overlap) return false;
     if (f_grav.size() != s.size()) return false;
@@ -454,9 +454,9 @@ void Simulation::step_corotating(bool may_defer) {
     // The kicked velocities are held in registers and stored once (v + dv + dv rounds
     // as the two passes would); drift and twice are compile-time flags. The factors h/m
     // and h/I come from kick_factors() inside advance() (the same divisions, made once a
-    // call). With probe the pass also tests, by exponent bits, what sound_after_kick()
-    // would read of x, v, w (as written) and f_grav (as read): it returns nonzero when
-    // one of them is 2^250 or more in magnitude (or not finite).
+    // call). With probe the pass also sums the magnitudes of what sound_after_kick()
+    // would read of x, v, w (as written) and f_grav (as read): it returns nonzero unless
+    // the sum is below 2^250 (then every one of them is; a NaN or an overflow fails).
     const bool cached = m_kick_cached;
     // The first half kick (with the drift) also writes the pair loop's packed grain
     // records (contact_kernel.hpp, pack_grains: the same copies), when the loop in use
