@@ -45,12 +45,9 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
 #if defined(__AVX512F__)
     if (a.pack) { // records for the vector staging (the base copy stages from the arrays)
         constexpr std::size_t kChunk = 4096;
-        if (!a.pack_filled) {
 #pragma omp parallel for if(a.n >= 20000) schedule(static)
-            for (std::size_t lo = 0; lo < a.n; lo += kChunk)
-                pack_grains(a.x, a.v, a.w, a.r, a.n, a.pack, lo,
-                            lo + kChunk < a.n ? lo + kChunk : a.n);
-        }
+        for (std::size_t lo = 0; lo < a.n; lo += kChunk)
+            pack_grains(a.x, a.v, a.w, a.r, a.n, a.pack, lo, lo + kChunk < a.n ? lo + kChunk : a.n);
         src.pack = a.pack;
         src.n = a.n;
     }

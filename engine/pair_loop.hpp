@@ -44,10 +44,6 @@ struct PairLoopArgs {
     /// starting on 64 bytes: PackBuffer::get), filled by the loop; nullptr: the loop stages
     /// from x, v, w and r (the same bits).
     double* pack = nullptr;
-    /// The records in pack already hold x, v, w and r of every slot (the step's half kick
-    /// wrote them as it moved the grains: Simulation::step_corotating): the loop does not
-    /// pack them again.
-    bool pack_filled = false;
     /// Ask for the grain records of the pairs ahead (kPrefetchFrom); a hint, same bits.
     bool prefetch = true;
 };
@@ -112,8 +108,6 @@ PairLoopResult pair_loop(const PairLoopArgs& a, const ContactParams& p, double d
 /// avx512 asks for one copy (any other value, or avx512 where there is none, throws
 /// std::invalid_argument naming it).
 PairLoopFn select_pair_loop();
-/// Does the copy select_pair_loop() returns read PairLoopArgs::pack (the AVX-512 copy)?
-bool pair_loop_packs();
 /// "avx512" or "base": the copy select_pair_loop() returns.
 const char* pair_loop_isa();
 /// Makes select_pair_loop() return fn from now on (nullptr: the processor's choice again).

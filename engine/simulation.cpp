@@ -77,8 +77,6 @@ const char* pair_loop_isa() {
     return select_pair_loop() == &isa_base::pair_loop ? "base" : "avx512";
 }
 
-bool pair_loop_packs() { return select_pair_loop() != &isa_base::pair_loop; }
-
 void force_pair_loop(PairLoopFn fn) {
     g_forced_pair_loop = fn;
 }
@@ -130,8 +128,6 @@ void Simulation::contact_forces(double spring_dt) {
     // grains; in parallel through the per-pair records and the gather (the same bits).
     a.direct = np < 20000 || omp_get_max_threads() == 1;
     a.pack = m_pack.get(s.size());
-    a.pack_filled = m_pack_filled; // by this step's half kick, just before
-    m_pack_filled = false;
     if (a.direct) {
         a.f = reinterpret_cast<double*>(s.f.data());
         a.tau = reinterpret_cast<double*>(s.tau.data());
@@ -210,10 +206,7 @@ void Simulation::rebuild_neighbors() {
 
 void Simulation::compute_forces() { evaluate_forces(dt); }
 
-void Simulation::refresh_forces() {
-    m_pack_filled = false; // the state may have changed since a kick packed it
-    evaluate_forces(0.0);
-}
+void Simulation::refresh_forces() { evaluate_forces(0.0); }
 
 void Simulation::evaluate_forces(double spring_dt) {
     if (neighbors.stale(state)) rebuild_neighbors();
@@ -458,10 +451,6 @@ void Simulation::step_corotating(bool may_defer) {
     // would read of x, v, w (as written) and f_grav (as read): it returns nonzero unless
     // the sum is below 2^250 (then every one of them is; a NaN or an overflow fails).
     const bool cached = m_kick_cached;
-    // The first half kick (with the drift) also writes the pair loop's packed grain
-    // records (contact_kernel.hpp, pack_grains: the same copies), when the loop in use
-    // reads them: the contact forces that follow then need no packing pass of their own.
-    double* const pack = pair_loop_packs() ? m_pack.get(n) : nullptr;
     auto half_kick = [&](auto drift, auto twice, auto probe) -> std::uint64_t {
         const RowMat3 R = as_matrix(gravity_rotation);
         Vec3* __restrict X = s.x.data();
@@ -477,24 +466,6 @@ void Simulation::step_corotating(bool may_defer) {
         const double* __restrict KW = m_kick_w.data();
         // the probe: a sum of magnitudes, below 2^250 only when every term is (and none
         // is NaN: a NaN sum fails the comparison)
-        double* __restrict P = drift ? pack : nullptr;
-        double* __restrict PW = P ? P + 8 * n : nullptr;
-        auto put = [&](std::size_t i, const Vec3& x, const Vec3& v, const Vec3& w) {
-            double* p = P + 8 * i;
-            double* q = PW + 4 * i;
-            p[0] = x[0];
-            p[1] = x[1];
-            p[2] = x[2];
-            p[3] = Rad[i];
-            p[4] = v[0];
-            p[5] = v[1];
-            p[6] = v[2];
-            p[7] = Rad[i];
-            q[0] = w[0];
-            q[1] = w[1];
-            q[2] = w[2];
-            q[3] = 0.0;
-        };
         double sum = 0.0;
         auto mag = [](const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
             const Vec3 t = (a.cwiseAbs() + b.cwiseAbs()) + (c.cwiseAbs() + d.cwiseAbs());
@@ -504,7 +475,6 @@ void Simulation::step_corotating(bool may_defer) {
         for (std::size_t i = 0; i < n; ++i) {
             if (!A[i]) {
                 if constexpr (decltype(probe)::value) sum += mag(X[i], V[i], W[i], G[i]);
-                if (P) put(i, X[i], V[i], W[i]);
                 continue;
             }
             // h / s.m[i] and h / s.inertia(i), as kick_factors() makes them
@@ -521,7 +491,6 @@ void Simulation::step_corotating(bool may_defer) {
             V[i] = v;
             W[i] = w;
             if constexpr (decltype(drift)::value) X[i] += dt * v;
-            if (P) put(i, X[i], v, w);
             if constexpr (decltype(probe)::value) sum += mag(X[i], v, w, G[i]);
         }
         return std::uint64_t(!(sum < 0x1p250));
@@ -538,7 +507,6 @@ void Simulation::step_corotating(bool may_defer) {
     else
         half_kick(std::true_type{}, std::false_type{}, std::false_type{});
     m_kick_pending = false;
-    m_pack_filled = pack != nullptr; // read (and cleared) by the contact forces below
     // The body has turned by its spin over dt.
     {
         const RowMat3 R = turn(Vec3(gravity_spin[0], gravity_spin[1], gravity_spin[2]), dt) *

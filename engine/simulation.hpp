@@ -185,7 +185,6 @@ private:
     bool m_kick_pending = false;   ///< the last step's second half kick is not done yet (advance())
     std::vector<double> m_kick_v, m_kick_w; ///< h/m and h/I per slot (kick_factors())
     bool m_kick_cached = false;    ///< m_kick_v and m_kick_w hold this advance() call's factors
-    bool m_pack_filled = false;    ///< m_pack holds the state's records (the step's half kick)
 };
 
 }  // namespace rubble

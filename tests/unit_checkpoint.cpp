@@ -383,7 +383,6 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         bool m_kick_pending;           // never true between calls (advance())
         std::vector<double> m_kick_v, m_kick_w; // scratch of advance() (the kick's factors)
         bool m_kick_cached;            // never true between calls (advance())
-        bool m_pack_filled;            // never true between steps (set by a kick, cleared by the forces)
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))
         << "Simulation has a member the checkpoint list may not cover";
