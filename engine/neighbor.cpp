@@ -238,13 +238,13 @@ void NeighborList::build(const State& s) {
             nkey[k] = pair_key(s.id[a], s.id[b]);
         }
     }
-    HistoryColumns nhist;
+    HistoryColumns& nhist = m_spare_hist; // its capacity kept from the last time
     nhist.assign(np);
     carry_history(s, npi, npj, nkey, nhist);
     pi = std::move(npi);
     pj = std::move(npj);
     key = std::move(nkey);
-    hist = std::move(nhist);
+    std::swap(hist, nhist);
     m_ids = ids_digest(s);
     x_ref = s.x;
     ++builds;
@@ -299,9 +299,14 @@ void NeighborList::partition(const State& s, bool fresh) {
     }
     const std::size_t nnear = order.size();
     order.insert(order.end(), far_pairs.begin(), far_pairs.end());
-    std::vector<std::uint32_t> npi(np), npj(np);
-    std::vector<std::uint64_t> nkey(np);
-    HistoryColumns nhist;
+    // into the spare buffers (their capacity kept from the last time), then swapped in
+    std::vector<std::uint32_t>& npi = m_spare_pi;
+    std::vector<std::uint32_t>& npj = m_spare_pj;
+    std::vector<std::uint64_t>& nkey = m_spare_key;
+    HistoryColumns& nhist = m_spare_hist;
+    npi.resize(np);
+    npj.resize(np);
+    nkey.resize(np);
     nhist.assign(np);
     for (std::size_t k = 0; k < np; ++k) {
         const std::size_t q = order[k];
@@ -310,10 +315,10 @@ void NeighborList::partition(const State& s, bool fresh) {
         nkey[k] = key[q];
         if (k < nnear) nhist.set(k, hist.get(q)); // a far pair's history stays zero
     }
-    pi = std::move(npi);
-    pj = std::move(npj);
-    key = std::move(nkey);
-    hist = std::move(nhist);
+    std::swap(pi, npi);
+    std::swap(pj, npj);
+    std::swap(key, nkey);
+    std::swap(hist, nhist);
     near = nnear;
     ++partitions;
     index(s);

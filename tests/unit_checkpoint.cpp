@@ -400,6 +400,9 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         std::uint64_t near;
         std::uint64_t partitions;
         std::uint64_t m_ids; // derived at assign
+        std::vector<std::uint32_t> m_spare_pi, m_spare_pj; // scratch of build and partition
+        std::vector<std::uint64_t> m_spare_key;            // scratch
+        HistoryColumns m_spare_hist;                       // scratch
     };
     EXPECT_EQ(sizeof(NeighborList), sizeof(NeighborListMirror))
         << "NeighborList has a member the checkpoint list may not cover";
