@@ -21,8 +21,8 @@ namespace {
 /// their centroids c_ref and c, from the sums H = sum (x_ref - c_ref)(x - c)^T =
 /// sum x_ref x^T - n c_ref c^T. One pass over all the active particles then measures both
 /// the plain displacements (a body at rest) and the residuals of the fit (a spinning
-/// body). Serial, so the same on any thread count; the decision moves no bit of a run (the
-/// list's skin and rebuilds are a cost knob), only when the list is rebuilt.
+/// body). Serial, so the same on any thread count. The decision says only when the list is
+/// rebuilt, which moves no bit of a run (the skin and the rebuilds are a cost knob).
 bool moved_against_rigid(const State& s, const std::vector<Vec3>& x_ref, double lim2) {
     const std::size_t n = s.size();
     auto fit_sample = [&](std::size_t k, Vec3& c_ref, Vec3& c, Eigen::Matrix3d& H) {

@@ -197,7 +197,7 @@ private:
     /// The buffers the last build or partition replaced, kept for the next one to fill and
     /// swap in: a fresh allocation of the list's size (46 MB of history at 100 000 grains)
     /// is mapped anew by the system and page-faulted in as it is zeroed, which on a ringing
-    /// 100 000 ball took 15 % of the step (bench/RESULTS.md, thirteenth pass).
+    /// 100 000 ball took 13 % of the step (bench/RESULTS.md, thirteenth pass).
     std::vector<std::uint32_t> m_spare_pi, m_spare_pj;
     std::vector<std::uint64_t> m_spare_key;
     HistoryColumns m_spare_hist;

@@ -465,7 +465,10 @@ void Simulation::step_corotating(bool may_defer) {
         const double* __restrict KV = m_kick_v.data();
         const double* __restrict KW = m_kick_w.data();
         // the probe: a sum of magnitudes, below 2^250 only when every term is (and none
-        // is NaN: a NaN sum fails the comparison)
+        // is NaN: a NaN sum fails the comparison). From 20 000 grains the threads' partial
+        // sums add in an order that depends on their count; that can only move a sum near
+        // 2^250 across the bound, and either outcome gives the same bits (the kick is then
+        // done at once and check_state() decides).
         double sum = 0.0;
         auto mag = [](const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
             const Vec3 t = (a.cwiseAbs() + b.cwiseAbs()) + (c.cwiseAbs() + d.cwiseAbs());

@@ -191,6 +191,23 @@ TEST(NeighborList, StaleOnLargeSetsAgainstTheFitOfASample) {
     EXPECT_TRUE(nl.stale(s));
 }
 
+TEST(NeighborList, StaleFitsAllGrainsWhenTheSampleHoldsTooFewActiveOnes) {
+    // 2000 grains: the sample is every 2nd slot. With every even slot inactive it holds no
+    // active grain, and the fit must fall back to all of them (a sample of none would have
+    // no fit and no test at all).
+    State s = random_state(2000, 7);
+    for (std::size_t i = 0; i < s.size(); ++i) s.active[i] = i % 2 == 1 && i % 11 != 4;
+    const double skin = 0.02;
+    NeighborList nl(skin);
+    nl.build(s);
+    const Eigen::Matrix3d R = Eigen::AngleAxisd(0.7, Vec3(1.0, 0.2, -0.3).normalized()).toRotationMatrix();
+    for (auto& x : s.x) x = R * x + Vec3(0.5, 0.0, -1.0);
+    EXPECT_FALSE(nl.stale(s)) << "a rigid motion changes no pair distance";
+    ASSERT_TRUE(s.active[1]);
+    s.x[1] += 0.51 * skin * Vec3(0.0, 0.0, 1.0);
+    EXPECT_TRUE(nl.stale(s));
+}
+
 TEST(NeighborList, HistorySurvivesRebuildMovesAndReordering) {
     State s = random_state(800, 9);
     const double skin = 0.02;
