@@ -120,6 +120,10 @@ set_tests_properties(integration_bench_ball PROPERTIES LABELS integration TIMEOU
 add_test(NAME integration_ab_pair_loop
     COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_ab_pair_loop.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
 set_tests_properties(integration_ab_pair_loop PROPERTIES LABELS integration TIMEOUT 600)
+# --- bench/profile_step (the whole step alone, in turns across builds) keeps compiling and runs
+add_test(NAME integration_profile_step
+    COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_profile_step.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+set_tests_properties(integration_profile_step PROPERTIES LABELS integration TIMEOUT 300)
 
 # --- the patches of bench/floor_pair_loop still apply to the pair loop
 add_test(NAME unit_floor_patches
