@@ -94,6 +94,10 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     // the near part's length (NeighborList): a file without it holds every pair near
     v.optional("neighbors/near", nl.near);
     v.optional("neighbors/partitions", nl.partitions);
+    // the staleness test's motion bound (NeighborList::reach): a file without it loads with
+    // the bound not known (a full test at the first step)
+    v.optional("neighbors/motion", nl.motion);
+    v.optional("neighbors/reach", nl.reach);
 
     v("spinup/started", sp.started);
     v("spinup/hold", sp.hold);
@@ -345,8 +349,15 @@ void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
     };
     const bool has_near = has("neighbors/near");
     if (!has("neighbors/partitions")) nl.partitions = 0;
+    const bool has_reach = has("neighbors/motion") && has("neighbors/reach");
+    const std::array<double, 16> motion = nl.motion;
+    const double reach = nl.reach;
     nl.assign(std::move(nl.pi), std::move(nl.pj), std::move(nl.key), std::move(nl.hist),
               std::move(nl.x_ref), nl.builds, sim.state, has_near ? nl.near : ~std::uint64_t(0));
+    if (has_reach) { // assign() forgets them
+        nl.motion = motion;
+        nl.reach = reach;
+    }
 }
 
 std::vector<std::string> compare_checkpoint_fields(Simulation& a, SpinUpState& sa, Simulation& b,

@@ -13,17 +13,17 @@ namespace rubble {
 
 namespace {
 
-/// Does some active particle lie farther than sqrt(lim2) both from its position x_ref
-/// at the last build and from where a rigid motion x -> R (x_ref - c_ref) + c carries it?
-/// Any rigid motion changes no pair distance, so any one makes the test sufficient; the
-/// one taken is the best fit (Kabsch) of a sample of the active particles, every k-th slot
-/// (k = 1 + n / 1024: all of them up to 1023 particles, about a thousand beyond), about
-/// their centroids c_ref and c, from the sums H = sum (x_ref - c_ref)(x - c)^T =
-/// sum x_ref x^T - n c_ref c^T. One pass over all the active particles then measures both
-/// the plain displacements (a body at rest) and the residuals of the fit (a spinning
-/// body). Serial, so the same on any thread count. The decision says only when the list is
-/// rebuilt, which moves no bit of a run (the skin and the rebuilds are a cost knob).
-bool moved_against_rigid(const State& s, const std::vector<Vec3>& x_ref, double lim2) {
+/// A rigid motion x -> R (x_ref - c_ref) + c as NeighborList::motion holds it: R
+/// row-major, c, c_ref, then a coordinate scale (set by the caller).
+using Motion = std::array<double, 16>;
+constexpr Motion kIdentity{1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0};
+
+/// The rigid motion that best fits (Kabsch) a sample of the active particles, every k-th
+/// slot (k = 1 + n / 1024: all of them up to 1023 particles, about a thousand beyond),
+/// about their centroids c_ref and c, from the sums H = sum (x_ref - c_ref)(x - c)^T =
+/// sum x_ref x^T - n c_ref c^T. Any rigid motion changes no pair distance, so any one
+/// makes the residual test sufficient. False when no particle is active.
+bool fit_rigid(const State& s, const std::vector<Vec3>& x_ref, Motion& out) {
     const std::size_t n = s.size();
     auto fit_sample = [&](std::size_t k, Vec3& c_ref, Vec3& c, Eigen::Matrix3d& H) {
         Vec3 sum_ref = Vec3::Zero(), sum = Vec3::Zero();
@@ -51,18 +51,43 @@ bool moved_against_rigid(const State& s, const std::vector<Vec3>& x_ref, double 
     Eigen::Matrix3d D = Eigen::Matrix3d::Identity();
     if ((svd.matrixV() * svd.matrixU().transpose()).determinant() < 0.0) D(2, 2) = -1.0;
     const Eigen::Matrix3d R = svd.matrixV() * D * svd.matrixU().transpose();
-    // both tests in one pass, in chunks: stop once both have failed
+    for (int a = 0; a < 3; ++a)
+        for (int b = 0; b < 3; ++b) out[std::size_t(3 * a + b)] = R(a, b);
+    for (int a = 0; a < 3; ++a) {
+        out[std::size_t(9 + a)] = c[a];
+        out[std::size_t(12 + a)] = c_ref[a];
+    }
+    out[15] = 0.0;
+    return true;
+}
+
+/// What residuals() measured over the active particles.
+struct Residuals {
+    double plain2 = 0.0; ///< largest |x - x_ref|^2
+    double rigid2 = 0.0; ///< largest |(x - c) - R (x_ref - c_ref)|^2
+    double xmax = 0.0;   ///< largest |coordinate| of x
+    bool finite = true;  ///< no residual was NaN (a NaN never raises a maximum)
+};
+
+/// One pass over the active particles, in chunks, for both tests at once (a body at rest,
+/// a spinning body): the largest plain displacement, the largest residual of the motion m
+/// (the identity gives exactly the plain one) and the largest coordinate. Stops once
+/// both maxima exceed stop2 (then they are only known to exceed it). Serial, so the same
+/// on any thread count.
+Residuals residuals(const State& s, const std::vector<Vec3>& x_ref, const Motion& m, double stop2) {
+    const std::size_t n = s.size();
     constexpr std::size_t kChunk = 256;
     const double* __restrict X = s.x.data()->data();
     const double* __restrict Y = x_ref.data()->data();
     const std::uint8_t* __restrict A = s.active.data();
-    const double r00 = R(0, 0), r01 = R(0, 1), r02 = R(0, 2), r10 = R(1, 0), r11 = R(1, 1),
-                 r12 = R(1, 2), r20 = R(2, 0), r21 = R(2, 1), r22 = R(2, 2);
-    const double cx = c[0], cy = c[1], cz = c[2], ax = c_ref[0], ay = c_ref[1], az = c_ref[2];
-    bool plain = false, rigid = false; // some particle failed the test
-    for (std::size_t lo = 0; lo < n && !(plain && rigid); lo += kChunk) {
+    const double r00 = m[0], r01 = m[1], r02 = m[2], r10 = m[3], r11 = m[4], r12 = m[5],
+                 r20 = m[6], r21 = m[7], r22 = m[8];
+    const double cx = m[9], cy = m[10], cz = m[11], ax = m[12], ay = m[13], az = m[14];
+    Residuals out;
+    for (std::size_t lo = 0; lo < n && !(out.plain2 > stop2 && out.rigid2 > stop2); lo += kChunk) {
         const std::size_t hi = lo + kChunk < n ? lo + kChunk : n;
-        int p = 0, q = 0;
+        double p = 0.0, q = 0.0, xm = 0.0;
+        int nan = 0;
         for (std::size_t i = lo; i < hi; ++i) {
             const double x = X[3 * i], y = X[3 * i + 1], z = X[3 * i + 2];
             const double rx = Y[3 * i], ry = Y[3 * i + 1], rz = Y[3 * i + 2];
@@ -71,15 +96,27 @@ bool moved_against_rigid(const State& s, const std::vector<Vec3>& x_ref, double 
             const double ex = (x - cx) - ((r00 * ux + r01 * uy) + r02 * uz);
             const double ey = (y - cy) - ((r10 * ux + r11 * uy) + r12 * uz);
             const double ez = (z - cz) - ((r20 * ux + r21 * uy) + r22 * uz);
-            const int act = A[i] != 0;
-            p |= act & int((dx * dx + dy * dy) + dz * dz > lim2);
-            q |= act & int((ex * ex + ey * ey) + ez * ez > lim2);
+            const double act = A[i] != 0 ? 1.0 : 0.0; // an inactive grain counts 0
+            const double d2 = act * ((dx * dx + dy * dy) + dz * dz);
+            const double e2 = act * ((ex * ex + ey * ey) + ez * ez);
+            const double a = act * std::max(std::max(std::abs(x), std::abs(y)), std::abs(z));
+            p = d2 > p ? d2 : p;
+            q = e2 > q ? e2 : q;
+            xm = a > xm ? a : xm;
+            nan |= int(e2 != e2) | int(d2 != d2);
         }
-        plain = plain || p != 0;
-        rigid = rigid || q != 0;
+        out.plain2 = std::max(out.plain2, p);
+        out.rigid2 = std::max(out.rigid2, q);
+        out.xmax = std::max(out.xmax, xm);
+        out.finite = out.finite && nan == 0;
     }
-    return plain && rigid;
+    return out;
 }
+
+/// The slack of the motion bound's arithmetic, relative to the coordinates' scale: the
+/// drift's rounding (x + dt v rounds to within an ulp of |x|), the residuals' (a few ulps
+/// of the coordinates they subtract) and the speed's. 2^-40 is 4096 ulps of the scale.
+constexpr double kSlack = 0x1p-40;
 
 /// The slots of a pair as one sortable key, lower slot first: the list's order.
 std::uint64_t slot_pair(std::uint64_t a, std::uint64_t b) {
@@ -100,7 +137,51 @@ bool NeighborList::stale(const State& s) const {
     // rigid motion of the whole set changes no pair distance: what counts is the motion
     // left after the best rigid fit. A spinning body keeps its list until its grains
     // move against each other.
-    return moved_against_rigid(s, x_ref, 0.25 * skin * skin);
+    Motion fit;
+    if (!fit_rigid(s, x_ref, fit)) return false;
+    const double lim2 = 0.25 * skin * skin;
+    const Residuals r = residuals(s, x_ref, fit, lim2);
+    return r.plain2 > lim2 && r.rigid2 > lim2;
+}
+
+bool NeighborList::stale_after(const State& s, double moved) {
+    if (x_ref.size() != s.size() || builds == 0) {
+        reach = -1.0;
+        return true;
+    }
+    const double half = 0.5 * skin;
+    const double scale = motion[15];
+    // Known motion: every grain lies within reach of motion(x_ref), and has moved at most
+    // moved since; so within reach + moved (rounded up) still.
+    if (reach >= 0.0 && moved <= half) {
+        const double next = (reach + moved * (1.0 + kSlack)) + kSlack * (scale + half);
+        if (next <= half - 4.0 * kSlack * scale) {
+            reach = next;
+            return false;
+        }
+    }
+    // The full test (stale()), keeping what it measured when the list is fresh.
+    reach = -1.0;
+    Motion fit;
+    if (!fit_rigid(s, x_ref, fit)) return false;
+    const double lim2 = half * half;
+    const Residuals r = residuals(s, x_ref, fit, lim2);
+    if (r.plain2 > lim2 && r.rigid2 > lim2) return true;
+    if (!r.finite) return false; // fresh as stale() decides, but nothing to bound with
+    const bool plain = r.plain2 <= r.rigid2;
+    motion = plain ? kIdentity : fit;
+    const double c = std::max({std::abs(motion[9]), std::abs(motion[10]), std::abs(motion[11]),
+                               std::abs(motion[12]), std::abs(motion[13]), std::abs(motion[14])});
+    motion[15] = (r.xmax + std::sqrt(r.plain2)) + 2.0 * c; // bounds |x|, |x_ref|, |c|, |c_ref|
+    reach = std::sqrt(plain ? r.plain2 : r.rigid2) + kSlack * motion[15];
+    return false;
+}
+
+bool NeighborList::motion_holds(const State& s) const {
+    if (!(reach >= 0.0) || x_ref.size() != s.size() || builds == 0) return false;
+    const double lim = reach + kSlack * motion[15];
+    const Residuals r = residuals(s, x_ref, motion, lim * lim);
+    return r.finite && std::sqrt(r.rigid2) <= lim;
 }
 
 namespace {
@@ -248,6 +329,10 @@ void NeighborList::build(const State& s) {
     m_ids = ids_digest(s);
     x_ref = s.x;
     ++builds;
+    // every grain at its x_ref: reach 0 under the identity, at the scale of the coordinates
+    motion = kIdentity;
+    motion[15] = residuals(s, x_ref, kIdentity, 0.0).xmax;
+    reach = 0.0;
     partition(s, true);
 }
 
@@ -391,6 +476,8 @@ void NeighborList::assign(std::vector<std::uint32_t> pi_, std::vector<std::uint3
     builds = builds_;
     near = std::min<std::uint64_t>(near_, np);
     m_ids = ids_digest(s);
+    motion = kIdentity; // not known: the checkpoint's loader sets them after
+    reach = -1.0;
     index(s);
 }
 

@@ -144,11 +144,32 @@ public:
     std::uint64_t near = 0;               ///< pairs [0, near) are near, the rest far
     std::uint64_t partitions = 0;         ///< partitions so far: one per build, one per far pair closing
 
+    /// The staleness test's memory (stale_after()): while reach >= 0, every active grain
+    /// lies within reach of where the rigid motion `motion` carries its x_ref, x -> R (x_ref
+    /// - c_ref) + c, and the list holds every pair that can close while reach stays below
+    /// skin / 2. motion holds R (row-major), c, c_ref, then the scale of the coordinates
+    /// (what the rounding slack is taken relative to). Negative: not known (a full test next).
+    /// Saved in checkpoints, so that a restarted run tests on the same steps.
+    std::array<double, 16> motion{1, 0, 0, 0, 1, 0, 0, 0, 1, 0, 0, 0, 0, 0, 0, 0};
+    double reach = -1.0;
+
     /// True when the list may miss a contact: some active particle has moved more than
     /// skin / 2 from its build position, even after removing the best-fitting rigid
     /// motion of all active particles (which changes no pair distance), or the particle
-    /// count changed.
+    /// count changed. The full test, every time; reads and changes no memory.
     bool stale(const State& s) const;
+    /// stale() with the motion bound: moved bounds the distance any active grain moved
+    /// since the last stale_after() or build (the step's drift), or is +infinity when that
+    /// is not known. While reach plus what the grains moved stays below skin / 2 (with a
+    /// rounding slack) the list is fresh with no pass over the grains; otherwise the full
+    /// test, which sets reach and motion anew from its fit when the list is fresh.
+    /// The same decisions as stale() would be sufficient, but not the same steps: the
+    /// rebuilds may come later, which moves no bit of a run (the skin is a cost knob).
+    bool stale_after(const State& s, double moved);
+    /// Whether reach still bounds every active grain's distance from where motion carries
+    /// its x_ref, in the state as it is: one pass, for a call's start, where the state may
+    /// have been changed from outside the steps. False when reach is not known.
+    bool motion_holds(const State& s) const;
     /// Rebuilds from the state, carrying every closed contact's history over by key,
     /// then partitions.
     void build(const State& s);

@@ -204,13 +204,31 @@ void Simulation::rebuild_neighbors() {
     neighbors.build(state);
 }
 
-void Simulation::compute_forces() { evaluate_forces(dt); }
+// From outside the steps the state may have been changed since the list's last test: the
+// motion bound holds only if one pass finds it does.
+void Simulation::compute_forces() {
+    track_motion();
+    evaluate_forces(dt);
+}
 
-void Simulation::refresh_forces() { evaluate_forces(0.0); }
+void Simulation::refresh_forces() {
+    track_motion();
+    evaluate_forces(0.0);
+}
+
+void Simulation::track_motion() {
+    m_moved = neighbors.motion_holds(state) ? 0.0 : kUnknownMotion;
+}
+
+void Simulation::drifted(double v2_max) {
+    // every active grain moved by dt |v| at most (the list's slack covers the rounding)
+    m_moved += dt * std::sqrt(v2_max);
+}
 
 void Simulation::evaluate_forces(double spring_dt) {
-    if (neighbors.stale(state)) rebuild_neighbors();
+    if (neighbors.stale_after(state, m_moved)) rebuild_neighbors();
     else if (neighbors.far_closed(state)) neighbors.partition(state);
+    m_moved = 0.0; // the list was tested (or built) at these positions
     contact_forces(spring_dt);
     preparation_forces();
     forces_valid = true;
@@ -339,6 +357,7 @@ void Simulation::check_start() const {
 
 void Simulation::step() {
     check_start();
+    track_motion();
     step_once(false);
 }
 
@@ -346,7 +365,7 @@ void Simulation::step_once(bool may_defer) {
     State& s = state;
     const std::size_t n = s.size();
     if (gravity_every < 1) throw std::invalid_argument("gravity_every must be >= 1");
-    if (!forces_valid) refresh_forces(); // the forces of the state as it is: no spring moves
+    if (!forces_valid) evaluate_forces(0.0); // the forces of the state as it is: no spring moves
     if (gravity && !gravity_valid) compute_gravity();
     if (gravity && gravity_scheme == GravityScheme::Corotating) {
         step_corotating(may_defer);
@@ -357,17 +376,21 @@ void Simulation::step_once(bool may_defer) {
     // K contact steps (Tuckerman, Berne & Martyna 1992); K = 1 is plain leapfrog.
     const double tau_g = 0.5 * dt * double(gravity_every);
     if (gravity && gravity_phase() == 0) gravity_impulse(s, f_grav, tau_g);
-    // 1. half kick with the forces of the last step; 2. drift.
-#pragma omp parallel for if(n >= 20000) schedule(static)
+    // 1. half kick with the forces of the last step; 2. drift (the largest speed bounds
+    // how far any grain moved, for the list's test).
+    double v2 = 0.0;
+#pragma omp parallel for if(n >= 20000) schedule(static) reduction(max : v2)
     for (std::size_t i = 0; i < n; ++i) {
         if (!s.active[i]) continue;
         s.v[i] += (h / s.m[i]) * s.f[i];
         s.w[i] += (h / s.inertia(i)) * s.tau[i];
         s.x[i] += dt * s.v[i];
+        v2 = std::max(v2, s.v[i].squaredNorm());
     }
+    drifted(v2);
     // 3-4. neighbours if stale, then forces at the new positions; velocity-dependent
     // terms see the half-step velocities v(t + dt/2), w(t + dt/2).
-    compute_forces();
+    evaluate_forces(dt);
     // 5. second half kick.
 #pragma omp parallel for if(n >= 20000) schedule(static)
     for (std::size_t i = 0; i < n; ++i) {
@@ -451,6 +474,8 @@ void Simulation::step_corotating(bool may_defer) {
     // would read of x, v, w (as written) and f_grav (as read): it returns nonzero unless
     // the sum is below 2^250 (then every one of them is; a NaN or an overflow fails).
     const bool cached = m_kick_cached;
+    // With drift the pass also takes the largest |v|^2 it drifts with (drifted()).
+    double v2max = 0.0;
     auto half_kick = [&](auto drift, auto twice, auto probe) -> std::uint64_t {
         const RowMat3 R = as_matrix(gravity_rotation);
         Vec3* __restrict X = s.x.data();
@@ -469,12 +494,12 @@ void Simulation::step_corotating(bool may_defer) {
         // sums add in an order that depends on their count; that can only move a sum near
         // 2^250 across the bound, and either outcome gives the same bits (the kick is then
         // done at once and check_state() decides).
-        double sum = 0.0;
+        double sum = 0.0, v2 = 0.0;
         auto mag = [](const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
             const Vec3 t = (a.cwiseAbs() + b.cwiseAbs()) + (c.cwiseAbs() + d.cwiseAbs());
             return (t[0] + t[1]) + t[2];
         };
-#pragma omp parallel for if(n >= 20000) schedule(static) reduction(+ : sum)
+#pragma omp parallel for if(n >= 20000) schedule(static) reduction(+ : sum) reduction(max : v2)
         for (std::size_t i = 0; i < n; ++i) {
             if (!A[i]) {
                 if constexpr (decltype(probe)::value) sum += mag(X[i], V[i], W[i], G[i]);
@@ -493,9 +518,14 @@ void Simulation::step_corotating(bool may_defer) {
             }
             V[i] = v;
             W[i] = w;
-            if constexpr (decltype(drift)::value) X[i] += dt * v;
+            if constexpr (decltype(drift)::value) {
+                X[i] += dt * v;
+                const double q = (v[0] * v[0] + v[1] * v[1]) + v[2] * v[2];
+                v2 = q > v2 ? q : v2;
+            }
             if constexpr (decltype(probe)::value) sum += mag(X[i], v, w, G[i]);
         }
+        if constexpr (decltype(drift)::value) v2max = v2;
         return std::uint64_t(!(sum < 0x1p250));
     };
     // 1. half kick with the forces of the current positions (after the last step's second,
@@ -510,6 +540,7 @@ void Simulation::step_corotating(bool may_defer) {
     else
         half_kick(std::true_type{}, std::false_type{}, std::false_type{});
     m_kick_pending = false;
+    drifted(v2max);
     // The body has turned by its spin over dt.
     {
         const RowMat3 R = turn(Vec3(gravity_spin[0], gravity_spin[1], gravity_spin[2]), dt) *
@@ -517,7 +548,7 @@ void Simulation::step_corotating(bool may_defer) {
         std::copy(R.data(), R.data() + 9, gravity_rotation.begin());
     }
     // 3-4. neighbours if stale, then contact forces at the new positions.
-    compute_forces();
+    evaluate_forces(dt);
     ++step_count;
     time += dt;
     // 5. at the end of an interval of K steps, gravity anew; the change from the held force
@@ -562,7 +593,10 @@ void Simulation::step_corotating(bool may_defer) {
 
 void Simulation::advance(std::uint64_t nsteps) {
     // a kick is put off only when its factors are bounded (sound_after_kick's premise)
-    if (nsteps > 0) check_start();
+    if (nsteps > 0) {
+        check_start();
+        track_motion();
+    }
     const bool fuse = nsteps > 1 && kick_factors_bounded();
     // the kick's factors, once for the call (masses and radii do not change inside it)
     struct Cached {

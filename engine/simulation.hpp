@@ -10,6 +10,7 @@
 
 #include <array>
 #include <cstdint>
+#include <limits>
 #include <memory>
 #include <stdexcept>
 #include <string>
@@ -170,7 +171,14 @@ private:
     /// Masses, radii and dt keep the kick's factors below the bounds sound_after_kick()
     /// assumes (tested once per advance()).
     bool kick_factors_bounded() const;
+    /// The forces at the positions as they are; the list tested with the motion bound
+    /// m_moved first (NeighborList::stale_after).
     void evaluate_forces(double spring_dt);
+    /// m_moved at a call's start: 0 when the list's motion bound holds for the state as it
+    /// is (NeighborList::motion_holds, one pass), else not known.
+    void track_motion();
+    /// A drift with largest speed^2 v2_max among the active grains: m_moved grows by dt |v|.
+    void drifted(double v2_max);
     void contact_forces(double spring_dt);
     void preparation_forces();
     /// The guard after a step: the overlap limit, then every position, velocity, spin,
@@ -185,6 +193,12 @@ private:
     bool m_kick_pending = false;   ///< the last step's second half kick is not done yet (advance())
     std::vector<double> m_kick_v, m_kick_w; ///< h/m and h/I per slot (kick_factors())
     bool m_kick_cached = false;    ///< m_kick_v and m_kick_w hold this advance() call's factors
+    static constexpr double kUnknownMotion = std::numeric_limits<double>::infinity();
+    /// How far any active grain may have moved since the list's last test (the drifts since,
+    /// NeighborList::stale_after); kUnknownMotion when not known. 0 between a call's start
+    /// (track_motion()) and its first drift, and after every test; never saved: it is 0 at
+    /// every call's end when the list's bound holds, and track_motion() finds that out.
+    double m_moved = kUnknownMotion;
 };
 
 }  // namespace rubble

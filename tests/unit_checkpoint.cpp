@@ -344,7 +344,8 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
     EXPECT_EQ(entries_under("sim/"), std::size(sim_fields) + 3); // + stats, guards, prep
     const char* const nl_fields[] = {"neighbors/skin",   "neighbors/pi",    "neighbors/pj",
                                      "neighbors/key",    "neighbors/x_ref", "neighbors/builds",
-                                     "neighbors/near",   "neighbors/partitions"};
+                                     "neighbors/near",   "neighbors/partitions",
+                                     "neighbors/motion", "neighbors/reach"};
     for (const char* n : nl_fields)
         EXPECT_TRUE(listed(n)) << n;
     // + hist (a group of columns); offset and entry (the gather index) are derived: rebuilt
@@ -383,6 +384,7 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         bool m_kick_pending;           // never true between calls (advance())
         std::vector<double> m_kick_v, m_kick_w; // scratch of advance() (the kick's factors)
         bool m_kick_cached;            // never true between calls (advance())
+        double m_moved;                // 0 or not known between calls (track_motion())
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))
         << "Simulation has a member the checkpoint list may not cover";
@@ -399,6 +401,8 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         bool split; // not saved: the switch of bench step's reference, changes no bit
         std::uint64_t near;
         std::uint64_t partitions;
+        std::array<double, 16> motion;
+        double reach;
         std::uint64_t m_ids; // derived at assign
         std::vector<std::uint32_t> m_spare_pi, m_spare_pj; // scratch of build and partition
         std::vector<std::uint64_t> m_spare_key;            // scratch
