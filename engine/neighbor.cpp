@@ -6,6 +6,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <limits>
 #include <stdexcept>
 #include <string>
 
@@ -144,18 +145,42 @@ bool NeighborList::stale(const State& s) const {
     return r.plain2 > lim2 && r.rigid2 > lim2;
 }
 
-bool NeighborList::stale_after(const State& s, double moved) {
+bool NeighborList::stale_after(const State& s, const Drift& d) {
     if (x_ref.size() != s.size() || builds == 0) {
         reach = -1.0;
         return true;
     }
     const double half = 0.5 * skin;
     const double scale = motion[15];
-    // Known motion: every grain lies within reach of motion(x_ref), and has moved at most
-    // moved since; so within reach + moved (rounded up) still.
-    if (reach >= 0.0 && moved <= half) {
-        const double next = (reach + moved * (1.0 + kSlack)) + kSlack * (scale + half);
+    // Known motion: every grain lay within reach of motion(x_ref) = y_ref at the last test,
+    // at y; now it is at x, and x - Q y_ref = (x - Q y) + Q (y - y_ref): within reach plus
+    // |x - Q y| = |dt (v - Omega y) - (Q - I - dt [Omega]x) y| <= moved + curvature |y|
+    // of Q y_ref (Rodrigues: |Q - I - angle K| <= angle^2 / 2 + angle^3 / 6), with |y|
+    // below the scale's bound 2 scale + skin. Rounded up by the slack: step.
+    const bool known = reach >= 0.0 && d.moved <= half && d.angle <= 1.0;
+    double step = 0.0;
+    if (known) {
+        const double a = d.angle;
+        const double curve = (0.5 * a * a + a * a * a / 6.0) * (2.0 * scale + skin);
+        step = (d.moved * (1.0 + kSlack) + curve * (1.0 + kSlack)) + kSlack * (scale + half);
+    }
+    // a far pair's gap shrinks by at most twice what each grain moved against the frame
+    m_far_room = known ? m_far_room - 2.0 * step : -1.0;
+    if (known) {
+        const double next = reach + step;
         if (next <= half - 4.0 * kSlack * scale) {
+            // the motion turned with the frame: R <- Q R, c <- Q c
+            const std::array<double, 9>& q = d.turn;
+            Motion m = motion;
+            for (int r = 0; r < 3; ++r) {
+                for (int k = 0; k < 3; ++k)
+                    m[std::size_t(3 * r + k)] = (q[std::size_t(3 * r)] * motion[std::size_t(k)] +
+                                                 q[std::size_t(3 * r + 1)] * motion[std::size_t(3 + k)]) +
+                                                q[std::size_t(3 * r + 2)] * motion[std::size_t(6 + k)];
+                m[std::size_t(9 + r)] = (q[std::size_t(3 * r)] * motion[9] + q[std::size_t(3 * r + 1)] * motion[10]) +
+                                        q[std::size_t(3 * r + 2)] * motion[11];
+            }
+            motion = m;
             reach = next;
             return false;
         }
@@ -336,6 +361,47 @@ void NeighborList::build(const State& s) {
     partition(s, true);
 }
 
+bool NeighborList::far_closed_after(const State& s) {
+    if (m_far_room > 0.0) return false;
+    const double* __restrict X = reinterpret_cast<const double*>(s.x.data());
+    const double* __restrict R = s.r.data();
+    const std::size_t np = pi.size();
+    // the test of far_closed(), with the least dist^2 - (r_i + r_j)^2 and the largest
+    // dist^2 and r_i + r_j: (|d| - rs) = (dist^2 - rs^2) / (|d| + rs) is at least the least
+    // numerator over the largest denominator
+    constexpr std::size_t kChunk = 256;
+    double num = std::numeric_limits<double>::infinity(), d2max = 0.0, rsmax = 0.0;
+    for (std::size_t k0 = near; k0 < np; k0 += kChunk) {
+        const std::size_t k1 = std::min(np, k0 + kChunk);
+        bool any = false;
+        double lo = num, hd = 0.0, hr = 0.0;
+        for (std::size_t k = k0; k < k1; ++k) {
+            const std::size_t i3 = 3 * std::size_t(pi[k]), j3 = 3 * std::size_t(pj[k]);
+            const double dx = X[i3] - X[j3], dy = X[i3 + 1] - X[j3 + 1], dz = X[i3 + 2] - X[j3 + 2];
+            const double dist2 = (dx * dx + dy * dy) + dz * dz;
+            const double rs = R[pi[k]] + R[pj[k]];
+            any |= !(dist2 >= rs * rs);
+            const double g = dist2 - rs * rs;
+            lo = g < lo ? g : lo;
+            hd = dist2 > hd ? dist2 : hd;
+            hr = rs > hr ? rs : hr;
+        }
+        if (any) {
+            m_far_room = -1.0;
+            return true;
+        }
+        num = std::min(num, lo);
+        d2max = std::max(d2max, hd);
+        rsmax = std::max(rsmax, hr);
+    }
+    // no far pair: none can close before the next partition (which resets the room)
+    // (rounded down: the numerators' rounding is below the slack of dist^2 + rs^2)
+    const double den = std::sqrt(d2max) + rsmax;
+    m_far_room = near >= np ? std::numeric_limits<double>::infinity()
+                            : (num - kSlack * (d2max + rsmax * rsmax)) / den * (1.0 - kSlack);
+    return false;
+}
+
 bool NeighborList::far_closed(const State& s) const {
     const double* __restrict X = reinterpret_cast<const double*>(s.x.data());
     const double* __restrict R = s.r.data();
@@ -406,6 +472,7 @@ void NeighborList::partition(const State& s, bool fresh) {
     std::swap(hist, nhist);
     near = nnear;
     ++partitions;
+    m_far_room = -1.0; // a new far part
     index(s);
 }
 
@@ -478,6 +545,7 @@ void NeighborList::assign(std::vector<std::uint32_t> pi_, std::vector<std::uint3
     m_ids = ids_digest(s);
     motion = kIdentity; // not known: the checkpoint's loader sets them after
     reach = -1.0;
+    m_far_room = -1.0;
     index(s);
 }
 

@@ -107,6 +107,19 @@ private:
     std::vector<double, AlignedAllocator<double, 64>> m_data;
 };
 
+/// What the grains did since the list's last staleness test, as the steps' drifts bound
+/// it (NeighborList::stale_after): against a frame turning about the origin, every active
+/// grain's displacement x_new - Q x_old is at most moved plus the frame's curvature term.
+struct Drift {
+    /// Sum over the drifts of dt max |v - Omega x| over the active grains (Omega the frame's
+    /// spin, x before the drift); +infinity: not known (the full test).
+    double moved = 0.0;
+    /// The frame's rotation over the drifts, Q = turn(Omega, dt) composed (row-major).
+    std::array<double, 9> turn{1, 0, 0, 0, 1, 0, 0, 0, 1};
+    /// Sum of the drifts' angles |Omega| dt.
+    double angle = 0.0;
+};
+
 /// Candidate pairs within r_i + r_j + skin, with per-pair history and the
 /// per-particle gather index. Pair (i, j) always has id[i] < id[j], and both grains
 /// are active: a grain that leaves (MODEL 6) leaves the list at the rebuild that follows.
@@ -158,14 +171,15 @@ public:
     /// motion of all active particles (which changes no pair distance), or the particle
     /// count changed. The full test, every time; reads and changes no memory.
     bool stale(const State& s) const;
-    /// stale() with the motion bound: moved bounds the distance any active grain moved
-    /// since the last stale_after() or build (the step's drift), or is +infinity when that
-    /// is not known. While reach plus what the grains moved stays below skin / 2 (with a
-    /// rounding slack) the list is fresh with no pass over the grains; otherwise the full
-    /// test, which sets reach and motion anew from its fit when the list is fresh.
-    /// The same decisions as stale() would be sufficient, but not the same steps: the
-    /// rebuilds may come later, which moves no bit of a run (the skin is a cost knob).
-    bool stale_after(const State& s, double moved);
+    /// stale() with the motion bound: d bounds how the grains moved since the last
+    /// stale_after() or build (the step's drift), or d.moved is +infinity when that is
+    /// not known. The motion turns with the frame (R <- Q R, c <- Q c), and reach grows by
+    /// d.moved and the curvature term (angle^2 / 2 + angle^3 / 6) |x| (and a rounding
+    /// slack): while it stays below skin / 2 the list is fresh with no pass over the
+    /// grains. Otherwise the full test, which sets reach and motion anew from its fit when
+    /// the list is fresh. Sufficient as stale() is, but not on the same steps: the rebuilds
+    /// may come later, which moves no bit of a run (the skin is a cost knob).
+    bool stale_after(const State& s, const Drift& d);
     /// Whether reach still bounds every active grain's distance from where motion carries
     /// its x_ref, in the state as it is: one pass, for a call's start, where the state may
     /// have been changed from outside the steps. False when reach is not known.
@@ -176,6 +190,14 @@ public:
     /// True when some far pair is in contact at the state's positions (the pair loop's
     /// own test: |d|^2 < (r_i + r_j)^2).
     bool far_closed(const State& s) const;
+    /// far_closed(), on the steps where a far pair can have closed: each test leaves the
+    /// room min (|d| - r_i - r_j) over the far pairs (bounded below with one square root),
+    /// and each stale_after() with a known drift takes twice its bound off it (two grains
+    /// each moved that far at most against one rigid frame, which keeps distances). While
+    /// the room is positive no far pair has closed and no pass is made, so the partitions
+    /// come on the same steps as with far_closed() every step. Not saved: a restarted run
+    /// tests at its first step and finds the same.
+    bool far_closed_after(const State& s);
     /// Splits the list anew, keeping the slot order of each part: near are the pairs in
     /// contact or with a gap below near_margin(), and unless fresh (as after a build)
     /// the pairs near already; the others go far, their history zeroed (an open pair's
@@ -215,6 +237,8 @@ private:
     /// A digest of the slots' ids (FNV-1a): equal when no slot changed its grain.
     static std::uint64_t ids_digest(const State& s);
     std::uint64_t m_ids = 0; ///< ids_digest() at the last build or assign
+    /// far_closed_after()'s room: no far pair's gap is below it; not positive: not known.
+    double m_far_room = -1.0;
     /// The buffers the last build or partition replaced, kept for the next one to fill and
     /// swap in: a fresh allocation of the list's size (46 MB of history at 100 000 grains)
     /// is mapped anew by the system and page-faulted in as it is zeroed, which on a ringing

@@ -217,18 +217,30 @@ void Simulation::refresh_forces() {
 }
 
 void Simulation::track_motion() {
-    m_moved = neighbors.motion_holds(state) ? 0.0 : kUnknownMotion;
+    m_drift = Drift{neighbors.motion_holds(state) ? 0.0 : kUnknownMotion};
 }
 
-void Simulation::drifted(double v2_max) {
-    // every active grain moved by dt |v| at most (the list's slack covers the rounding)
-    m_moved += dt * std::sqrt(v2_max);
+void Simulation::drifted(double u2_max, const std::array<double, 9>& q,
+                         const std::array<double, 3>& omega) {
+    // every active grain moved by dt |v - Omega x| against the frame at most (the list's
+    // slack covers the rounding)
+    Drift& d = m_drift;
+    d.moved += dt * std::sqrt(u2_max);
+    const double w2 = (omega[0] * omega[0] + omega[1] * omega[1]) + omega[2] * omega[2];
+    d.angle += std::sqrt(w2) * dt;
+    std::array<double, 9> t{};
+    for (int r = 0; r < 3; ++r)
+        for (int k = 0; k < 3; ++k)
+            t[std::size_t(3 * r + k)] = (q[std::size_t(3 * r)] * d.turn[std::size_t(k)] +
+                                         q[std::size_t(3 * r + 1)] * d.turn[std::size_t(3 + k)]) +
+                                        q[std::size_t(3 * r + 2)] * d.turn[std::size_t(6 + k)];
+    d.turn = t;
 }
 
 void Simulation::evaluate_forces(double spring_dt) {
-    if (neighbors.stale_after(state, m_moved)) rebuild_neighbors();
-    else if (neighbors.far_closed(state)) neighbors.partition(state);
-    m_moved = 0.0; // the list was tested (or built) at these positions
+    if (neighbors.stale_after(state, m_drift)) rebuild_neighbors();
+    else if (neighbors.far_closed_after(state)) neighbors.partition(state);
+    m_drift = Drift{}; // the list was tested (or built) at these positions
     contact_forces(spring_dt);
     preparation_forces();
     forces_valid = true;
@@ -387,7 +399,7 @@ void Simulation::step_once(bool may_defer) {
         s.x[i] += dt * s.v[i];
         v2 = std::max(v2, s.v[i].squaredNorm());
     }
-    drifted(v2);
+    drifted(v2, {1, 0, 0, 0, 1, 0, 0, 0, 1}, {0, 0, 0}); // against a frame at rest
     // 3-4. neighbours if stale, then forces at the new positions; velocity-dependent
     // terms see the half-step velocities v(t + dt/2), w(t + dt/2).
     evaluate_forces(dt);
@@ -455,10 +467,109 @@ bool Simulation::sound_after_kick(bool kicked_sound) const {
     return bad == 0;
 }
 
+namespace {
+/// The arrays of the corotating half kick (a Vec3 is 3 doubles).
+struct KickArrays {
+    double* x;
+    double* v;
+    double* w;
+    const double* f;
+    const double* tau;
+    const double* g;          ///< f_grav
+    const std::uint8_t* active;
+    const double* kv;         ///< h / m (Simulation::m_kick_v)
+    const double* kw;         ///< h / I
+};
+
+struct KickSums {
+    double sum = 0.0; ///< probe: the magnitudes of x, v, w (as written) and f_grav, summed
+    double u2 = 0.0;  ///< drift: the largest |v - Omega x|^2 of an active grain (x before it)
+};
+
+/// The corotating half kick of every grain: v += (h/m)(f + R f_grav), w += (h/I) tau
+/// (twice: both again, the put-off kick and this one in one pass, v + dv + dv rounding as
+/// two passes would), then with drift x += dt v. An inactive grain keeps its values. The
+/// same operations in the same order as the kick written with Eigen (R f_grav is
+/// ((R00 g0 + R01 g1) + R02 g2), ...), on flat arrays in a free function: as a lambda
+/// capturing by reference the pass reloaded the spin, dt and the flags through the
+/// closure after every store. With drift it takes the largest |v - Omega x|^2 (x before the
+/// drift) for the list's motion bound (Simulation::drifted), with probe the sum of the
+/// magnitudes sound_after_kick() would test. Vectorised across grains (omp simd, the AoS
+/// arrays by permutes) it was slower on the machine measured: 13.7 % of the step against
+/// 11.4-12.9 % (bench/RESULTS.md, fourteenth pass).
+template <bool kDrift, bool kTwice, bool kProbe>
+KickSums kick_pass(const KickArrays& a, std::size_t n, const std::array<double, 9>& rot,
+                   double dt, const std::array<double, 3>& spin) {
+    double* __restrict X = a.x;
+    double* __restrict V = a.v;
+    double* __restrict W = a.w;
+    const double* __restrict F = a.f;
+    const double* __restrict T = a.tau;
+    const double* __restrict G = a.g;
+    const std::uint8_t* __restrict A = a.active;
+    const double* __restrict KV = a.kv;
+    const double* __restrict KW = a.kw;
+    const double r00 = rot[0], r01 = rot[1], r02 = rot[2], r10 = rot[3], r11 = rot[4],
+                 r12 = rot[5], r20 = rot[6], r21 = rot[7], r22 = rot[8];
+    const double ox = spin[0], oy = spin[1], oz = spin[2];
+    // (|x| + |v|) + (|w| + |g|), summed over the components
+    auto mag = [](const double* x, const double* v, const double* w, const double* g) {
+        double m[3];
+        for (int c = 0; c < 3; ++c)
+            m[c] = (std::abs(x[c]) + std::abs(v[c])) + (std::abs(w[c]) + std::abs(g[c]));
+        return (m[0] + m[1]) + m[2];
+    };
+    double sum = 0.0, u2 = 0.0;
+#pragma omp parallel for if(n >= 20000) schedule(static) reduction(+ : sum) reduction(max : u2)
+    for (std::size_t i = 0; i < n; ++i) {
+        const std::size_t i3 = 3 * i;
+        if (!A[i]) {
+            if constexpr (kProbe) sum += mag(X + i3, V + i3, W + i3, G + i3);
+            continue;
+        }
+        const double g0 = G[i3], g1 = G[i3 + 1], g2 = G[i3 + 2];
+        const double fv = KV[i], fw = KW[i];
+        const double dv0 = fv * (F[i3] + ((r00 * g0 + r01 * g1) + r02 * g2));
+        const double dv1 = fv * (F[i3 + 1] + ((r10 * g0 + r11 * g1) + r12 * g2));
+        const double dv2 = fv * (F[i3 + 2] + ((r20 * g0 + r21 * g1) + r22 * g2));
+        const double dw0 = fw * T[i3], dw1 = fw * T[i3 + 1], dw2 = fw * T[i3 + 2];
+        double v[3] = {V[i3] + dv0, V[i3 + 1] + dv1, V[i3 + 2] + dv2};
+        double w[3] = {W[i3] + dw0, W[i3 + 1] + dw1, W[i3 + 2] + dw2};
+        if constexpr (kTwice) {
+            v[0] += dv0;
+            v[1] += dv1;
+            v[2] += dv2;
+            w[0] += dw0;
+            w[1] += dw1;
+            w[2] += dw2;
+        }
+        V[i3] = v[0];
+        V[i3 + 1] = v[1];
+        V[i3 + 2] = v[2];
+        W[i3] = w[0];
+        W[i3 + 1] = w[1];
+        W[i3 + 2] = w[2];
+        double x[3] = {X[i3], X[i3 + 1], X[i3 + 2]};
+        if constexpr (kDrift) {
+            const double ux = v[0] - (oy * x[2] - oz * x[1]);
+            const double uy = v[1] - (oz * x[0] - ox * x[2]);
+            const double uz = v[2] - (ox * x[1] - oy * x[0]);
+            const double q = (ux * ux + uy * uy) + uz * uz;
+            u2 = q > u2 ? q : u2;
+            for (int c = 0; c < 3; ++c) x[c] = x[c] + dt * v[c];
+            X[i3] = x[0];
+            X[i3 + 1] = x[1];
+            X[i3 + 2] = x[2];
+        }
+        if constexpr (kProbe) sum += mag(x, v, w, G + i3);
+    }
+    return {sum, u2};
+}
+} // namespace
+
 void Simulation::step_corotating(bool may_defer) {
     State& s = state;
     const std::size_t n = s.size();
-    const double h = 0.5 * dt;
     // Is this step's end a guard check, a gravity evaluation? Nothing before them moves
     // step_count, gravity_next or the guards.
     const std::uint64_t next = step_count + 1;
@@ -473,60 +584,19 @@ void Simulation::step_corotating(bool may_defer) {
     // call). With probe the pass also sums the magnitudes of what sound_after_kick()
     // would read of x, v, w (as written) and f_grav (as read): it returns nonzero unless
     // the sum is below 2^250 (then every one of them is; a NaN or an overflow fails).
-    const bool cached = m_kick_cached;
-    // With drift the pass also takes the largest |v|^2 it drifts with (drifted()).
-    double v2max = 0.0;
+    if (!m_kick_cached) fill_kick_factors(); // step(): this step's own factors
+    // With drift the pass also takes the largest |v - Omega x|^2 (x before the drift) against
+    // the frame turning at the body's spin Omega (drifted()).
+    double u2max = 0.0;
+    const KickArrays arrays{s.x.data()->data(),   s.v.data()->data(),   s.w.data()->data(),
+                            s.f.data()->data(),   s.tau.data()->data(), f_grav.data()->data(),
+                            s.active.data(),      m_kick_v.data(),      m_kick_w.data()};
     auto half_kick = [&](auto drift, auto twice, auto probe) -> std::uint64_t {
-        const RowMat3 R = as_matrix(gravity_rotation);
-        Vec3* __restrict X = s.x.data();
-        Vec3* __restrict V = s.v.data();
-        Vec3* __restrict W = s.w.data();
-        const Vec3* __restrict F = s.f.data();
-        const Vec3* __restrict T = s.tau.data();
-        const Vec3* __restrict G = f_grav.data();
-        const std::uint8_t* __restrict A = s.active.data();
-        const double* __restrict M = s.m.data();
-        const double* __restrict Rad = s.r.data();
-        const double* __restrict KV = m_kick_v.data();
-        const double* __restrict KW = m_kick_w.data();
-        // the probe: a sum of magnitudes, below 2^250 only when every term is (and none
-        // is NaN: a NaN sum fails the comparison). From 20 000 grains the threads' partial
-        // sums add in an order that depends on their count; that can only move a sum near
-        // 2^250 across the bound, and either outcome gives the same bits (the kick is then
-        // done at once and check_state() decides).
-        double sum = 0.0, v2 = 0.0;
-        auto mag = [](const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& d) {
-            const Vec3 t = (a.cwiseAbs() + b.cwiseAbs()) + (c.cwiseAbs() + d.cwiseAbs());
-            return (t[0] + t[1]) + t[2];
-        };
-#pragma omp parallel for if(n >= 20000) schedule(static) reduction(+ : sum) reduction(max : v2)
-        for (std::size_t i = 0; i < n; ++i) {
-            if (!A[i]) {
-                if constexpr (decltype(probe)::value) sum += mag(X[i], V[i], W[i], G[i]);
-                continue;
-            }
-            // h / s.m[i] and h / s.inertia(i), as kick_factors() makes them
-            const double fv = cached ? KV[i] : h / M[i];
-            const double fw = cached ? KW[i] : h / (0.4 * M[i] * Rad[i] * Rad[i]);
-            const Vec3 dv = fv * (F[i] + R * G[i]);
-            const Vec3 dw = fw * T[i];
-            Vec3 v = V[i] + dv;
-            Vec3 w = W[i] + dw;
-            if constexpr (decltype(twice)::value) {
-                v += dv;
-                w += dw;
-            }
-            V[i] = v;
-            W[i] = w;
-            if constexpr (decltype(drift)::value) {
-                X[i] += dt * v;
-                const double q = (v[0] * v[0] + v[1] * v[1]) + v[2] * v[2];
-                v2 = q > v2 ? q : v2;
-            }
-            if constexpr (decltype(probe)::value) sum += mag(X[i], v, w, G[i]);
-        }
-        if constexpr (decltype(drift)::value) v2max = v2;
-        return std::uint64_t(!(sum < 0x1p250));
+        const KickSums k = kick_pass<decltype(drift)::value, decltype(twice)::value,
+                                     decltype(probe)::value>(arrays, n, gravity_rotation, dt,
+                                                             gravity_spin);
+        if constexpr (decltype(drift)::value) u2max = k.u2;
+        return std::uint64_t(!(k.sum < 0x1p250));
     };
     // 1. half kick with the forces of the current positions (after the last step's second,
     // if it was put off); 2. drift. The probe when the kick may be put off past a check.
@@ -540,12 +610,14 @@ void Simulation::step_corotating(bool may_defer) {
     else
         half_kick(std::true_type{}, std::false_type{}, std::false_type{});
     m_kick_pending = false;
-    drifted(v2max);
-    // The body has turned by its spin over dt.
+    // The body has turned by its spin over dt; the list's frame with it.
     {
-        const RowMat3 R = turn(Vec3(gravity_spin[0], gravity_spin[1], gravity_spin[2]), dt) *
-                          as_matrix(gravity_rotation);
+        const RowMat3 Q = turn(Vec3(gravity_spin[0], gravity_spin[1], gravity_spin[2]), dt);
+        const RowMat3 R = Q * as_matrix(gravity_rotation);
         std::copy(R.data(), R.data() + 9, gravity_rotation.begin());
+        std::array<double, 9> q;
+        std::copy(Q.data(), Q.data() + 9, q.begin());
+        drifted(u2max, q, gravity_spin);
     }
     // 3-4. neighbours if stale, then contact forces at the new positions.
     evaluate_forces(dt);
@@ -608,6 +680,11 @@ void Simulation::advance(std::uint64_t nsteps) {
 }
 
 void Simulation::kick_factors() {
+    fill_kick_factors();
+    m_kick_cached = true;
+}
+
+void Simulation::fill_kick_factors() {
     const State& s = state;
     const std::size_t n = s.size();
     const double h = 0.5 * dt;
@@ -617,7 +694,6 @@ void Simulation::kick_factors() {
         m_kick_v[i] = h / s.m[i];
         m_kick_w[i] = h / s.inertia(i);
     }
-    m_kick_cached = true;
 }
 
 }  // namespace rubble

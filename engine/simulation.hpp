@@ -168,6 +168,9 @@ private:
     /// h/m and h/I of every grain into m_kick_v and m_kick_w, for the corotating half kicks
     /// of one advance() call (the divisions the kick would make, the same bits).
     void kick_factors();
+    /// The same factors into m_kick_v and m_kick_w, without marking them cached (a step()
+    /// outside advance() makes its own).
+    void fill_kick_factors();
     /// Masses, radii and dt keep the kick's factors below the bounds sound_after_kick()
     /// assumes (tested once per advance()).
     bool kick_factors_bounded() const;
@@ -177,8 +180,9 @@ private:
     /// m_moved at a call's start: 0 when the list's motion bound holds for the state as it
     /// is (NeighborList::motion_holds, one pass), else not known.
     void track_motion();
-    /// A drift with largest speed^2 v2_max among the active grains: m_moved grows by dt |v|.
-    void drifted(double v2_max);
+    /// A drift: u2_max the largest |v - Omega x|^2 among the active grains (x before the
+    /// drift), q = turn(Omega, dt) the frame's rotation over it (m_drift, NeighborList::Drift).
+    void drifted(double u2_max, const std::array<double, 9>& q, const std::array<double, 3>& omega);
     void contact_forces(double spring_dt);
     void preparation_forces();
     /// The guard after a step: the overlap limit, then every position, velocity, spin,
@@ -194,11 +198,12 @@ private:
     std::vector<double> m_kick_v, m_kick_w; ///< h/m and h/I per slot (kick_factors())
     bool m_kick_cached = false;    ///< m_kick_v and m_kick_w hold this advance() call's factors
     static constexpr double kUnknownMotion = std::numeric_limits<double>::infinity();
-    /// How far any active grain may have moved since the list's last test (the drifts since,
-    /// NeighborList::stale_after); kUnknownMotion when not known. 0 between a call's start
-    /// (track_motion()) and its first drift, and after every test; never saved: it is 0 at
-    /// every call's end when the list's bound holds, and track_motion() finds that out.
-    double m_moved = kUnknownMotion;
+    /// How the active grains may have moved since the list's last test (the drifts since,
+    /// NeighborList::stale_after); moved = kUnknownMotion when not known. None between a
+    /// call's start (track_motion()) and its first drift, and after every test; never saved:
+    /// it is none at every call's end when the list's bound holds, and track_motion() finds
+    /// that out.
+    Drift m_drift{kUnknownMotion};
 };
 
 }  // namespace rubble

@@ -1,6 +1,7 @@
 // The determinism contract (ARCHITECTURE.md): the same run gives the same bits on any
 // number of threads, and particle order is not part of the physics.
 
+#include "engine/checkpoint.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/grains.hpp"
 #include "engine/pair_loop.hpp"
@@ -276,6 +277,42 @@ TEST(Determinism, AdvanceFusingHalfKicksGivesTheBitsOfStepByStep) {
         digest[by_advance] = state_digest(sim);
     }
     EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]));
+}
+
+TEST(Determinism, TheListsTestsFallOnTheSameStepsHoweverTheStepsAreCalled) {
+    // The staleness test's motion bound lives across calls (NeighborList::reach, saved in
+    // checkpoints): each call's start checks it against the state (motion_holds) and goes
+    // on with it, so one advance(), uneven pieces and step() by step rebuild the list on
+    // the same steps, and every checkpoint field, the list's included, comes out the same.
+    // (Were each call to start with a full test, the bound would restart from other fits:
+    // the pieces' lists would hold other motions and reaches, and in time rebuild on other
+    // steps. Checked: with that change this test fails on neighbors/motion and reach.)
+    std::unique_ptr<Simulation> sims[3];
+    for (int how = 0; how < 3; ++how) {
+        Threads threads(1);
+        sims[how] = pressed_ball(1500, 1.4, 5, std::make_unique<TreeGravity>(kG, 0.5));
+        Simulation& sim = *sims[how];
+        sim.gravity_every = 5;
+        sim.gravity_scheme = GravityScheme::Corotating;
+        sim.neighbors.skin = 0.05 * packing_scales(sim.state).mean_radius; // lasts some steps
+        stir(sim, 6);
+        if (how == 0) {
+            sim.advance(240);
+        } else if (how == 1) {
+            for (const std::uint64_t k : {37u, 1u, 90u, 2u, 55u, 55u}) sim.advance(k);
+        } else {
+            for (int k = 0; k < 240; ++k) sim.step();
+        }
+        ASSERT_EQ(sim.step_count, 240u);
+    }
+    EXPECT_GE(sims[0]->neighbors.builds, 3u) << "too few rebuilds to tell";
+    SpinUpState sp[3];
+    for (int how = 1; how < 3; ++how) {
+        const std::vector<std::string> diff = compare_checkpoint_fields(*sims[0], sp[0], *sims[how], sp[how]);
+        std::string names;
+        for (const std::string& d : diff) names += d + " ";
+        EXPECT_TRUE(diff.empty()) << (how == 1 ? "pieces" : "step by step") << " differ in " << names;
+    }
 }
 
 TEST(Determinism, CorotatingTreeGravityOnOneAndTwoThreadsGivesTheSameStateDigest) {

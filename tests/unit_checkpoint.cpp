@@ -384,7 +384,7 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         bool m_kick_pending;           // never true between calls (advance())
         std::vector<double> m_kick_v, m_kick_w; // scratch of advance() (the kick's factors)
         bool m_kick_cached;            // never true between calls (advance())
-        double m_moved;                // 0 or not known between calls (track_motion())
+        Drift m_drift;                 // none or not known between calls (track_motion())
     };
     EXPECT_EQ(sizeof(Simulation), sizeof(SimulationMirror))
         << "Simulation has a member the checkpoint list may not cover";
@@ -404,6 +404,7 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         std::array<double, 16> motion;
         double reach;
         std::uint64_t m_ids; // derived at assign
+        double m_far_room;   // a hint (far_closed_after): the same partitions without it
         std::vector<std::uint32_t> m_spare_pi, m_spare_pj; // scratch of build and partition
         std::vector<std::uint64_t> m_spare_key;            // scratch
         HistoryColumns m_spare_hist;                       // scratch

@@ -15,6 +15,7 @@
 
 #include <algorithm>
 #include <cstring>
+#include <limits>
 #include <numeric>
 #include <set>
 #include <utility>
@@ -412,6 +413,119 @@ TEST(NeighborList, RebuildCarriesHistoryAlikeByMergeAndByKey) {
         carried += a.hist.age(p) > 0.0;
     }
     EXPECT_GT(carried, stamped * 8 / 10);
+}
+
+namespace {
+
+/// The motion a list's bound claims (NeighborList::motion): x_ref -> R (x_ref - c_ref) + c.
+Vec3 claimed(const NeighborList& nl, std::size_t i) {
+    const auto& m = nl.motion;
+    const Vec3 u = nl.x_ref[i] - Vec3(m[12], m[13], m[14]);
+    return Vec3((m[0] * u[0] + m[1] * u[1]) + m[2] * u[2], (m[3] * u[0] + m[4] * u[1]) + m[5] * u[2],
+                (m[6] * u[0] + m[7] * u[1]) + m[8] * u[2]) +
+           Vec3(m[9], m[10], m[11]);
+}
+
+/// Steps a random set as a spinning body's drift does (x += dt v), with each grain's
+/// velocity v = Omega x + jiggle (|jiggle| <= U, new each step), handing the list the
+/// Drift the simulation would (dt max |v - Omega x|, the step's rotation Q, |Omega| dt),
+/// rebuilding it when stale_after() says so and partitioning when far_closed_after()
+/// does. At every step where the list is called fresh: every touching pair is listed,
+/// every active grain lies within reach of where the bound's motion carries it, and
+/// far_closed_after() agrees with far_closed(). Returns how many steps the bound alone
+/// decided (the motion turned by Q, no full test).
+int step_against_the_bound(std::uint64_t seed, const Vec3& omega, double U, int steps) {
+    State s = random_state(500, seed);
+    const double skin = 0.02, dt = 1e-3;
+    NeighborList nl(skin);
+    nl.build(s);
+    Rng rng(seed + 50);
+    const Eigen::Matrix3d Q = rotation(omega.norm() * dt, omega);
+    Drift d;
+    for (int c = 0; c < 9; ++c) d.turn[std::size_t(c)] = Q(c / 3, c % 3);
+    d.angle = omega.norm() * dt;
+    int by_bound = 0;
+    for (int step = 0; step < steps; ++step) {
+        double u2 = 0.0;
+        for (std::size_t i = 0; i < s.size(); ++i) {
+            if (!s.active[i]) continue;
+            const Vec3 j(rng.uniform(-1, 1), rng.uniform(-1, 1), rng.uniform(-1, 1));
+            const Vec3 v = omega.cross(s.x[i]) + U * rng.uniform() * j.normalized();
+            u2 = std::max(u2, (v - omega.cross(s.x[i])).squaredNorm());
+            s.x[i] = s.x[i] + dt * v;
+        }
+        d.moved = dt * std::sqrt(u2);
+        const auto before = nl.motion;
+        if (nl.stale_after(s, d)) {
+            nl.build(s);
+            continue;
+        }
+        // the motion the bound alone would leave: R <- Q R, c <- Q c
+        bool turned = true;
+        for (int r = 0; r < 3; ++r) {
+            for (int k = 0; k < 3; ++k)
+                turned = turned && nl.motion[std::size_t(3 * r + k)] ==
+                                       (d.turn[std::size_t(3 * r)] * before[std::size_t(k)] +
+                                        d.turn[std::size_t(3 * r + 1)] * before[std::size_t(3 + k)]) +
+                                           d.turn[std::size_t(3 * r + 2)] * before[std::size_t(6 + k)];
+        }
+        by_bound += turned;
+        EXPECT_LE(nl.reach, 0.5 * skin) << "seed " << seed << " step " << step;
+        for (std::size_t i = 0; i < s.size(); ++i)
+            if (s.active[i])
+                EXPECT_LE((s.x[i] - claimed(nl, i)).norm(), nl.reach)
+                    << "seed " << seed << " step " << step << ": grain " << i << " outside the reach";
+        std::set<std::pair<std::uint32_t, std::uint32_t>> listed;
+        for (std::size_t p = 0; p < nl.size(); ++p) listed.insert({s.id[nl.pi[p]], s.id[nl.pj[p]]});
+        for (const auto& pr : brute_force(s, 0.0))
+            EXPECT_TRUE(listed.count(pr)) << "seed " << seed << " step " << step << ": contact "
+                                          << pr.first << "-" << pr.second << " missing";
+        const bool closed = nl.far_closed(s);
+        EXPECT_EQ(nl.far_closed_after(s), closed) << "seed " << seed << " step " << step;
+        if (closed) nl.partition(s);
+    }
+    return by_bound;
+}
+
+} // namespace
+
+TEST(MotionBound, AListCalledFreshByTheBoundHoldsEveryContact) {
+    // grains jiggling against a slow spin: the bound decides most steps alone
+    for (std::uint64_t seed = 1; seed <= 3; ++seed)
+        EXPECT_GT(step_against_the_bound(seed, Vec3(0.1, -0.2, 1.3), 0.4, 150), 60) << "seed " << seed;
+}
+
+TEST(MotionBound, ARigidSpinDriftedByLeapfrogIsBoundedByTheCurvatureTerm) {
+    // v = Omega x exactly: v - Omega x is 0, yet x + dt Omega x leaves the exact rotation by
+    // (angle^2 / 2) |x| a step, which only the curvature term bounds (5.1e-3 rad a step
+    // here; the outliers at 40 move 5e-4 against the frame a step)
+    for (std::uint64_t seed = 1; seed <= 2; ++seed)
+        EXPECT_GT(step_against_the_bound(seed, Vec3(1.0, 0.5, -5.0), 0.0, 80), 20) << "seed " << seed;
+}
+
+TEST(MotionBound, AGrainMovedFromOutsideTheStepsIsSeenAtTheCallsStart) {
+    State s = random_state(500, 4);
+    const double skin = 0.02;
+    NeighborList nl(skin);
+    nl.build(s);
+    EXPECT_TRUE(nl.motion_holds(s)) << "just built: every grain at its x_ref";
+    EXPECT_EQ(nl.reach, 0.0);
+    const std::size_t i = 101;
+    ASSERT_TRUE(s.active[i]);
+    // a move from outside that the bound did not see: not within reach 0
+    s.x[i] += Vec3(0.0, 1e-9, 0.0);
+    EXPECT_FALSE(nl.motion_holds(s));
+    // the full test then decides, and the bound starts again from its fit
+    Drift unknown;
+    unknown.moved = std::numeric_limits<double>::infinity();
+    EXPECT_FALSE(nl.stale_after(s, unknown));
+    EXPECT_TRUE(nl.motion_holds(s));
+    EXPECT_GT(nl.reach, 0.0);
+    s.x[i] += Vec3(0.0, 0.6 * skin, 0.0);
+    EXPECT_FALSE(nl.motion_holds(s));
+    EXPECT_TRUE(nl.stale_after(s, unknown)) << "0.6 skin against every rigid motion";
+    EXPECT_LT(nl.reach, 0.0) << "a stale list has no bound";
+    EXPECT_FALSE(nl.motion_holds(s));
 }
 
 TEST(AdaptiveSkin, FollowsTheFastestGrainAgainstTheRigidMotion) {
