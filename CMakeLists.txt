@@ -67,6 +67,13 @@ if(RUBBLE_AVX512_PAIR_LOOP AND RUBBLE_HAVE_MARCH_V4 AND RUBBLE_MARCH STREQUAL "x
     target_include_directories(rubble_pair_loop_avx512 PRIVATE ${CMAKE_SOURCE_DIR})
     target_link_libraries(rubble_pair_loop_avx512 PRIVATE Eigen3::Eigen OpenMP::OpenMP_CXX)
     target_sources(rubble_engine PRIVATE $<TARGET_OBJECTS:rubble_pair_loop_avx512>)
+    # the corotating half kick likewise (engine/kick.hpp)
+    add_library(rubble_kick_avx512 OBJECT engine/kick.cpp)
+    target_compile_options(rubble_kick_avx512 PRIVATE -march=x86-64-v4)
+    target_compile_definitions(rubble_kick_avx512 PRIVATE RUBBLE_ISA_NS=isa_avx512)
+    target_include_directories(rubble_kick_avx512 PRIVATE ${CMAKE_SOURCE_DIR})
+    target_link_libraries(rubble_kick_avx512 PRIVATE OpenMP::OpenMP_CXX)
+    target_sources(rubble_engine PRIVATE $<TARGET_OBJECTS:rubble_kick_avx512>)
     target_compile_definitions(rubble_engine PUBLIC RUBBLE_AVX512_PAIR_LOOP=1)
 endif()
 

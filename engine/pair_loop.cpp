@@ -45,20 +45,26 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
 #if defined(__AVX512F__)
     if (a.pack) { // records for the vector staging (the base copy stages from the arrays)
         constexpr std::size_t kChunk = 4096;
-#pragma omp parallel for if(a.n >= 20000) schedule(static)
-        for (std::size_t lo = 0; lo < a.n; lo += kChunk)
-            pack_grains(a.x, a.v, a.w, a.r, a.n, a.pack, lo, lo + kChunk < a.n ? lo + kChunk : a.n);
+        if (a.n >= 20000) {
+#pragma omp parallel for schedule(static)
+            for (std::size_t lo = 0; lo < a.n; lo += kChunk)
+                pack_grains(a.x, a.v, a.w, a.r, a.n, a.pack, lo, lo + kChunk < a.n ? lo + kChunk : a.n);
+        } else { // no parallel region at all: a region of one thread costs a team's setup
+            pack_grains(a.x, a.v, a.w, a.r, a.n, a.pack, 0, a.n);
+        }
         src.pack = a.pack;
         src.n = a.n;
     }
 #endif
-#pragma omp parallel if(!kDirect)
-    {
+    // The blocks, by the team when there is one (the gather path); adding directly, in the
+    // calling thread with no parallel region (one of one thread costs a team's setup, and
+    // the orphaned worksharing loop then runs every block in order).
+    auto run_blocks = [&] {
         double my_max = 0.0;
-        std::size_t my_p = 0;
+        std::size_t my_p = 0, my_contacts = 0;
         ContactBlock B;
         std::uint32_t idx[kB], open[kB]; // closed and open pairs of a block
-#pragma omp for schedule(static) reduction(+ : contacts)
+#pragma omp for schedule(static)
         for (std::size_t blk = 0; blk < nblocks; ++blk) {
             const std::size_t k0 = blk * kB, len = k0 + kB < np ? kB : np - k0;
             // The grain records of the pairs kAhead blocks on, asked for ahead of their
@@ -135,15 +141,22 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
                     my_p = k;
                 }
             }
-            contacts += nb;
+            my_contacts += nb;
         }
 #pragma omp critical
         {
+            contacts += my_contacts;
             if (my_max > maxov || (my_max == maxov && my_p < maxp)) {
                 maxov = my_max;
                 maxp = my_p;
             }
         }
+    };
+    if constexpr (kDirect) {
+        run_blocks();
+    } else {
+#pragma omp parallel
+        run_blocks();
     }
     return {contacts, maxov, maxp};
 }

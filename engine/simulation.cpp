@@ -1,5 +1,6 @@
 #include "engine/simulation.hpp"
 
+#include "engine/kick.hpp"
 #include "engine/pair_loop.hpp"
 #include "engine/measure.hpp"
 #include "engine/timestep.hpp"
@@ -71,6 +72,13 @@ PairLoopFn select_pair_loop() {
                              : "RUBBLE_ISA: must be base or avx512 (or unset), got '" + want + "'");
     }();
     return fn;
+}
+
+KickFn select_kick() {
+#ifdef RUBBLE_AVX512_PAIR_LOOP
+    if (select_pair_loop() != &isa_base::pair_loop) return &isa_avx512::kick;
+#endif
+    return &isa_base::kick;
 }
 
 const char* pair_loop_isa() {
@@ -467,106 +475,6 @@ bool Simulation::sound_after_kick(bool kicked_sound) const {
     return bad == 0;
 }
 
-namespace {
-/// The arrays of the corotating half kick (a Vec3 is 3 doubles).
-struct KickArrays {
-    double* x;
-    double* v;
-    double* w;
-    const double* f;
-    const double* tau;
-    const double* g;          ///< f_grav
-    const std::uint8_t* active;
-    const double* kv;         ///< h / m (Simulation::m_kick_v)
-    const double* kw;         ///< h / I
-};
-
-struct KickSums {
-    double sum = 0.0; ///< probe: the magnitudes of x, v, w (as written) and f_grav, summed
-    double u2 = 0.0;  ///< drift: the largest |v - Omega x|^2 of an active grain (x before it)
-};
-
-/// The corotating half kick of every grain: v += (h/m)(f + R f_grav), w += (h/I) tau
-/// (twice: both again, the put-off kick and this one in one pass, v + dv + dv rounding as
-/// two passes would), then with drift x += dt v. An inactive grain keeps its values. The
-/// same operations in the same order as the kick written with Eigen (R f_grav is
-/// ((R00 g0 + R01 g1) + R02 g2), ...), on flat arrays in a free function: as a lambda
-/// capturing by reference the pass reloaded the spin, dt and the flags through the
-/// closure after every store. With drift it takes the largest |v - Omega x|^2 (x before the
-/// drift) for the list's motion bound (Simulation::drifted), with probe the sum of the
-/// magnitudes sound_after_kick() would test. Vectorised across grains (omp simd, the AoS
-/// arrays by permutes) it was slower on the machine measured: 13.7 % of the step against
-/// 11.4-12.9 % (bench/RESULTS.md, fourteenth pass).
-template <bool kDrift, bool kTwice, bool kProbe>
-KickSums kick_pass(const KickArrays& a, std::size_t n, const std::array<double, 9>& rot,
-                   double dt, const std::array<double, 3>& spin) {
-    double* __restrict X = a.x;
-    double* __restrict V = a.v;
-    double* __restrict W = a.w;
-    const double* __restrict F = a.f;
-    const double* __restrict T = a.tau;
-    const double* __restrict G = a.g;
-    const std::uint8_t* __restrict A = a.active;
-    const double* __restrict KV = a.kv;
-    const double* __restrict KW = a.kw;
-    const double r00 = rot[0], r01 = rot[1], r02 = rot[2], r10 = rot[3], r11 = rot[4],
-                 r12 = rot[5], r20 = rot[6], r21 = rot[7], r22 = rot[8];
-    const double ox = spin[0], oy = spin[1], oz = spin[2];
-    // (|x| + |v|) + (|w| + |g|), summed over the components
-    auto mag = [](const double* x, const double* v, const double* w, const double* g) {
-        double m[3];
-        for (int c = 0; c < 3; ++c)
-            m[c] = (std::abs(x[c]) + std::abs(v[c])) + (std::abs(w[c]) + std::abs(g[c]));
-        return (m[0] + m[1]) + m[2];
-    };
-    double sum = 0.0, u2 = 0.0;
-#pragma omp parallel for if(n >= 20000) schedule(static) reduction(+ : sum) reduction(max : u2)
-    for (std::size_t i = 0; i < n; ++i) {
-        const std::size_t i3 = 3 * i;
-        if (!A[i]) {
-            if constexpr (kProbe) sum += mag(X + i3, V + i3, W + i3, G + i3);
-            continue;
-        }
-        const double g0 = G[i3], g1 = G[i3 + 1], g2 = G[i3 + 2];
-        const double fv = KV[i], fw = KW[i];
-        const double dv0 = fv * (F[i3] + ((r00 * g0 + r01 * g1) + r02 * g2));
-        const double dv1 = fv * (F[i3 + 1] + ((r10 * g0 + r11 * g1) + r12 * g2));
-        const double dv2 = fv * (F[i3 + 2] + ((r20 * g0 + r21 * g1) + r22 * g2));
-        const double dw0 = fw * T[i3], dw1 = fw * T[i3 + 1], dw2 = fw * T[i3 + 2];
-        double v[3] = {V[i3] + dv0, V[i3 + 1] + dv1, V[i3 + 2] + dv2};
-        double w[3] = {W[i3] + dw0, W[i3 + 1] + dw1, W[i3 + 2] + dw2};
-        if constexpr (kTwice) {
-            v[0] += dv0;
-            v[1] += dv1;
-            v[2] += dv2;
-            w[0] += dw0;
-            w[1] += dw1;
-            w[2] += dw2;
-        }
-        V[i3] = v[0];
-        V[i3 + 1] = v[1];
-        V[i3 + 2] = v[2];
-        W[i3] = w[0];
-        W[i3 + 1] = w[1];
-        W[i3 + 2] = w[2];
-        double x[3] = {X[i3], X[i3 + 1], X[i3 + 2]};
-        if constexpr (kDrift) {
-            const double ux = v[0] - (oy * x[2] - oz * x[1]);
-            const double uy = v[1] - (oz * x[0] - ox * x[2]);
-            const double uz = v[2] - (ox * x[1] - oy * x[0]);
-            const double q = (ux * ux + uy * uy) + uz * uz;
-            u2 = q > u2 ? q : u2;
-            for (int c = 0; c < 3; ++c) x[c] = x[c] + dt * v[c];
-            X[i3] = x[0];
-            X[i3 + 1] = x[1];
-            X[i3 + 2] = x[2];
-        }
-        if constexpr (kProbe) sum += mag(x, v, w, G + i3);
-    }
-    return {sum, u2};
-}
-} // namespace
-
 void Simulation::step_corotating(bool may_defer) {
     State& s = state;
     const std::size_t n = s.size();
@@ -588,13 +496,26 @@ void Simulation::step_corotating(bool may_defer) {
     // With drift the pass also takes the largest |v - Omega x|^2 (x before the drift) against
     // the frame turning at the body's spin Omega (drifted()).
     double u2max = 0.0;
-    const KickArrays arrays{s.x.data()->data(),   s.v.data()->data(),   s.w.data()->data(),
-                            s.f.data()->data(),   s.tau.data()->data(), f_grav.data()->data(),
-                            s.active.data(),      m_kick_v.data(),      m_kick_w.data()};
+    KickArgs ka;
+    ka.x = s.x.data()->data();
+    ka.v = s.v.data()->data();
+    ka.w = s.w.data()->data();
+    ka.f = s.f.data()->data();
+    ka.tau = s.tau.data()->data();
+    ka.g = f_grav.data()->data();
+    ka.active = s.active.data();
+    ka.kv = m_kick_v.data();
+    ka.kw = m_kick_w.data();
+    ka.n = n;
+    ka.dt = dt;
+    const KickFn kick = select_kick();
     auto half_kick = [&](auto drift, auto twice, auto probe) -> std::uint64_t {
-        const KickSums k = kick_pass<decltype(drift)::value, decltype(twice)::value,
-                                     decltype(probe)::value>(arrays, n, gravity_rotation, dt,
-                                                             gravity_spin);
+        ka.rot = gravity_rotation; // as it is at this kick (the second comes after the turn)
+        ka.spin = gravity_spin;
+        ka.drift = decltype(drift)::value;
+        ka.twice = decltype(twice)::value;
+        ka.probe = decltype(probe)::value;
+        const KickSums k = kick(ka);
         if constexpr (decltype(drift)::value) u2max = k.u2;
         return std::uint64_t(!(k.sum < 0x1p250));
     };
