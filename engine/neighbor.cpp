@@ -361,20 +361,29 @@ void NeighborList::build(const State& s) {
     partition(s, true);
 }
 
-bool NeighborList::far_closed_after(const State& s) {
-    if (m_far_room > 0.0) return false;
+namespace {
+
+/// What one pass over the far pairs [near, np) found: whether one is in contact (the pair
+/// loop's own test, |d|^2 < (r_i + r_j)^2), and, when none is, the least dist^2 - rs^2 and
+/// the largest dist^2 and rs.
+struct FarScan {
+    bool closed = false;
+    double num = std::numeric_limits<double>::infinity(), d2max = 0.0, rsmax = 0.0;
+};
+
+/// In chunks, with no branch inside a chunk (one test per chunk, not per pair); stops at
+/// the first chunk with a closed pair.
+FarScan scan_far(const State& s, const std::vector<std::uint32_t>& pi,
+                 const std::vector<std::uint32_t>& pj, std::size_t near) {
     const double* __restrict X = reinterpret_cast<const double*>(s.x.data());
     const double* __restrict R = s.r.data();
     const std::size_t np = pi.size();
-    // the test of far_closed(), with the least dist^2 - (r_i + r_j)^2 and the largest
-    // dist^2 and r_i + r_j: (|d| - rs) = (dist^2 - rs^2) / (|d| + rs) is at least the least
-    // numerator over the largest denominator
     constexpr std::size_t kChunk = 256;
-    double num = std::numeric_limits<double>::infinity(), d2max = 0.0, rsmax = 0.0;
+    FarScan out;
     for (std::size_t k0 = near; k0 < np; k0 += kChunk) {
         const std::size_t k1 = std::min(np, k0 + kChunk);
         bool any = false;
-        double lo = num, hd = 0.0, hr = 0.0;
+        double lo = out.num, hd = 0.0, hr = 0.0;
         for (std::size_t k = k0; k < k1; ++k) {
             const std::size_t i3 = 3 * std::size_t(pi[k]), j3 = 3 * std::size_t(pj[k]);
             const double dx = X[i3] - X[j3], dy = X[i3 + 1] - X[j3 + 1], dz = X[i3 + 2] - X[j3 + 2];
@@ -387,41 +396,37 @@ bool NeighborList::far_closed_after(const State& s) {
             hr = rs > hr ? rs : hr;
         }
         if (any) {
-            m_far_room = -1.0;
-            return true;
+            out.closed = true;
+            return out;
         }
-        num = std::min(num, lo);
-        d2max = std::max(d2max, hd);
-        rsmax = std::max(rsmax, hr);
+        out.num = std::min(out.num, lo);
+        out.d2max = std::max(out.d2max, hd);
+        out.rsmax = std::max(out.rsmax, hr);
     }
-    // no far pair: none can close before the next partition (which resets the room)
-    // (rounded down: the numerators' rounding is below the slack of dist^2 + rs^2)
-    const double den = std::sqrt(d2max) + rsmax;
-    m_far_room = near >= np ? std::numeric_limits<double>::infinity()
-                            : (num - kSlack * (d2max + rsmax * rsmax)) / den * (1.0 - kSlack);
+    return out;
+}
+
+} // namespace
+
+bool NeighborList::far_closed_after(const State& s) {
+    if (m_far_room > 0.0) return false;
+    const FarScan f = scan_far(s, pi, pj, near);
+    if (f.closed) {
+        m_far_room = -1.0;
+        return true;
+    }
+    // (|d| - rs) = (dist^2 - rs^2) / (|d| + rs) is at least the least numerator over the
+    // largest denominator, rounded down (the numerators' rounding is below the slack of
+    // dist^2 + rs^2). No far pair: none can close before the next partition, which resets
+    // the room.
+    const double den = std::sqrt(f.d2max) + f.rsmax;
+    m_far_room = near >= pi.size()
+                     ? std::numeric_limits<double>::infinity()
+                     : (f.num - kSlack * (f.d2max + f.rsmax * f.rsmax)) / den * (1.0 - kSlack);
     return false;
 }
 
-bool NeighborList::far_closed(const State& s) const {
-    const double* __restrict X = reinterpret_cast<const double*>(s.x.data());
-    const double* __restrict R = s.r.data();
-    const std::size_t np = pi.size();
-    // in chunks, with no branch inside a chunk (one test per chunk, not per pair)
-    constexpr std::size_t kChunk = 256;
-    for (std::size_t k0 = near; k0 < np; k0 += kChunk) {
-        const std::size_t k1 = std::min(np, k0 + kChunk);
-        bool any = false;
-        for (std::size_t k = k0; k < k1; ++k) {
-            const std::size_t i3 = 3 * std::size_t(pi[k]), j3 = 3 * std::size_t(pj[k]);
-            const double dx = X[i3] - X[j3], dy = X[i3 + 1] - X[j3 + 1], dz = X[i3 + 2] - X[j3 + 2];
-            const double dist2 = (dx * dx + dy * dy) + dz * dz;
-            const double rs = R[pi[k]] + R[pj[k]];
-            any |= !(dist2 >= rs * rs);
-        }
-        if (any) return true;
-    }
-    return false;
-}
+bool NeighborList::far_closed(const State& s) const { return scan_far(s, pi, pj, near).closed; }
 
 void NeighborList::partition(const State& s, bool fresh) {
     const std::size_t np = pi.size();
