@@ -16,7 +16,6 @@
 #include <cmath>
 #include <span>
 #include <sstream>
-#include <type_traits>
 
 namespace rubble {
 
@@ -487,7 +486,7 @@ void Simulation::step_corotating(bool may_defer) {
     // twice: the last step's second half kick, put off, and this step's first (the same
     // forces, and the same rotation: nothing turns it between), in one pass.
     // The kicked velocities are held in registers and stored once (v + dv + dv rounds
-    // as the two passes would); drift and twice are compile-time flags. The factors h/m
+    // as the two passes would; engine/kick.cpp, compiled flags per call). The factors h/m
     // and h/I come from kick_factors() inside advance() (the same divisions, made once a
     // call). With probe the pass also sums the magnitudes of what sound_after_kick()
     // would read of x, v, w (as written) and f_grav (as read): it returns nonzero unless
@@ -509,27 +508,20 @@ void Simulation::step_corotating(bool may_defer) {
     ka.n = n;
     ka.dt = dt;
     const KickFn kick = select_kick();
-    auto half_kick = [&](auto drift, auto twice, auto probe) -> std::uint64_t {
+    auto half_kick = [&](bool drift, bool twice, bool probe) -> std::uint64_t {
         ka.rot = gravity_rotation; // as it is at this kick (the second comes after the turn)
         ka.spin = gravity_spin;
-        ka.drift = decltype(drift)::value;
-        ka.twice = decltype(twice)::value;
-        ka.probe = decltype(probe)::value;
+        ka.drift = drift;
+        ka.twice = twice;
+        ka.probe = probe;
         const KickSums k = kick(ka);
-        if constexpr (decltype(drift)::value) u2max = k.u2;
+        if (drift) u2max = k.u2;
         return std::uint64_t(!(k.sum < 0x1p250));
     };
     // 1. half kick with the forces of the current positions (after the last step's second,
     // if it was put off); 2. drift. The probe when the kick may be put off past a check.
     const bool probe = may_defer && check && !evaluate;
-    std::uint64_t kicked_bad = 0;
-    if (probe)
-        kicked_bad = m_kick_pending ? half_kick(std::true_type{}, std::true_type{}, std::true_type{})
-                                    : half_kick(std::true_type{}, std::false_type{}, std::true_type{});
-    else if (m_kick_pending)
-        half_kick(std::true_type{}, std::true_type{}, std::false_type{});
-    else
-        half_kick(std::true_type{}, std::false_type{}, std::false_type{});
+    const std::uint64_t kicked_bad = half_kick(true, m_kick_pending, probe);
     m_kick_pending = false;
     // The body has turned by its spin over dt; the list's frame with it.
     {
@@ -577,7 +569,7 @@ void Simulation::step_corotating(bool may_defer) {
         m_kick_pending = true;
         return;
     }
-    half_kick(std::false_type{}, std::false_type{}, std::false_type{});
+    half_kick(false, false, false);
     // The body's spin for the next interval, from the full-step velocities.
     if (evaluate) spin_frame();
     // 7. guards.
