@@ -48,7 +48,18 @@ struct PairSource {
     /// Packed grain records (pack_grains()), or nullptr: stage from x, v, w and r.
     const double* pack = nullptr;
     std::size_t n = 0; ///< slots (where the packed spins start)
+    /// Ask for the pair data kStreamAhead pairs on as each tile is evaluated (a hint: the
+    /// same bits), up to pair np: the history tile, the per-pair constants, the slots and
+    /// the region pairs. The processor measured does not fetch these sequential streams
+    /// ahead by itself well enough once they come from memory (bench/RESULTS.md, "Issue 6,
+    /// fifteenth pass").
+    bool prefetch = false;
+    std::size_t np = 0; ///< pairs in the arrays (the hints go no further)
 };
+
+/// How far ahead of the tile being evaluated PairSource::prefetch asks for the pair data:
+/// 16 tiles (a block of 128 pairs). At 100 000 grains 8, 16 and 32 tiles gave the same.
+inline constexpr std::size_t kStreamAhead = 16 * kHistoryTile;
 
 /// The packed grain records the AVX-512 staging reads: for slot i, 8 doubles at
 /// pack + 8 i (x y z r vx vy vz r: one cache line), and 4 at pack + 8 n + 4 i
@@ -297,6 +308,24 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
         double* __restrict Hny = src.h[7] + at;
         double* __restrict Hnz = src.h[8] + at;
         double* __restrict Hage = src.h[9] + at;
+        if (src.prefetch && k0 + b0 + kStreamAhead < src.np) {
+            const std::size_t q = k0 + b0 + kStreamAhead; // a tile's first pair
+            const double* h = src.h[0] + (q / kT) * kTileDoubles;
+            for (std::size_t c = 0; c < 10; ++c) // the tile's ten columns: one line each
+                __builtin_prefetch(h + c * kT, 1, 3);
+            // the constants the variant reads (a tile's: one line each), the slots and the
+            // region pairs (half a line)
+            if constexpr (kCohesion) {
+                __builtin_prefetch(src.ca + q, 0, 3);
+                __builtin_prefetch(src.rp + q, 0, 3);
+            }
+            if constexpr (kRolling) {
+                __builtin_prefetch(src.rr + q, 0, 3);
+                __builtin_prefetch(src.ir + q, 0, 3);
+            }
+            __builtin_prefetch(src.pi + q, 0, 3);
+            __builtin_prefetch(src.pj + q, 0, 3);
+        }
 #pragma omp simd
         for (std::size_t l = 0; l < kT; ++l) {
             const std::size_t b = b0 + l; // the pair in the block (B), lane l of the tile

@@ -42,6 +42,8 @@ PairLoopResult loop(const PairLoopArgs& a, const ContactParams& p, double dt) {
     }
     PairSource src{a.pi, a.pj, a.rp, a.ca, a.rr, a.ir, a.x, a.v, a.w, a.r, {}};
     for (int c = 0; c < 10; ++c) src.h[c] = a.h[c];
+    src.prefetch = prefetch;
+    src.np = np;
 #if defined(__AVX512F__)
     if (a.pack) { // records for the vector staging (the base copy stages from the arrays)
         constexpr std::size_t kChunk = 4096;
