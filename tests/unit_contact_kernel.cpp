@@ -575,9 +575,10 @@ TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithCohesionAndRolling) {
     check_pair_loop<true, false, true>(14);
 }
 
-// The partner prefetch (pair_loop.hpp, kPrefetchFrom) is a hint: with it on, every copy
-// of the loop, direct and gathered, packed or not, gives the bits it gives with it off,
-// on a clump large enough for the hint to run; and both give the scalar reference's bits
+// The partner prefetch and the pair data's stream hints (pair_loop.hpp, kPrefetchFrom;
+// contact_kernel.hpp, kStreamAhead) are hints: with them on, every copy
+// of the loop, direct and gathered, packed or not, gives the bits it gives with them off,
+// on a clump large enough for the hints to run; and both give the scalar reference's bits
 // (the clumps of the tests above are too small for the hinted path).
 TEST(ContactKernel, PartnerPrefetchChangesNoBit) {
     Rng rng(11);
