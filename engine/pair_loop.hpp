@@ -61,10 +61,11 @@ struct PairLoopArgs {
 /// "Issue 6, ninth pass").
 inline constexpr std::size_t kPrefetchFrom = 15000;
 
-/// The process-wide default of PairLoopArgs::prefetch (on; pair_loop_args reads it):
-/// `bench scaling --prefetch` times the contacts with it off and on, in turns.
-void set_partner_prefetch(bool on);
-bool partner_prefetch();
+/// The process-wide default of PairLoopArgs::prefetch (on; pair_loop_args reads it), the
+/// one switch of both hints above (the partners' records and sums, the pair data's
+/// streams): `bench scaling --prefetch` times the contacts with it off and on, in turns.
+void set_pair_loop_hints(bool on);
+bool pair_loop_hints();
 
 /// Doubles per slot of the pair loop's packed grain records (contact_kernel.hpp,
 /// pack_grains).

@@ -89,12 +89,12 @@ void force_pair_loop(PairLoopFn fn) {
 }
 
 namespace {
-bool g_partner_prefetch = true;
+bool g_pair_loop_hints = true;
 } // namespace
 
-void set_partner_prefetch(bool on) { g_partner_prefetch = on; }
+void set_pair_loop_hints(bool on) { g_pair_loop_hints = on; }
 
-bool partner_prefetch() { return g_partner_prefetch; }
+bool pair_loop_hints() { return g_pair_loop_hints; }
 
 double* PackBuffer::get(std::size_t n) {
     m_store.resize(kPackDoubles * n + 8);
@@ -110,7 +110,7 @@ PairLoopArgs pair_loop_args(const State& s, NeighborList& nl) {
     a.w = reinterpret_cast<const double*>(s.w.data());
     a.r = s.r.data();
     a.n = s.size();
-    a.prefetch = g_partner_prefetch;
+    a.prefetch = g_pair_loop_hints;
     a.pi = nl.pi.data();
     a.pj = nl.pj.data();
     a.rp = nl.regions.data();

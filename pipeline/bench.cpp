@@ -286,18 +286,18 @@ struct ScalingBenchOptions {
     int rounds = 7;
     double block_steps = 600000.0; ///< grain-steps per timing block
     int threads = 1;
-    bool prefetch = false; ///< time the contacts with the partner prefetch off and on instead
+    bool prefetch = false; ///< time the contacts with the pair loop's hints off and on instead
     int quench = 0;        ///< velocity resets in the first half of the settle (spin_and_settle)
 };
 
 /// The contacts alone (one evaluation at the state, as bench step's contacts_ms: the
-/// springs are not advanced) with the pair loop's partner prefetch (pair_loop.hpp,
-/// kPrefetchFrom) off and on: per ball and round one block of each, in alternating order,
-/// in process CPU time; prints each round's on/off ratio and their medians. The hint
-/// applies from kPrefetchFrom grains on; below it both blocks run the same code.
+/// springs are not advanced) with the pair loop's prefetch hints (pair_loop.hpp,
+/// kPrefetchFrom: the partners' records and sums, the pair data's streams) off and on: per ball and round one block of each, in alternating order,
+/// in process CPU time; prints each round's on/off ratio and their medians. The hints
+/// apply from kPrefetchFrom grains on; below it both blocks run the same code.
 int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const ScalingBenchOptions& o) {
     const std::size_t nb = sims.size();
-    const bool was = partner_prefetch();
+    const bool was = pair_loop_hints();
     std::vector<std::vector<double>> ratio(nb);
     std::printf("%6s %9s %12s %12s %9s\n", "round", "grains", "off_ms", "on_ms", "on/off");
     for (int r = 0; r < o.rounds; ++r)
@@ -308,7 +308,7 @@ int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const Scaling
             double t[2];
             for (int u = 0; u < 2; ++u) {
                 const int v = (r + u) % 2; // 0: off, 1: on; each first in every other round
-                set_partner_prefetch(v == 1);
+                set_pair_loop_hints(v == 1);
                 const double c0 = process_cpu_seconds();
                 for (std::uint64_t q = 0; q < calls; ++q) s.refresh_forces();
                 t[v] = (process_cpu_seconds() - c0) / double(calls);
@@ -318,15 +318,15 @@ int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const Scaling
                         1e3 * t[1], t[1] / t[0]);
             std::fflush(stdout);
         }
-    set_partner_prefetch(was);
+    set_pair_loop_hints(was);
     std::printf("%9s %14s %12s %12s\n", "grains", "on/off(med)", "on/off(min)", "on/off(max)");
     for (std::size_t b = 0; b < nb; ++b) {
         const auto [lo, hi] = std::minmax_element(ratio[b].begin(), ratio[b].end());
         std::printf("%9zu %14.3f %12.3f %12.3f\n", sims[b]->state.size(), median(ratio[b]), *lo,
                     *hi);
     }
-    std::printf("on/off: contacts with the partner prefetch over without (pair_loop.hpp: from %zu "
-                "grains on; below, the same code twice)\n",
+    std::printf("on/off: contacts with the pair loop's prefetch hints (partners, pair data streams) over "
+                "without (pair_loop.hpp: from %zu grains on; below, the same code twice)\n",
                 kPrefetchFrom);
     return 0;
 }
@@ -450,7 +450,7 @@ void register_bench_commands(CLI::App& app,
         ->capture_default_str()
         ->check(CLI::Range(0, 1000));
     sg->add_flag("--prefetch", sc.prefetch,
-                 "instead: the contacts alone with the pair loop's partner prefetch off and on, "
+                 "instead: the contacts alone with the pair loop's prefetch hints off and on, "
                  "in turns (its gain)");
     bind(sg, [] { return bench_scaling(sc); });
     register_gravity_bench(b, bind);

@@ -580,7 +580,7 @@ TEST(ContactKernel, PairLoopBitwiseEqualToScalarLoopWithCohesionAndRolling) {
 // of the loop, direct and gathered, packed or not, gives the bits it gives with them off,
 // on a clump large enough for the hints to run; and both give the scalar reference's bits
 // (the clumps of the tests above are too small for the hinted path).
-TEST(ContactKernel, PartnerPrefetchChangesNoBit) {
+TEST(ContactKernel, PairLoopHintsChangeNoBit) {
     Rng rng(11);
     const std::size_t n = kPrefetchFrom + 500;
     // as dense as the 300-grain clumps above
@@ -608,9 +608,9 @@ TEST(ContactKernel, PartnerPrefetchChangesNoBit) {
                 NeighborList off = nl, on = nl;
                 std::vector<Vec3> f0, t0, f1, t1;
                 PairLoopResult r0, r1;
-                set_partner_prefetch(false);
+                set_pair_loop_hints(false);
                 run_pair_loop(fn, direct, packed ? &buffer : nullptr, s, off, p, 1e-4, f0, t0, r0);
-                set_partner_prefetch(true);
+                set_pair_loop_hints(true);
                 run_pair_loop(fn, direct, packed ? &buffer : nullptr, s, on, p, 1e-4, f1, t1, r1);
                 ASSERT_GT(r0.contacts, n);
                 ASSERT_EQ(r0.contacts, contacts);
