@@ -451,7 +451,7 @@ void register_bench_commands(CLI::App& app,
         ->check(CLI::Range(0, 1000));
     sg->add_flag("--prefetch", sc.prefetch,
                  "instead: the contacts alone with the pair loop's prefetch hints off and on, "
-                 "in turns (its gain)");
+                 "in turns (their gain)");
     bind(sg, [] { return bench_scaling(sc); });
     register_gravity_bench(b, bind);
     register_accuracy_bench(b, bind);
