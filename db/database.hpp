@@ -70,7 +70,7 @@ struct HoldRow {
     double mass_fraction = 0.0; ///< main body mass over the initial total mass
     std::int64_t fragments = 0; ///< components other than the main body
     double kinetic = 0.0;       ///< kinetic energy [rho R^5 pi rho G]
-    double elastic = 0.0;       ///< Hertz elastic energy [rho R^5 pi rho G]
+    double elastic = 0.0;       ///< Hertz elastic plus cohesive potential energy [rho R^5 pi rho G]
     double gravitational = 0.0; ///< gravitational energy [rho R^5 pi rho G]
     double max_overlap = 0.0;   ///< largest xi / min(r_i, r_j)
     std::int64_t contacts = 0;  ///< closed contacts

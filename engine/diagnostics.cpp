@@ -23,6 +23,10 @@ Energies energies(const Simulation& sim) {
         const double xi = s.r[i] + s.r[j] - (s.x[i] - s.x[j]).norm();
         if (xi <= 0.0) continue;
         e.elastic += hertz_energy(p.k_n, xi);
+        if (p.cohesion()) {
+            const double sigma = p.sigma_yy[std::size_t(region_pair(s.region[i], s.region[j]))];
+            e.cohesive -= pair_constants(s.r[i], s.r[j], s.m[i], s.m[j]).coh_area * sigma * xi;
+        }
         const History h = nl.hist.get(k);
         const double kt = p.kt_ratio * hertz_tangent_stiffness(p.k_n, xi);
         e.spring += 0.5 * kt * h.s.squaredNorm();

@@ -14,11 +14,17 @@ struct Energies {
     double kinetic_spin = 0.0;        ///< sum I w^2 / 2
     double elastic = 0.0;             ///< Hertz energy sum (2/5) k_n xi^{5/2}
     double spring = 0.0;              ///< tangential and rotational spring energy
+    /// Cohesive potential U_c = -sum F_c xi over the closed contacts, F_c = coh_area sigma_yy
+    /// the constant attraction of MODEL 3.1 (its force -dU_c/dx_i = -F_c n); <= 0
+    double cohesive = 0.0;
     double gravitational = 0.0;       ///< -sum G m_i m_j / d_ij
     Vec3 momentum = Vec3::Zero();     ///< sum m v
     Vec3 angular_momentum = Vec3::Zero(); ///< sum m x cross v + I w (about the origin)
-    /// Kinetic plus elastic plus gravitational (springs excluded: they are dissipative).
-    double total() const { return kinetic_translation + kinetic_spin + elastic + gravitational; }
+    /// Kinetic plus elastic plus cohesive plus gravitational (springs excluded: they are
+    /// dissipative): the Hamiltonian of an undamped, frictionless body.
+    double total() const {
+        return kinetic_translation + kinetic_spin + elastic + cohesive + gravitational;
+    }
 };
 
 /// Computes energies and momenta of the simulation's current state.

@@ -95,7 +95,10 @@ struct HoldRecord {
     double mass_fraction = 0.0; ///< main body mass over the initial total mass
     std::size_t fragments = 0;  ///< components other than the main body
     double kinetic = 0.0;       ///< kinetic energy, translation plus spin [rho R^5 pi rho G]
-    double elastic = 0.0;       ///< Hertz elastic energy [rho R^5 pi rho G]
+    /// Contact potential energy: Hertz elastic plus the cohesive potential (-F_c xi per closed
+    /// contact, negative), Energies::elastic + Energies::cohesive, so that kinetic + elastic
+    /// + gravitational is the total energy with cohesion on [rho R^5 pi rho G]
+    double elastic = 0.0;
     double gravitational = 0.0; ///< gravitational energy [rho R^5 pi rho G]
     double max_overlap = 0.0;   ///< largest xi / min(r_i, r_j)
     std::size_t contacts = 0;   ///< closed contacts

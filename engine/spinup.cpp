@@ -32,7 +32,7 @@ void end_hold(Simulation& sim, const SpinUpParams& p, SpinUpState& st) {
     r.mass_fraction = c.mass_fraction;
     r.fragments = c.fragments;
     r.kinetic = e.kinetic_translation + e.kinetic_spin;
-    r.elastic = e.elastic;
+    r.elastic = e.elastic + e.cohesive; // the contacts' potential: Hertz plus cohesion
     r.gravitational = e.gravitational;
     r.max_overlap = sim.stats.max_overlap;
     r.contacts = sim.stats.contacts;
