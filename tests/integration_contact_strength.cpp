@@ -39,7 +39,9 @@ Scene small_scene() {
     })"));
 }
 
-std::string shared_packings() { return std::string(RUBBLE_BINARY) + "-test-packings"; }
+std::string shared_packings() {
+    return std::string(RUBBLE_BINARY) + "-test-packings";
+}
 
 /// MODEL 3.4, written out: sigma_t = sigma_c / tan(35 deg), sigma_yy = sigma_t sqrt(3) /
 /// (0.63 cos 45 deg).
@@ -65,19 +67,24 @@ TEST(ContactStrength, CoreShellPairsGetTheInterfaceStrengthInASetUpRun) {
     State& s = sim.state;
     // at rest, with no spring stretched yet: the contact force is the normal force alone,
     // elastic plus cohesion (no dashpot, no tangential or rolling term)
-    for (std::size_t i = 0; i < s.size(); ++i) s.v[i] = s.w[i] = Vec3::Zero();
+    for (std::size_t i = 0; i < s.size(); ++i)
+        s.v[i] = s.w[i] = Vec3::Zero();
     sim.refresh_forces();
 
     // the reference labels: centre within R_b of the centre of mass
     Vec3 com = Vec3::Zero();
     double mass = 0.0;
-    for (std::size_t i = 0; i < s.size(); ++i) com += s.m[i] * s.x[i], mass += s.m[i];
+    for (std::size_t i = 0; i < s.size(); ++i)
+        com += s.m[i] * s.x[i], mass += s.m[i];
     com /= mass;
     std::vector<bool> in_core(s.size());
-    for (std::size_t i = 0; i < s.size(); ++i) in_core[i] = (s.x[i] - com).norm() < 0.6;
+    for (std::size_t i = 0; i < s.size(); ++i)
+        in_core[i] = (s.x[i] - com).norm() < 0.6;
     auto reference = [&](std::size_t i, std::size_t j) {
-        if (in_core[i] && in_core[j]) return mapped(0.01);
-        if (!in_core[i] && !in_core[j]) return mapped(0.1);
+        if (in_core[i] && in_core[j])
+            return mapped(0.01);
+        if (!in_core[i] && !in_core[j])
+            return mapped(0.1);
         return mapped(0.05); // one of each: the interface
     };
 
@@ -88,7 +95,8 @@ TEST(ContactStrength, CoreShellPairsGetTheInterfaceStrengthInASetUpRun) {
     std::size_t mismatched = 0;
     for (std::size_t k = 0; k < nl.size(); ++k) {
         const std::uint32_t i = nl.pi[k], j = nl.pj[k];
-        if ((s.x[i] - s.x[j]).norm() >= s.r[i] + s.r[j]) continue;
+        if ((s.x[i] - s.x[j]).norm() >= s.r[i] + s.r[j])
+            continue;
         const double ref = reference(i, j);
         const double used = sim.contact.sigma_yy[std::size_t(nl.regions[k])];
         ++counts[in_core[i] + in_core[j]];
@@ -105,7 +113,8 @@ TEST(ContactStrength, CoreShellPairsGetTheInterfaceStrengthInASetUpRun) {
                 mismatched);
     EXPECT_EQ(mismatched, 0u);
     // every kind of contact is there in numbers
-    for (std::size_t c = 0; c < 3; ++c) EXPECT_GT(counts[c], 30u) << "region pair " << c;
+    for (std::size_t c = 0; c < 3; ++c)
+        EXPECT_GT(counts[c], 30u) << "region pair " << c;
 
     // 2. the forces the pair loop made with them: on every grain, the sum over its closed
     // contacts of (k_n xi^{3/2} - 2 pi r_i^2 r_j^2 / (r_i^2 + r_j^2) sigma_yy) n, by brute force
@@ -116,9 +125,11 @@ TEST(ContactStrength, CoreShellPairsGetTheInterfaceStrengthInASetUpRun) {
             const Vec3 d = s.x[i] - s.x[j];
             const double dist = d.norm();
             const double xi = s.r[i] + s.r[j] - dist;
-            if (xi <= 0.0) continue;
+            if (xi <= 0.0)
+                continue;
             const double ri2 = s.r[i] * s.r[i], rj2 = s.r[j] * s.r[j];
-            const double fc = 2.0 * 3.14159265358979323846 * ri2 * rj2 / (ri2 + rj2) * reference(i, j);
+            const double fc =
+                2.0 * 3.14159265358979323846 * ri2 * rj2 / (ri2 + rj2) * reference(i, j);
             const Vec3 F = (sim.contact.k_n * xi * std::sqrt(xi) - fc) * (d / dist);
             f[i] += F;
             f[j] -= F;
@@ -129,13 +140,14 @@ TEST(ContactStrength, CoreShellPairsGetTheInterfaceStrengthInASetUpRun) {
     std::size_t worst_slot = 0;
     for (std::size_t i = 0; i < s.size(); ++i) {
         const double e = (s.f[i] - f[i]).norm();
-        if (e > worst) worst = e, worst_slot = i;
+        if (e > worst)
+            worst = e, worst_slot = i;
     }
     std::printf("contact forces against the reference: worst |f - f_ref| %.3e (slot %zu), "
                 "%.3e of the largest cohesive force %.3e\n",
                 worst, worst_slot, worst / scale, scale);
     // round-off of sums of a few terms of size ~scale: measured ~1e-16 of it; the
     // strengths differ by half of it and more
-    EXPECT_LT(worst, 1e-12 * scale) << "slot " << worst_slot << " ("
-                                    << (in_core[worst_slot] ? "core" : "shell") << ")";
+    EXPECT_LT(worst, 1e-12 * scale)
+        << "slot " << worst_slot << " (" << (in_core[worst_slot] ? "core" : "shell") << ")";
 }

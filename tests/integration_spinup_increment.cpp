@@ -37,7 +37,9 @@ Scene small_scene() {
     })"));
 }
 
-std::string shared_packings() { return std::string(RUBBLE_BINARY) + "-test-packings"; }
+std::string shared_packings() {
+    return std::string(RUBBLE_BINARY) + "-test-packings";
+}
 
 } // namespace
 
@@ -72,7 +74,8 @@ TEST(SpinUp, HoldEndIncrementAddsInertiaTimesDOmegaToTheMainBody) {
     double mass = 0.0;
     std::size_t members = 0;
     for (std::size_t i = 0; i < a.size(); ++i) {
-        if (!c.main[i] || !a.active[i]) continue;
+        if (!c.main[i] || !a.active[i])
+            continue;
         com += a.m[i] * a.x[i];
         mass += a.m[i];
         ++members;
@@ -99,8 +102,8 @@ TEST(SpinUp, HoldEndIncrementAddsInertiaTimesDOmegaToTheMainBody) {
     std::printf("main body %zu of %zu grains; dL (%.6e, %.6e, %.6e), I z dOmega (%.6e, %.6e, "
                 "%.6e), relative error %.2e; off-axis part of I z %.2e of I_zz, grain spins' "
                 "share %.2e\n",
-                members, a.size(), dL.x(), dL.y(), dL.z(), expected.x(), expected.y(),
-                expected.z(), rel, std::hypot(I(0, 2), I(1, 2)) / I(2, 2), own / I(2, 2));
+                members, a.size(), dL.x(), dL.y(), dL.z(), expected.x(), expected.y(), expected.z(),
+                rel, std::hypot(I(0, 2), I(1, 2)) / I(2, 2), own / I(2, 2));
     // a real packing: I z is not exactly along z, and the grains' own inertia matters
     EXPECT_GT(std::hypot(I(0, 2), I(1, 2)), 1e-6 * I(2, 2));
     EXPECT_GT(own, 1e-3 * I(2, 2));

@@ -23,7 +23,8 @@ Eigen::Matrix3d body_inertia(const State& s, const std::vector<std::uint8_t>& me
                              const Vec3& c) {
     Eigen::Matrix3d I = Eigen::Matrix3d::Zero();
     for (std::size_t i = 0; i < s.size(); ++i) {
-        if (!member[i] || !s.active[i]) continue;
+        if (!member[i] || !s.active[i])
+            continue;
         const Vec3 d = s.x[i] - c;
         I += s.m[i] * (d.squaredNorm() * Eigen::Matrix3d::Identity() - d * d.transpose()) +
              0.4 * s.m[i] * s.r[i] * s.r[i] * Eigen::Matrix3d::Identity();
@@ -36,7 +37,8 @@ Vec3 centre_of_mass(const State& s, const std::vector<std::uint8_t>& member) {
     Vec3 mx = Vec3::Zero();
     double m = 0.0;
     for (std::size_t i = 0; i < s.size(); ++i) {
-        if (!member[i] || !s.active[i]) continue;
+        if (!member[i] || !s.active[i])
+            continue;
         mx += s.m[i] * s.x[i];
         m += s.m[i];
     }
@@ -46,11 +48,12 @@ Vec3 centre_of_mass(const State& s, const std::vector<std::uint8_t>& member) {
 /// Angular momentum about c of the active members of b minus that of a, taken grain by grain
 /// (m d x (v_b - v_a) + (2/5) m r^2 (w_b - w_a)), so that the large L of the spin before the
 /// increment does not cost digits.
-Vec3 angular_momentum_change(const State& a, const State& b, const std::vector<std::uint8_t>& member,
-                             const Vec3& c) {
+Vec3 angular_momentum_change(const State& a, const State& b,
+                             const std::vector<std::uint8_t>& member, const Vec3& c) {
     Vec3 dL = Vec3::Zero();
     for (std::size_t i = 0; i < a.size(); ++i) {
-        if (!member[i] || !a.active[i]) continue;
+        if (!member[i] || !a.active[i])
+            continue;
         dL += a.m[i] * (a.x[i] - c).cross(b.v[i] - a.v[i]) +
               0.4 * a.m[i] * a.r[i] * a.r[i] * (b.w[i] - a.w[i]);
     }
@@ -87,8 +90,10 @@ TEST(SpinUp, IncrementAddsInertiaTimesDOmegaOfAngularMomentum) {
     const std::size_t n = before.size();
     // the main body: all but every seventh grain (debris); every eleventh grain inactive
     std::vector<std::uint8_t> member(n, 1);
-    for (std::size_t i = 0; i < n; i += 7) member[i] = 0;
-    for (std::size_t i = 3; i < n; i += 11) before.active[i] = 0;
+    for (std::size_t i = 0; i < n; i += 7)
+        member[i] = 0;
+    for (std::size_t i = 3; i < n; i += 11)
+        before.active[i] = 0;
     const Vec3 com = centre_of_mass(before, member);
     const Eigen::Matrix3d I = body_inertia(before, member, com);
     // the body is lopsided: I z has x and y components of more than a percent of I_zz
@@ -97,7 +102,8 @@ TEST(SpinUp, IncrementAddsInertiaTimesDOmegaOfAngularMomentum) {
     // the grains' own inertia is a part of I_zz far above round-off
     double own = 0.0;
     for (std::size_t i = 0; i < n; ++i)
-        if (member[i] && before.active[i]) own += 0.4 * before.m[i] * before.r[i] * before.r[i];
+        if (member[i] && before.active[i])
+            own += 0.4 * before.m[i] * before.r[i] * before.r[i];
     ASSERT_GT(own, 1e-4 * Iz.z());
 
     for (const double d_omega : {5.5e-3, -2e-2, 0.3}) {
@@ -108,8 +114,8 @@ TEST(SpinUp, IncrementAddsInertiaTimesDOmegaOfAngularMomentum) {
         const double rel = (dL - expected).norm() / expected.norm();
         std::printf("dOmega %+.4f: dL (%.6e, %.6e, %.6e), I z dOmega (%.6e, %.6e, %.6e), "
                     "relative error %.2e (grain spins' share of I_zz %.2e)\n",
-                    d_omega, dL.x(), dL.y(), dL.z(), expected.x(), expected.y(), expected.z(),
-                    rel, own / Iz.z());
+                    d_omega, dL.x(), dL.y(), dL.z(), expected.x(), expected.y(), expected.z(), rel,
+                    own / Iz.z());
         // round-off: each grain's v_b - v_a carries a rounding of |v| ~ 1 against a change of
         // |dOmega| |d| ~ 5e-3, about 1e-14 relative; measured 1e-15 to 1e-14
         EXPECT_LT(rel, 1e-12) << "dOmega " << d_omega;
@@ -117,14 +123,16 @@ TEST(SpinUp, IncrementAddsInertiaTimesDOmegaOfAngularMomentum) {
         Vec3 dP = Vec3::Zero();
         double mass = 0.0;
         for (std::size_t i = 0; i < n; ++i) {
-            if (!member[i] || !before.active[i]) continue;
+            if (!member[i] || !before.active[i])
+                continue;
             dP += before.m[i] * (after.v[i] - before.v[i]);
             mass += before.m[i];
         }
         EXPECT_LT(dP.norm(), 1e-12 * mass * std::abs(d_omega));
         // debris and inactive grains are left exactly as they were
         for (std::size_t i = 0; i < n; ++i) {
-            if (member[i] && before.active[i]) continue;
+            if (member[i] && before.active[i])
+                continue;
             EXPECT_EQ(after.v[i], before.v[i]) << "slot " << i;
             EXPECT_EQ(after.w[i], before.w[i]) << "slot " << i;
         }
