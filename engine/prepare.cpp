@@ -4,8 +4,10 @@
 #include "engine/h5file.hpp"
 #include "engine/measure.hpp"
 
+#include <Eigen/Eigenvalues>
 #include <cmath>
 #include <stdexcept>
+#include <string>
 
 namespace rubble {
 
@@ -63,6 +65,44 @@ double outer_radius(const State& s) {
     return r;
 }
 
+// Stretches the cloud along the principal axes of its second moments about the centre of
+// mass, each by sqrt(lambda_max / lambda_k) >= 1, so that the moments become isotropic.
+// Only stretched, so no pair comes closer than it was: no overlap is made. Serial sums.
+void make_isotropic(State& s) {
+    Vec3 c = Vec3::Zero();
+    double mt = 0.0;
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        c += s.m[i] * s.x[i];
+        mt += s.m[i];
+    }
+    c /= mt;
+    Eigen::Matrix3d T = Eigen::Matrix3d::Zero();
+    for (std::size_t i = 0; i < s.size(); ++i) {
+        const Vec3 y = s.x[i] - c;
+        T += s.m[i] * y * y.transpose();
+    }
+    const Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(T);
+    const Eigen::Vector3d l = es.eigenvalues();
+    if (!(l.minCoeff() > 0.0)) return;
+    const double lmax = l.maxCoeff();
+    const Eigen::Vector3d stretch(std::sqrt(lmax / l[0]), std::sqrt(lmax / l[1]),
+                                  std::sqrt(lmax / l[2]));
+    const Eigen::Matrix3d A =
+        es.eigenvectors() * stretch.asDiagonal() * es.eigenvectors().transpose();
+    for (auto& x : s.x) x = c + A * (x - c);
+}
+
+// Dynamical radius sqrt(5 I_mean / 2M) of all grains.
+double dynamical_radius(const State& s) {
+    std::vector<std::uint8_t> every(s.size(), 1);
+    const BodyMeasure b = measure_body(s, every);
+    return std::sqrt(2.5 * (b.moments[0] + b.moments[1] + b.moments[2]) / 3.0 / b.mass);
+}
+
+// The filling fraction the report gives after scaling to the dynamical radius (the interior
+// fraction is scale-free): centres within 0.8 of the dynamical radius.
+double interior_filling(const State& s) { return filling_fraction(s, 0.8 * dynamical_radius(s)); }
+
 } // namespace
 
 State prepare_packing(State cloud, const ContactParams& contact, double dt,
@@ -70,11 +110,18 @@ State prepare_packing(State cloud, const ContactParams& contact, double dt,
                       PackingReport& report,
                       const std::function<void(const std::string&, const Simulation&)>& progress) {
     if (contact.cohesion() || contact.friction() || contact.rolling())
-        throw std::invalid_argument("prepare_packing: contacts must be frictionless and cohesionless");
+        throw std::invalid_argument(
+            "prepare_packing: the contact parameters must be frictionless and cohesionless "
+            "(the preparation's friction is PreparationParams::mu)");
+    if (!(p.mu >= 0.0))
+        throw std::invalid_argument("preparation.mu: must be >= 0, got " + std::to_string(p.mu));
     double rmean = 0.0;
     for (double r : cloud.r) rmean += r;
     rmean /= double(cloud.size());
-    Simulation sim(std::move(cloud), contact, std::move(gravity), dt, 0.3 * rmean);
+    if (p.isotropic_cloud) make_isotropic(cloud);
+    ContactParams cp = contact;
+    cp.mu = p.mu; // the preparation's own friction (docs/defaults.md, "Packing")
+    Simulation sim(std::move(cloud), cp, std::move(gravity), dt, 0.3 * rmean);
     sim.gravity_every = p.gravity_every;
     sim.guards.max_overlap = p.max_overlap;
     auto steps_for = [&](double t) {
@@ -92,7 +139,9 @@ State prepare_packing(State cloud, const ContactParams& contact, double dt,
     // 2. collapse with drag.
     sim.prep.drag = p.drag;
     run("collapse", steps_for(p.collapse_time), [](std::uint64_t, std::uint64_t) {});
-    // 3. compaction: a rigid wall from the outer radius down to R, then held.
+    // 3. compaction: a rigid wall from the outer radius down towards R, stopped once the
+    // interior reaches the target filling fraction (or the wall pressure its bound), held,
+    // then withdrawn slowly (a sudden release lets the compressed surface spring out).
     centre(sim.state, false);
     sim.forces_valid = sim.gravity_valid = false;
     sim.neighbors.builds = 0;
@@ -100,18 +149,35 @@ State prepare_packing(State cloud, const ContactParams& contact, double dt,
     sim.prep.wall_k = contact.k_n;
     sim.prep.wall_gamma = contact.gamma_n;
     const std::uint64_t nshrink = steps_for(p.compaction_time);
-    bool jammed = false;
+    bool stopped = false;
     double rw = r0;
+    report.wall_stop_filling = 0.0;
+    report.wall_stop_pressure = 0.0;
     run("compaction", nshrink, [&](std::uint64_t k, std::uint64_t n) {
-        if (!jammed && k % std::uint64_t(p.gravity_every) == 0 &&
-            wall_pressure(sim.state, rw, sim.prep.wall_k) > p.wall_pressure)
-            jammed = true;
-        if (!jammed) rw = r0 + (p.radius - r0) * double(k + 1) / double(n);
+        if (!stopped && k % std::uint64_t(p.gravity_every) == 0) {
+            // serial measurements: the decision is the same on any number of threads
+            const double pw = wall_pressure(sim.state, rw, sim.prep.wall_k);
+            const double phi = p.target_filling > 0.0 ? interior_filling(sim.state) : 0.0;
+            if (pw > p.wall_pressure || (p.target_filling > 0.0 && phi >= p.target_filling)) {
+                stopped = true;
+                report.wall_stop_pressure = pw;
+                report.wall_stop_filling =
+                    p.target_filling > 0.0 ? phi : interior_filling(sim.state);
+            }
+        }
+        if (!stopped) rw = r0 + (p.radius - r0) * double(k + 1) / double(n);
         sim.prep.wall_radius = rw;
     });
+    if (!stopped) {
+        report.wall_stop_pressure = wall_pressure(sim.state, rw, sim.prep.wall_k);
+        report.wall_stop_filling = interior_filling(sim.state);
+    }
     report.wall_radius = rw;
     run("wall hold", steps_for(p.wall_hold_time), [](std::uint64_t, std::uint64_t) {});
-    // relaxation: wall and drag removed.
+    run("release", steps_for(p.release_time), [&](std::uint64_t k, std::uint64_t n) {
+        sim.prep.wall_radius = rw * (1.0 + p.release_expansion * double(k + 1) / double(n));
+    });
+    // relaxation: wall and drag removed (the preparation's friction kept).
     sim.prep.wall_radius = 0.0;
     sim.prep.drag = 0.0;
     sim.forces_valid = false;
@@ -167,6 +233,8 @@ void write_packing(const std::string& path, const State& s, const std::string& k
     f.set_attr("filling_fraction_outer", r.filling_fraction_outer);
     f.set_attr("outer_radius", r.outer_radius);
     f.set_attr("wall_radius", r.wall_radius);
+    f.set_attr("wall_stop_filling", r.wall_stop_filling);
+    f.set_attr("wall_stop_pressure", r.wall_stop_pressure);
     f.set_attr("dynamical_radius", r.dynamical_radius);
     f.set_attr("ellipticity", r.ellipticity);
     f.set_attr("max_overlap", r.max_overlap);
@@ -200,6 +268,8 @@ State read_packing(const std::string& path, const std::string& key, PackingRepor
         r->filling_fraction_outer = f.attr_double("filling_fraction_outer");
         r->outer_radius = f.attr_double("outer_radius");
         r->wall_radius = f.attr_double("wall_radius");
+        r->wall_stop_filling = f.attr_double("wall_stop_filling");
+        r->wall_stop_pressure = f.attr_double("wall_stop_pressure");
         r->dynamical_radius = f.attr_double("dynamical_radius");
         r->ellipticity = f.attr_double("ellipticity");
         r->max_overlap = f.attr_double("max_overlap");

@@ -18,13 +18,26 @@ struct PreparationParams {
     double collapse_time = 10.0;    ///< stage 2 duration [1/sqrt(pi rho G)]
     double drag = 0.5;              ///< drag rate in stages 2-3 [sqrt(pi rho G)]
     double compaction_time = 4.0;   ///< stage 3: wall radius shrinks linearly to R
-    double wall_hold_time = 1.0;    ///< stage 3: wall held at R
+    double wall_hold_time = 1.0;    ///< stage 3: wall held where it stopped
+    double release_time = 1.0;      ///< stage 3: the wall withdrawn slowly, drag on
+    double release_expansion = 0.02; ///< stage 3: the wall's radius grows by this fraction
     double relax_time = 2.0;        ///< after the wall is removed, no drag but the dashpot
     double radius = 1.0;            ///< final wall radius R
-    /// The wall stops shrinking once the pressure on it exceeds this [pi rho^2 G R^2]:
-    /// polydisperse frictionless grains jam near phi = 0.64 in the bulk but looser at a
-    /// wall, so a wall forced all the way to R (where sum r^3 = 0.63 R^3) would crush them.
-    double wall_pressure = 1.0;
+    /// The wall stops shrinking once the interior filling fraction (filling_fraction of the
+    /// centres within 0.8 of the dynamical radius, what the report gives) reaches this;
+    /// 0: by the wall pressure alone.
+    double target_filling = 0.63;
+    /// The wall also stops once the pressure on it exceeds this [pi rho^2 G R^2]: a bound
+    /// that keeps a packing which cannot reach target_filling from being crushed.
+    double wall_pressure = 10.0;
+    /// Sliding friction of the contacts in stages 2-3 and the relaxation (a preparation
+    /// device: frictional grains jam looser than frictionless ones; rolling, cohesion and
+    /// the run's own friction stay off until the spin-up).
+    double mu = 0.3;
+    /// Stage 1 postscript: the cloud is stretched along its principal axes (never shrunk)
+    /// so that its second moments are isotropic, removing the random ellipsoidal seed that
+    /// the collapse would otherwise amplify into an elongated body.
+    bool isotropic_cloud = true;
     int gravity_every = 50;         ///< gravity cadence during preparation
     double max_overlap = 0.05;      ///< overlap guard (fraction of the smaller radius)
 };
@@ -36,6 +49,8 @@ struct PackingReport {
                                     ///< (after scaling; total over the R sphere is 0.63 / (R_dyn/R)^3)
     double outer_radius;            ///< max |x_i| + r_i after relaxation [R]
     double wall_radius;             ///< radius where the wall stopped [R]
+    double wall_stop_filling;       ///< interior filling fraction when the wall stopped
+    double wall_stop_pressure;      ///< pressure on the wall when it stopped [pi rho^2 G R^2]
     double dynamical_radius;        ///< sqrt(5 I_mean / 2M) before lengths were scaled to R [R]
     double ellipticity;             ///< DEEVE ellipticity of the whole packing
     double max_overlap;             ///< largest overlap over the smaller radius
@@ -50,7 +65,8 @@ struct PackingReport {
 double filling_fraction(const State& s, double radius);
 
 /// Runs stages 2-4 on a cloud (stage 1 is random_cloud). The contact parameters must be
-/// frictionless and cohesionless (MODEL 7.6: friction and cohesion start at spin-up).
+/// frictionless and cohesionless (MODEL 7.6: friction and cohesion of the run start at
+/// spin-up); the preparation's own sliding friction is `p.mu`.
 /// `progress(stage, sim)` is called now and then. Returns the prepared state.
 State prepare_packing(State cloud, const ContactParams& contact, double dt,
                       std::unique_ptr<Gravity> gravity, const PreparationParams& p,

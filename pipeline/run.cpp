@@ -84,7 +84,9 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
     pp.drag = s.preparation.drag;
     pp.compaction_time = s.preparation.compaction_time;
     pp.relax_time = s.preparation.relax_time;
+    pp.target_filling = s.preparation.target_filling;
     pp.wall_pressure = s.preparation.wall_pressure;
+    pp.mu = s.preparation.mu;
     pp.max_overlap = s.time.max_overlap;
     pp.gravity_every = s.preparation.gravity_every;
     if (!quiet)
@@ -104,10 +106,14 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
     sync_path(tmp);
     std::filesystem::rename(tmp, path);
     if (!quiet)
-        std::printf("packing: filling fraction %.4f (centres within 0.8 R), wall stopped at %.4f, "
-                    "dynamical radius %.4f scaled to 1, outer radius %.4f, ellipticity %.4g -> %s\n",
-                    report.filling_fraction, report.wall_radius, report.dynamical_radius,
-                    report.outer_radius, report.ellipticity, path.c_str());
+        std::printf("packing: filling fraction %.4f (centres within 0.8 R), wall stopped at %.4f "
+                    "(interior %.4f, pressure %.3g), dynamical radius %.4f scaled to 1, outer "
+                    "radius %.4f, ellipticity %.4g, %.1f s -> %s\n",
+                    report.filling_fraction, report.wall_radius, report.wall_stop_filling,
+                    report.wall_stop_pressure, report.dynamical_radius, report.outer_radius,
+                    report.ellipticity,
+                    std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(),
+                    path.c_str());
     return packed;
 }
 
@@ -326,9 +332,14 @@ nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpStat
                     {"filling_fraction", prep.filling_fraction},
                     {"filling_fraction_outer", prep.filling_fraction_outer},
                     {"outer_radius", prep.outer_radius},
+                    {"filling_fraction_within", 0.8},
                     {"wall_radius", prep.wall_radius},
+                    {"wall_stop_filling", prep.wall_stop_filling},
+                    {"wall_stop_pressure", prep.wall_stop_pressure},
                     {"dynamical_radius_before_scaling", prep.dynamical_radius},
-                    {"ellipticity", prep.ellipticity}};
+                    {"ellipticity", prep.ellipticity},
+                    {"max_overlap", prep.max_overlap},
+                    {"contacts", prep.contacts}};
     r["scene"] = to_json(s);
     return r;
 }

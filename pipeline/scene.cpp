@@ -172,10 +172,18 @@ constexpr Key kKeys[] = {
      "drag rate during collapse and compaction [sqrt(pi rho G)]", kPacking},
     {RUBBLE_KEY(preparation.compaction_time), above(0),
      "the wall shrinks to R over this time [1/sqrt(pi rho G)]", kPacking},
+    {RUBBLE_KEY(preparation.target_filling), closed_open(0, 0.74),
+     "the wall stops shrinking once the interior filling fraction (grain volume of the centres "
+     "within 0.8 of the dynamical radius, as result.json reports it) reaches this; 0 = by "
+     "preparation.wall_pressure alone", kPacking},
     {RUBBLE_KEY(preparation.wall_pressure), above(0),
-     "the wall stops shrinking once its pressure exceeds this [pi rho^2 G R^2]", kPacking},
+     "the wall also stops once its pressure exceeds this [pi rho^2 G R^2]", kPacking},
     {RUBBLE_KEY(preparation.relax_time), above(0),
      "relaxation after the wall is removed [1/sqrt(pi rho G)]", kPacking},
+    {RUBBLE_KEY(preparation.mu), at_least(0),
+     "sliding friction of the contacts during collapse, compaction and relaxation (a "
+     "preparation device: frictional grains jam looser; the run's friction starts at spin-up)",
+     kPacking},
     {RUBBLE_KEY(preparation.gravity_every), at_least(1),
      "steps between gravity evaluations during preparation", kPacking},
 

@@ -106,8 +106,10 @@ struct PreparationSpec {
     double collapse_time = 10.0;     ///< gravitational collapse with drag
     double drag = 0.5;               ///< drag rate during collapse and compaction [1/time]
     double compaction_time = 4.0;    ///< wall shrinks to R over this time
-    double wall_pressure = 1.0;      ///< the wall stops once its pressure exceeds this
+    double target_filling = 0.63;    ///< the wall stops once the interior filling fraction reaches this
+    double wall_pressure = 10.0;     ///< the wall also stops once its pressure exceeds this
     double relax_time = 2.0;         ///< after the wall is removed
+    double mu = 0.3;                 ///< sliding friction of the preparation's contacts
     int gravity_every = 50;          ///< gravity cadence during preparation
 
     bool operator==(const PreparationSpec&) const = default; ///< every member equal

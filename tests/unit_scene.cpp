@@ -304,7 +304,7 @@ Scene every_value_changed() {
     s.gravity = {"direct", "corotating", 0.6, 5, 0.002, 0.7, 1e-3, 0.05};
     s.time = {40.0, 0.1};
     s.escape.removal_radius = 4.0;
-    s.preparation = {3.0, 12.0, 0.4, 5.0, 1.0, 20};
+    s.preparation = {3.0, 12.0, 0.4, 5.0, 0.6, 1.5, 20.0, 0.2, 40};
     return s;
 }
 
