@@ -76,6 +76,10 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     v("contact/eta_r", c.eta_r);
     v("contact/sigma_yy", c.sigma_yy);
     v("contact/clamp_normal", c.clamp_normal);
+    // added with model version 5: a file without them was written by an engine whose
+    // springs were carried by the tilt alone and whose limits were on |f_n| (lab, net)
+    v.optional("contact/turning_springs", c.turning_springs);
+    v.optional("contact/repulsive_limit", c.repulsive_limit);
 
     NeighborList& nl = sim.neighbors;
     v("neighbors/skin", nl.skin);
@@ -348,6 +352,8 @@ void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
         return std::find(ld.absent.begin(), ld.absent.end(), name) == ld.absent.end();
     };
     const bool has_near = has("neighbors/near");
+    if (!has("contact/turning_springs")) sim.contact.turning_springs = false;
+    if (!has("contact/repulsive_limit")) sim.contact.repulsive_limit = false;
     if (!has("neighbors/partitions")) nl.partitions = 0;
     const bool has_reach = has("neighbors/motion") && has("neighbors/reach");
     const std::array<double, 16> motion = nl.motion;

@@ -118,18 +118,34 @@ struct ContactBlock {
                                  (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
-/// A spring (h) turned by NormalRotation(n_prev, n) = (k, c, 1 + c), with its arithmetic,
-/// into o; zero for a contact's first evaluation. Both springs (s and M) turn so.
+/// A spring (h) carried with the pair into o: turned by NormalRotation(n_prev, n) = (k, c,
+/// 1 + c) (the tilt), then about n by tw (the twirl: twirl(), or twirl_tangent() for the
+/// spring s, which is put back into the tangent plane after), with the reference's
+/// arithmetic; zero for a contact's first evaluation.
+template <bool kTangent>
 [[gnu::always_inline]] inline void turn_spring(bool first, double kx, double ky, double kz,
-                                               double c, double opc, double hx, double hy,
+                                               double c, double opc, const Twirl& tw, double nx,
+                                               double ny, double nz, double hx, double hy,
                                                double hz, double& ox, double& oy, double& oz) {
     const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
-    const double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
-    const double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
-    const double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
+    double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
+    double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
+    double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
+    if constexpr (kTangent)
+        twirl_tangent(tw, nx, ny, nz, rx, ry, rz);
+    else
+        twirl(tw, nx, ny, nz, rx, ry, rz);
     ox = blend(first, 0.0, rx);
     oy = blend(first, 0.0, ry);
     oz = blend(first, 0.0, rz);
+}
+
+/// a where the mask m is all ones, b where it is zero: blend() with the mask made outside the
+/// vector loop (a select on a loop-invariant bool inside it stops GCC 12 vectorising the loop:
+/// "control flow in loop").
+[[gnu::always_inline]] inline double blend_mask(std::uint64_t m, double a, double b) {
+    return std::bit_cast<double>((std::bit_cast<std::uint64_t>(a) & m) |
+                                 (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
 #if defined(__AVX512F__)
@@ -278,6 +294,8 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
     const double k_n = p.k_n, gamma_n = p.gamma_n, kt_ratio = p.kt_ratio, mu = p.mu;
     const double mu_r = p.mu_r, eta_r = p.eta_r;
     const bool clamp = p.clamp_normal;
+    const std::uint64_t repulsive = std::uint64_t(0) - std::uint64_t(p.repulsive_limit); // mask
+    const double twirl_q = twirl_factor(p.turning_springs, dt);
     alignas(64) double tail[3][kT]; // the last tile's constants, zero past the block
     for (std::size_t t = 0; t < tiles; ++t) {
         const std::size_t b0 = t * kT, at = (k0 / kT + t) * kTileDoubles; // pair k0 + b0's tile
@@ -348,6 +366,7 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
             // 3.1 normal
             double fn = k_n * xi * sqrt_xi - gamma_n * vn;
             fn = (clamp && fn < 0.0) ? 0.0 : fn;
+            const double fn_rep = std::max(0.0, fn); // max(f_e + f_d, 0): (0 < fn) ? fn : 0
             if constexpr (kCohesion) {
                 fn -= CA[l] * B.sig[b];
             }
@@ -355,7 +374,7 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
             double tix = 0.0, tiy = 0.0, tiz = 0.0;
             double tjx = 0.0, tjy = 0.0, tjz = 0.0;
             if constexpr (kFriction || kRolling) {
-                const double fn_abs = std::abs(fn);
+                const double fn_lim = blend_mask(repulsive, fn_rep, std::abs(fn)); // F_n of limits
                 const double ax = Hnx[l], ay = Hny[l], az = Hnz[l]; // previous normal
                 const bool first = ((ax * ax + ay * ay) + az * az) == 0.0;
                 // NormalRotation(n_prev, n)
@@ -365,6 +384,8 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
                 const double kn_sqrt_xi = k_n * sqrt_xi;
                 const double wix = B.wix[b], wiy = B.wiy[b], wiz = B.wiz[b];
                 const double wjx = B.wjx[b], wjy = B.wjy[b], wjz = B.wjz[b];
+                const Twirl tw = twirl_of(
+                    twirl_angle(twirl_q, wix + wjx, wiy + wjy, wiz + wjz, nx, ny, nz));
 
                 if constexpr (kFriction) {
                     // 3.2 tangential spring
@@ -378,9 +399,10 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
                     const double vcz = (vrz + (wix * liy - wiy * lix)) - (wjx * ljy - wjy * ljx);
                     const double vcn = (vcx * nx + vcy * ny) + vcz * nz;
                     const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
-                    // s = first ? 0 : rot(h.s)
+                    // s = first ? 0 : twirled_tangent(rot(h.s))
                     double sx, sy, sz;
-                    turn_spring(first, kx, ky, kz, c, opc, Hsx[l], Hsy[l], Hsz[l], sx, sy, sz);
+                    turn_spring<true>(first, kx, ky, kz, c, opc, tw, nx, ny, nz, Hsx[l], Hsy[l], Hsz[l], sx, sy,
+                                sz);
                     const double sn = (sx * nx + sy * ny) + sz * nz;
                     sx = sx - sn * nx;
                     sy = sy - sn * ny;
@@ -391,7 +413,7 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
                     const double kt = kt_ratio * 1.5 * k_n * sqrt_xi;
                     const double mkt = -kt;
                     double ftx = mkt * sx, fty = mkt * sy, ftz = mkt * sz;
-                    const double flim = mu * fn_abs;
+                    const double flim = mu * fn_lim;
                     const double ft2 = (ftx * ftx + fty * fty) + ftz * ftz;
                     const bool slide = ft2 > flim * flim;
                     const double scale = flim / std::sqrt(ft2);
@@ -421,13 +443,14 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
                     const double Rr = RR[l];
                     const double kr = 2.25 * kn_sqrt_xi * mu_r * mu_r * Rr * Rr;
                     const double wrx = wix - wjx, wry = wiy - wjy, wrz = wiz - wjz;
-                    double Mx, My, Mz; // first ? 0 : rot(h.M)
-                    turn_spring(first, kx, ky, kz, c, opc, HMx[l], HMy[l], HMz[l], Mx, My, Mz);
+                    double Mx, My, Mz; // first ? 0 : twirled(rot(h.M))
+                    turn_spring<false>(first, kx, ky, kz, c, opc, tw, nx, ny, nz, HMx[l], HMy[l], HMz[l], Mx, My,
+                                Mz);
                     const double krdt = kr * dt;
                     Mx = Mx - krdt * wrx;
                     My = My - krdt * wry;
                     Mz = Mz - krdt * wrz;
-                    const double mmax = mu_r * Rr * fn_abs;
+                    const double mmax = mu_r * Rr * fn_lim;
                     const double m2 = (Mx * Mx + My * My) + Mz * Mz;
                     const bool full = m2 >= mmax * mmax;
                     const double fs0 = mmax / std::sqrt(m2);

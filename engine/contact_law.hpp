@@ -4,6 +4,7 @@
 
 #include "engine/state.hpp"
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <cstddef>
@@ -26,6 +27,15 @@ struct ContactParams {
     /// When true the elastic plus dashpot part of the normal force is never attractive
     /// (the dashpot cannot pull a separating pair together); cohesion is added after.
     bool clamp_normal = true;
+    /// The springs' frame (MODEL 3.2, scene key contact.spring_frame): true ("turning") turns
+    /// s and M about the current normal by the pair's mean spin about it after the tilt, so
+    /// that a spring stays attached to both grains; false ("lab") carries them by the tilt
+    /// alone, so that a spring in a rigidly spinning body stays fixed in space.
+    bool turning_springs = true;
+    /// The force that sets both limits, mu F_n and mu_r R_r F_n (MODEL 3.2, scene key
+    /// contact.limit_basis): false ("net") F_n = |f_n|, cohesion included; true ("repulsive")
+    /// F_n = max(f_e + f_d, 0), the compressive part without cohesion.
+    bool repulsive_limit = false;
 
     bool cohesion() const { return sigma_yy[0] > 0 || sigma_yy[1] > 0 || sigma_yy[2] > 0; }
     bool friction() const { return mu > 0; }
@@ -81,6 +91,69 @@ struct NormalRotation {
     Vec3 operator()(const Vec3& x) const { return c * x + k.cross(x) + k * (k.dot(x) / opc); }
 };
 
+/// The twirl (MODEL 3.2): the rotation about the current normal n by the pair's mean spin
+/// about it, theta = 0.5 (omega_i + omega_j) . n dt, as a series without a division: cos =
+/// 1 - theta^2 / 2 and sin = theta (1 - theta^2 / 6). It turns by theta + O(theta^5) and
+/// scales a vector by 1 - theta^4 / 24 + O(theta^6): never longer (the twirl cannot pump
+/// energy into a spring) and at the study's theta (spin 1.3, dt 1.3e-4: 1.7e-4) shorter by
+/// 4e-17 a step, below round-off. Only IEEE-exact operations, written once for the reference
+/// and the vector kernel (the same bits).
+struct Twirl {
+    double cs; ///< cos of the turn
+    double sn; ///< sin of the turn
+    double oc; ///< 1 - cos, for the part along n
+};
+/// The twirl of angle theta.
+[[gnu::always_inline]] inline Twirl twirl_of(double theta) {
+    const double t2 = theta * theta;
+    const double h = 0.5 * t2;
+    return {1.0 - h, theta - theta * (t2 * (1.0 / 6.0)), h};
+}
+/// The factor of the twirl's angle: 0.5 dt, or 0 for springs in the lab frame (the twirl is
+/// then the identity). Outside the vector loop: a select in it would stop GCC vectorising
+/// the loop ("control flow in loop").
+inline double twirl_factor(bool turning, double dt) { return turning ? 0.5 * dt : 0.0; }
+/// The twirl's angle, theta = q (w_i + w_j) . n with q = twirl_factor(); w = w_i + w_j.
+[[gnu::always_inline]] inline double twirl_angle(double q, double wx, double wy, double wz,
+                                                 double nx, double ny, double nz) {
+    return q * ((wx * nx + wy * ny) + wz * nz);
+}
+/// Turns (x, y, z) about the unit vector n by tw (Rodrigues: cos x + sin n x x + (1 - cos)
+/// (n . x) n), in place.
+[[gnu::always_inline]] inline void twirl(const Twirl& tw, double nx, double ny, double nz,
+                                         double& x, double& y, double& z) {
+    const double q = tw.oc * ((nx * x + ny * y) + nz * z);
+    const double cx = ny * z - nz * y, cy = nz * x - nx * z, cz = nx * y - ny * x;
+    const double ox = (tw.cs * x + tw.sn * cx) + q * nx;
+    const double oy = (tw.cs * y + tw.sn * cy) + q * ny;
+    const double oz = (tw.cs * z + tw.sn * cz) + q * nz;
+    x = ox;
+    y = oy;
+    z = oz;
+}
+/// twirl() without its part along n, for a spring that is put back into the tangent plane
+/// right after (s): the same vector once projected, three products and a sum fewer.
+[[gnu::always_inline]] inline void twirl_tangent(const Twirl& tw, double nx, double ny, double nz,
+                                                 double& x, double& y, double& z) {
+    const double cx = ny * z - nz * y, cy = nz * x - nx * z, cz = nx * y - ny * x;
+    const double ox = tw.cs * x + tw.sn * cx;
+    const double oy = tw.cs * y + tw.sn * cy;
+    const double oz = tw.cs * z + tw.sn * cz;
+    x = ox;
+    y = oy;
+    z = oz;
+}
+/// twirl_tangent() on a Vec3.
+inline Vec3 twirled_tangent(const Twirl& tw, const Vec3& n, Vec3 v) {
+    twirl_tangent(tw, n.x(), n.y(), n.z(), v.x(), v.y(), v.z());
+    return v;
+}
+/// twirl() on a Vec3.
+inline Vec3 twirled(const Twirl& tw, const Vec3& n, Vec3 v) {
+    twirl(tw, n.x(), n.y(), n.z(), v.x(), v.y(), v.z());
+    return v;
+}
+
 /// The parts of the law that depend on the two grains only, computed as evaluate<>()
 /// computes them (the pair loop keeps them per pair: NeighborList).
 struct PairConstants {
@@ -112,6 +185,7 @@ template <bool kCohesion, bool kFriction, bool kRolling>
     // 3.1 normal: Hertz elastic k_n xi^{3/2} and linear dashpot -gamma_n v_n.
     double fn = p.k_n * g.xi * sqrt_xi - p.gamma_n * vn;
     if (p.clamp_normal && fn < 0.0) fn = 0.0;
+    const double fn_rep = std::max(0.0, fn); // max(f_e + f_d, 0), as (0 < fn) ? fn : 0
     if constexpr (kCohesion) {
         // constant attraction while overlapping: 2 pi r_i^2 r_j^2 / (r_i^2 + r_j^2) sigma_yy
         fn -= pair_constants(g.ri, g.rj, g.mi, g.mj).coh_area * g.sigma_yy;
@@ -121,9 +195,15 @@ template <bool kCohesion, bool kFriction, bool kRolling>
     out.tau_i.setZero();
     out.tau_j.setZero();
     if constexpr (kFriction || kRolling) {
-        const double fn_abs = std::abs(fn);
+        // F_n of the limits (MODEL 3.2): the net normal force, or its repulsive part
+        const double fn_lim = p.repulsive_limit ? fn_rep : std::abs(fn);
         const bool first = h.n.squaredNorm() == 0.0;
+        // the springs are carried with the pair: the tilt (the minimal rotation from the
+        // last normal to this one), then the twirl about this one
         const NormalRotation rot(h.n, n);
+        const Vec3 wsum = g.wi + g.wj;
+        const Twirl tw = twirl_of(twirl_angle(twirl_factor(p.turning_springs, g.dt), wsum.x(),
+                                                   wsum.y(), wsum.z(), n.x(), n.y(), n.z()));
         const double kn_sqrt_xi = p.k_n * sqrt_xi;
 
         if constexpr (kFriction) {
@@ -133,12 +213,12 @@ template <bool kCohesion, bool kFriction, bool kRolling>
             const Vec3 lj = aj * n;
             const Vec3 vc = vrel + g.wi.cross(li) - g.wj.cross(lj);
             const Vec3 vt = vc - vc.dot(n) * n;
-            Vec3 s = first ? Vec3::Zero() : rot(h.s);
+            Vec3 s = first ? Vec3::Zero() : twirled_tangent(tw, n, rot(h.s));
             s -= s.dot(n) * n; // remove round-off drift out of the tangent plane
             s += vt * g.dt;
             const double kt = p.kt_ratio * 1.5 * p.k_n * sqrt_xi;
             Vec3 ft = -kt * s;
-            const double flim = p.mu * fn_abs;
+            const double flim = p.mu * fn_lim;
             const double ft2 = ft.squaredNorm();
             if (ft2 > flim * flim) {
                 const double scale = flim / std::sqrt(ft2);
@@ -157,9 +237,9 @@ template <bool kCohesion, bool kFriction, bool kRolling>
             const double Rr = pc.roll_radius;
             const double kr = 2.25 * kn_sqrt_xi * p.mu_r * p.mu_r * Rr * Rr;
             const Vec3 wrel = g.wi - g.wj;
-            Vec3 M = first ? Vec3::Zero() : rot(h.M);
+            Vec3 M = first ? Vec3::Zero() : twirled(tw, n, rot(h.M));
             M -= kr * g.dt * wrel;
-            const double mmax = p.mu_r * Rr * fn_abs;
+            const double mmax = p.mu_r * Rr * fn_lim;
             const double m2 = M.squaredNorm();
             Vec3 Mt = M;
             if (m2 >= mmax * mmax) {

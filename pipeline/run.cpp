@@ -35,6 +35,8 @@ ContactSettings contact_settings(const Scene& s) {
     cs.mu_r = s.contact.mu_r;
     cs.eta_r = s.contact.eta_r;
     cs.kt_ratio = s.contact.kt_ratio;
+    cs.turning_springs = s.contact.spring_frame == "turning";
+    cs.repulsive_limit = s.contact.limit_basis == "repulsive";
     cs.steps_per_contact = s.time.steps_per_contact;
     return cs;
 }

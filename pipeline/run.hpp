@@ -17,7 +17,7 @@ namespace rubble {
 
 /// Version of the model: changes whenever the same scene would give different results.
 /// Part of every run identity and packing key.
-inline constexpr const char* kModelVersion = "4"; // 2: failure by stall or 3-step lag; 3: rigid-motion list staleness, tree gravity and cadence by accuracy by default; 4: the tree sums its terms in single precision
+inline constexpr const char* kModelVersion = "5"; // 2: failure by stall or 3-step lag; 3: rigid-motion list staleness, tree gravity and cadence by accuracy by default; 4: the tree sums its terms in single precision; 5: springs carried by tilt and twirl (contact.spring_frame), the limits' basis (contact.limit_basis), the packing prepared to 0.63
 
 /// Where a run writes and how it runs.
 struct RunOptions {

@@ -83,6 +83,8 @@ struct Key {
 
 constexpr std::string_view kGravityMethods[] = {"direct", "tree"};
 constexpr std::string_view kGravitySchemes[] = {"impulse", "corotating"};
+constexpr std::string_view kSpringFrames[] = {"turning", "lab"};
+constexpr std::string_view kLimitBases[] = {"net", "repulsive"};
 
 // The path is the member expression, so a row cannot name one key and read another.
 // clang-format off
@@ -134,6 +136,16 @@ constexpr Key kKeys[] = {
      kPacking},
     {RUBBLE_KEY(contact.friction_angle), open(0, 90),
      "theta of sigma_t = sigma_c / tan(theta) [deg]"},
+    {RUBBLE_KEY(contact.spring_frame), unbounded(),
+     "the tangential and rolling springs are carried with the pair by the tilt of the normal and "
+     "the twirl about it by the pair's mean spin (turning: attached to both grains), or by the "
+     "tilt alone (lab: a spring in a rigidly spinning body stays fixed in space)",
+     kRun, kSpringFrames},
+    {RUBBLE_KEY(contact.limit_basis), unbounded(),
+     "the normal force of the sliding and rolling limits mu F_n, mu_r R_r F_n: net, the magnitude of f_n with "
+     "cohesion (the study's text), or repulsive, max(f_e + f_d, 0) without it (adhesive-contact "
+     "practice)",
+     kRun, kLimitBases},
 
     {RUBBLE_KEY(gravity.method), unbounded(), "self-gravity by direct summation or a tree",
      kPacking, kGravityMethods},

@@ -67,6 +67,8 @@ struct ContactSpec {
     double eta_r = 0.3;              ///< rolling damping ratio
     double kt_ratio = 2.0 / 7.0;     ///< k_t over the tangent normal stiffness
     double friction_angle = 35.0;    ///< theta of sigma_t = sigma_c / tan(theta) [deg]
+    std::string spring_frame = "turning"; ///< springs carried by tilt and twirl, or "lab" (tilt only)
+    std::string limit_basis = "net"; ///< friction and rolling limits on |f_n|, or "repulsive"
 
     bool operator==(const ContactSpec&) const = default; ///< every member equal
 };

@@ -13,6 +13,8 @@ ContactParams calibrated_contact(const State& s, const ContactSettings& cs) {
     p.mu_r = cs.mu_r;
     p.eta_r = cs.eta_r;
     p.kt_ratio = cs.kt_ratio;
+    p.turning_springs = cs.turning_springs;
+    p.repulsive_limit = cs.repulsive_limit;
     p.sigma_yy = {cs.sigma_yy, cs.sigma_yy, cs.sigma_yy};
     const double v = escape_speed(kG, sc.total_mass, 1.0);
     p.gamma_n = cs.restitution < 1.0

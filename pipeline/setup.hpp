@@ -18,6 +18,8 @@ struct ContactSettings {
     double mu_r = 0.8;              ///< rolling friction
     double eta_r = 0.3;             ///< rolling damping ratio
     double kt_ratio = 2.0 / 7.0;    ///< k_t over the tangent normal stiffness
+    bool turning_springs = true;    ///< ContactParams::turning_springs (contact.spring_frame)
+    bool repulsive_limit = false;   ///< ContactParams::repulsive_limit (contact.limit_basis)
     double sigma_yy = 0.0;          ///< tensile strength of every contact [stress]
     double steps_per_contact = 30;  ///< time step = Hertz duration / this
 };

@@ -326,7 +326,7 @@ TEST(CheckpointFields, EveryMemberOfTheSavedAggregatesIsListed) {
     EXPECT_EQ(arity<State>(), 10u);
     EXPECT_EQ(arity<SpinUpState>(), 11u);
     EXPECT_EQ(arity<HoldRecord>(), 15u);
-    EXPECT_EQ(arity<ContactParams>(), 8u);
+    EXPECT_EQ(arity<ContactParams>(), 10u);
 }
 
 TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered) {

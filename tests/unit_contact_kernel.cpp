@@ -118,6 +118,8 @@ ContactParams random_params(Rng& rng, int terms) {
                       rng.uniform() < 0.3 ? 0.0 : rng.uniform(0, 1) * p.k_n * 1e-2,
                       rng.uniform(0, 1) * p.k_n};
     p.clamp_normal = rng.uniform() < 0.7;
+    p.turning_springs = rng.uniform() < 0.7; // both frames and both bases, bit for bit
+    p.repulsive_limit = rng.uniform() < 0.5;
     return p;
 }
 

@@ -383,7 +383,8 @@ TEST(SceneJson, EveryKeyIsReadIntoTheFieldItIsWrittenFrom) {
     for (const auto& [pointer, v] : all) {
         std::vector<json> candidates;
         if (v.is_string()) {
-            candidates = {"tree", "direct", "impulse", "corotating"};
+            candidates = {"tree", "direct", "impulse", "corotating", "lab", "turning", "net",
+                          "repulsive"};
         } else if (v.is_number_float()) {
             const double d = v.get<double>();
             candidates = {d * 1.01, d * 0.99, d + 0.01, d + 1};

@@ -492,7 +492,10 @@ TEST(RollingResistance, TorqueGrowsLinearlyWithKrAndSaturatesAtMuRRrFn) {
         const double ri = 1.0, rj = 0.5, mi = 2.0, mj = 0.3, xi = 1e-3, dt = 1e-4;
         Geometry g = resting_geometry(xi, ri, rj, mi, mj, dt);
         const Vec3 wrel(0.3, 1.0, -0.2); // rolling and twisting (x is the normal)
-        g.wi = wrel;
+        // opposite spins: the pair has no mean spin about n, so the springs do not twirl
+        // (contact.spring_frame) and the closed form below holds in either frame
+        g.wi = 0.5 * wrel;
+        g.wj = -0.5 * wrel;
         const double fn = kn * std::pow(xi, 1.5);
         const double Rr = ri * rj / (ri + rj);
         const double kr = 2.25 * (fn / xi) * p.mu_r * p.mu_r * Rr * Rr; // k_n_sec = |f_e| / xi
