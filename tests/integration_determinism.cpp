@@ -319,3 +319,31 @@ TEST(Determinism, CorotatingTreeGravityOnOneAndTwoThreadsGivesTheSameStateDigest
     // The corotating hold: the spin I^-1 L and the change are serial sums.
     tree_at_cadence_on_one_and_two_threads(GravityScheme::Corotating);
 }
+
+TEST(Determinism, EverySpringFrameAndLimitBasisGivesTheSameBitsOnOneAndTwoThreads) {
+    // contact.spring_frame (the twirl) and contact.limit_basis on the parallel path: the
+    // pressed 4500-grain ball of LargeBallOnOneAndTwoThreadsGivesTheSameStateDigest (per-pair
+    // records and the gather on two threads), cohesion on so that the two bases differ; each
+    // choice changes the run.
+    std::vector<std::uint64_t> seen;
+    for (const bool turning : {true, false}) {
+        for (const bool repulsive : {false, true}) {
+            std::uint64_t digest[2] = {0, 0};
+            for (int t = 1; t <= 2; ++t) {
+                Threads threads(t);
+                auto owner = pressed_ball(4500, 1.0, 4, std::make_unique<DirectGravity>(kG));
+                Simulation& sim = *owner;
+                sim.contact.turning_springs = turning;
+                sim.contact.repulsive_limit = repulsive;
+                stir(sim, 5);
+                sim.advance(40);
+                digest[t - 1] = state_digest(sim);
+            }
+            EXPECT_EQ(hex_digest(digest[0]), hex_digest(digest[1]))
+                << "turning " << turning << " repulsive " << repulsive;
+            for (std::uint64_t d : seen)
+                EXPECT_NE(d, digest[0]) << "turning " << turning << " repulsive " << repulsive;
+            seen.push_back(digest[0]);
+        }
+    }
+}
