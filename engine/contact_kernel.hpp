@@ -119,15 +119,15 @@ struct ContactBlock {
 }
 
 /// A spring (h) carried with the pair into o: turned by NormalRotation(n_prev, n) = (k, c,
-/// 1 / (1 + c)) (the tilt), then about n by tw (the twirl: twirl(), or twirl_tangent() for the
+/// 1 + c) (the tilt), then about n by tw (the twirl: twirl(), or twirl_tangent() for the
 /// spring s, which is put back into the tangent plane after), with the reference's
 /// arithmetic; zero for a contact's first evaluation.
 template <bool kTangent>
 [[gnu::always_inline]] inline void turn_spring(bool first, double kx, double ky, double kz,
-                                               double c, double ropc, const Twirl& tw, double nx,
+                                               double c, double opc, const Twirl& tw, double nx,
                                                double ny, double nz, double hx, double hy,
                                                double hz, double& ox, double& oy, double& oz) {
-    const double q = ((kx * hx + ky * hy) + kz * hz) * ropc;
+    const double q = ((kx * hx + ky * hy) + kz * hz) / opc;
     double rx = (c * hx + (ky * hz - kz * hy)) + kx * q;
     double ry = (c * hy + (kz * hx - kx * hz)) + ky * q;
     double rz = (c * hz + (kx * hy - ky * hx)) + kz * q;
@@ -356,8 +356,7 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
             B.closed[b] = closed ? 1 : 0;
             const double dist = std::sqrt(dist2);
             const double xi = rs - dist;
-            const double rdist = 1.0 / dist; // one division a pair, not three
-            const double nx = dx * rdist, ny = dy * rdist, nz = dz * rdist;
+            const double nx = dx / dist, ny = dy / dist, nz = dz / dist;
             B.ov[b] = xi / (rj < ri ? rj : ri); // std::min(ri, rj)
 
             const double sqrt_xi = std::sqrt(xi);
@@ -381,7 +380,7 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
                 // NormalRotation(n_prev, n)
                 const double kx = ay * nz - az * ny, ky = az * nx - ax * nz, kz = ax * ny - ay * nx;
                 const double c = (ax * nx + ay * ny) + az * nz;
-                const double ropc = 1.0 / (1.0 + c);
+                const double opc = 1.0 + c;
                 const double kn_sqrt_xi = k_n * sqrt_xi;
                 const double wix = B.wix[b], wiy = B.wiy[b], wiz = B.wiz[b];
                 const double wjx = B.wjx[b], wjy = B.wjy[b], wjz = B.wjz[b];
@@ -402,7 +401,7 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
                     const double vtx = vcx - vcn * nx, vty = vcy - vcn * ny, vtz = vcz - vcn * nz;
                     // s = first ? 0 : twirled_tangent(rot(h.s))
                     double sx, sy, sz;
-                    turn_spring<true>(first, kx, ky, kz, c, ropc, tw, nx, ny, nz, Hsx[l], Hsy[l], Hsz[l], sx, sy,
+                    turn_spring<true>(first, kx, ky, kz, c, opc, tw, nx, ny, nz, Hsx[l], Hsy[l], Hsz[l], sx, sy,
                                 sz);
                     const double sn = (sx * nx + sy * ny) + sz * nz;
                     sx = sx - sn * nx;
@@ -442,10 +441,10 @@ void evaluate_pairs(const PairSource& src, std::size_t k0, std::size_t count, Co
                 if constexpr (kRolling) {
                     // 3.3 rolling and twisting
                     const double Rr = RR[l];
-                    const double kr = mu_r * mu_r * 2.25 * kn_sqrt_xi * Rr * Rr;
+                    const double kr = 2.25 * kn_sqrt_xi * mu_r * mu_r * Rr * Rr;
                     const double wrx = wix - wjx, wry = wiy - wjy, wrz = wiz - wjz;
                     double Mx, My, Mz; // first ? 0 : twirled(rot(h.M))
-                    turn_spring<false>(first, kx, ky, kz, c, ropc, tw, nx, ny, nz, HMx[l], HMy[l], HMz[l], Mx, My,
+                    turn_spring<false>(first, kx, ky, kz, c, opc, tw, nx, ny, nz, HMx[l], HMy[l], HMz[l], Mx, My,
                                 Mz);
                     const double krdt = kr * dt;
                     Mx = Mx - krdt * wrx;

@@ -85,11 +85,10 @@ inline Vec3 rotate_between(const Vec3& a, const Vec3& b, const Vec3& x) {
 struct NormalRotation {
     Vec3 k;      ///< n_prev x n
     double c;    ///< n_prev . n
-    double ropc; ///< 1 / (1 + c): one division a contact, for both springs
-    explicit NormalRotation(const Vec3& a, const Vec3& b)
-        : k(a.cross(b)), c(a.dot(b)), ropc(1.0 / (1.0 + c)) {}
+    double opc;  ///< 1 + c
+    explicit NormalRotation(const Vec3& a, const Vec3& b) : k(a.cross(b)), c(a.dot(b)), opc(1.0 + c) {}
     /// rotate_between(a, b, x), with the same arithmetic.
-    Vec3 operator()(const Vec3& x) const { return c * x + k.cross(x) + k * (k.dot(x) * ropc); }
+    Vec3 operator()(const Vec3& x) const { return c * x + k.cross(x) + k * (k.dot(x) / opc); }
 };
 
 /// The twirl (MODEL 3.2): the rotation about the current normal n by the pair's mean spin
@@ -236,8 +235,7 @@ template <bool kCohesion, bool kFriction, bool kRolling>
             // C), on the whole relative rotation (omega_i - omega_j) dt.
             const PairConstants pc = pair_constants(g.ri, g.rj, g.mi, g.mj);
             const double Rr = pc.roll_radius;
-            // k_r = 2.25 k_n_sec mu_r^2 R_r^2, the pair-independent factor first
-            const double kr = p.mu_r * p.mu_r * 2.25 * kn_sqrt_xi * Rr * Rr;
+            const double kr = 2.25 * kn_sqrt_xi * p.mu_r * p.mu_r * Rr * Rr;
             const Vec3 wrel = g.wi - g.wj;
             Vec3 M = first ? Vec3::Zero() : twirled(tw, n, rot(h.M));
             M -= kr * g.dt * wrel;

@@ -223,7 +223,7 @@ template <bool kC, bool kF, bool kR> void compare_batches(std::uint64_t seed, Co
             const double dist = std::sqrt(dist2);
             Geometry g;
             g.xi = rs - dist;
-            g.n = d * (1.0 / dist); // as the kernel computes it
+            g.n = d / dist;
             g.ri = q.ri;
             g.rj = q.rj;
             g.mi = q.mi;
@@ -384,7 +384,7 @@ void reference_forces(const State& s, NeighborList& nl, const ContactParams& p, 
         const double dist = std::sqrt(dist2);
         Geometry g;
         g.xi = rs - dist;
-        g.n = d * (1.0 / dist); // as the kernel computes it
+        g.n = d / dist;
         g.ri = s.r[i];
         g.rj = s.r[j];
         g.mi = s.m[i];
