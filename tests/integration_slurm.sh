@@ -72,9 +72,9 @@ say "cluster up: $(sinfo -h -o '%P %D %c %T')"
 slurm_db=$work/slurm/results.db
 mkdir -p "$work/slurm" "$work/local"
 
-# 3 (submitted first): about 220 holds of 400 grains on one CPU, each of 1.5 time units,
-# some 55 s of CPU time (with holds of 0.75 they took 27 s after the packed staging and
-# the kick in registers, 2026-12-14: too close to the check): longer than the latest the
+# 3 (submitted first): about 220 holds of 400 grains on one CPU, each of 3 time units,
+# some 40 s of CPU time (holds of 1.5 took 20 s with model 5's packing and springs, 2026-12-24,
+# and holds of 0.75 27 s on 2026-12-14: too close to the check): longer than the latest the
 # USR1 can come (Slurm checks time limits every 30 s).
 cat > "$work/long.json" << 'EOF'
 {
@@ -82,7 +82,7 @@ cat > "$work/long.json" << 'EOF'
   "base": {
     "particles": 400,
     "cohesion": {"shell": 0.1, "interface": 0.05, "core": 0.01},
-    "spinup": {"omega0": 0.1, "d_omega": 0.005, "hold_time": 1.5},
+    "spinup": {"omega0": 0.1, "d_omega": 0.005, "hold_time": 3.0},
     "stop": {"holds_after_failure": 2},
     "preparation": {"collapse_time": 6.0, "compaction_time": 2.0, "relax_time": 1.0}
   },
