@@ -337,7 +337,7 @@ TEST(CorotatingGravity, UndampedCohesiveSpinningBodyKeepsEnergyAndAngularMomentu
     // Model 5 (the packing of preparation.mu 0.3, the springs' twirl; strengths ten times the
     // study's, 2026-12-24): max |dE|/|U0| 5.9e-5 (5.6e-4 of the contact energy), max |dL|/|L0|
     // 2.8e-4, contacts 930-931, intervals up to 243 steps. Bounds: about 3.4 and 5 times those
-    // (the not-turned frame, measured on the earlier body: 1.2e-3 and 1.4e-2).
+    // (the held gravity not turned, on this body: 1.2e-3 and 1.4e-2, intervals of 3 steps).
     EXPECT_LT(dE, 2e-4);
     EXPECT_LT(dL, 1.5e-3);
 }
