@@ -108,14 +108,20 @@ struct ContactBlock {
     alignas(64) std::int64_t closed[N];        ///< 1 when the pair is in contact, else 0
 };
 
+/// a where the mask m is all ones, b where it is zero: blend() with the mask made outside the
+/// vector loop (a select on a loop-invariant bool inside it stops GCC 12 vectorising the loop:
+/// "control flow in loop").
+[[gnu::always_inline]] inline double blend_mask(std::uint64_t m, double a, double b) {
+    return std::bit_cast<double>((std::bit_cast<std::uint64_t>(a) & m) |
+                                 (std::bit_cast<std::uint64_t>(b) & ~m));
+}
+
 /// c ? a : b, as a bit blend that uses both a and b. With a plain ?: GCC sinks the
 /// computation of a value used by one side into a branch, and then does not
 /// if-convert the branch because its floating-point operations "could trap": the loop
 /// would not vectorise. The blend is exact (it moves bits, it computes nothing).
 [[gnu::always_inline]] inline double blend(bool c, double a, double b) {
-    const std::uint64_t m = std::uint64_t(0) - std::uint64_t(c);
-    return std::bit_cast<double>((std::bit_cast<std::uint64_t>(a) & m) |
-                                 (std::bit_cast<std::uint64_t>(b) & ~m));
+    return blend_mask(std::uint64_t(0) - std::uint64_t(c), a, b);
 }
 
 /// A spring (h) carried with the pair into o: turned by NormalRotation(n_prev, n) = (k, c,
@@ -138,14 +144,6 @@ template <bool kTangent>
     ox = blend(first, 0.0, rx);
     oy = blend(first, 0.0, ry);
     oz = blend(first, 0.0, rz);
-}
-
-/// a where the mask m is all ones, b where it is zero: blend() with the mask made outside the
-/// vector loop (a select on a loop-invariant bool inside it stops GCC 12 vectorising the loop:
-/// "control flow in loop").
-[[gnu::always_inline]] inline double blend_mask(std::uint64_t m, double a, double b) {
-    return std::bit_cast<double>((std::bit_cast<std::uint64_t>(a) & m) |
-                                 (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
 #if defined(__AVX512F__)

@@ -7,6 +7,7 @@
 // actually produces.
 
 #include "pipeline/run.hpp"
+#include "tests/support.hpp"
 #include "pipeline/scene.hpp"
 
 #include <gtest/gtest.h>
@@ -20,14 +21,11 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 
 namespace {
-
-struct Threads {
-    int saved = omp_get_max_threads();
-    explicit Threads(int n) { omp_set_num_threads(n); }
-    ~Threads() { omp_set_num_threads(saved); }
-};
 
 /// The packing of integration_run's small scene (300 grains, a short preparation), from the
 /// cache the integration tests share.
@@ -37,10 +35,6 @@ Scene small_scene() {
       "spinup": {"omega0": 1.16, "hold_time": 0.5, "d_omega": 0.02},
       "preparation": {"collapse_time": 6, "compaction_time": 2, "relax_time": 1}
     })"));
-}
-
-std::string shared_packings() {
-    return std::string(RUBBLE_BINARY) + "-test-packings";
 }
 
 /// MODEL 3.4, written out: sigma_t = sigma_c / tan(35 deg), sigma_yy = sigma_t sqrt(3) /

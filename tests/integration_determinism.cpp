@@ -2,6 +2,7 @@
 // number of threads, and particle order is not part of the physics.
 
 #include "engine/checkpoint.hpp"
+#include "tests/support.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/grains.hpp"
 #include "engine/pair_loop.hpp"
@@ -18,14 +19,11 @@
 #include <numeric>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 
 namespace {
-
-struct Threads {
-    int saved = omp_get_max_threads();
-    explicit Threads(int n) { omp_set_num_threads(n); }
-    ~Threads() { omp_set_num_threads(saved); }
-};
 
 /// Random velocities, a slow rotation and random spins, so that contacts slide, roll,
 /// open and close.

@@ -5,6 +5,7 @@
 // skipped for the previous one.
 
 #include "engine/checkpoint.hpp"
+#include "tests/support.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/grains.hpp"
 #include "engine/h5file.hpp"
@@ -33,15 +34,12 @@
 extern char** environ;
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 namespace fs = std::filesystem;
 
 namespace {
-
-struct Threads {
-    int saved = omp_get_max_threads();
-    explicit Threads(int n) { omp_set_num_threads(n); }
-    ~Threads() { omp_set_num_threads(saved); }
-};
 
 /// The scene of tests/integration_run.cpp: 300 grains; at this writing it fails at hold 6 and
 /// stops after 10 holds of 2100 steps.
@@ -55,9 +53,6 @@ Scene small_scene() {
     return parse_scene(nlohmann::json::parse(kSmallScene));
 }
 
-std::string shared_packings() {
-    return std::string(RUBBLE_BINARY) + "-test-packings";
-}
 std::string root() {
     return std::string(RUBBLE_BINARY) + "-test-runs/restart";
 }

@@ -3,6 +3,7 @@
 // another scene is refused untouched; the packing is prepared once and reused; core labels.
 
 #include "engine/analytic.hpp"
+#include "tests/support.hpp"
 #include "engine/checkpoint.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/h5file.hpp"
@@ -26,15 +27,12 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 namespace fs = std::filesystem;
 
 namespace {
-
-struct Threads {
-    int saved = omp_get_max_threads();
-    explicit Threads(int n) { omp_set_num_threads(n); }
-    ~Threads() { omp_set_num_threads(saved); }
-};
 
 /// 300 grains, a short preparation, spin-up from 1.16 in steps of 0.02: at this writing it
 /// fails by spin deficit at hold 6 and stops after hold 9 (21000 steps, a few seconds).
@@ -49,10 +47,6 @@ Scene small_scene() {
 }
 
 /// The packing cache shared by the tests of this file (prepared by whichever test comes first).
-std::string shared_packings() {
-    return std::string(RUBBLE_BINARY) + "-test-packings";
-}
-
 /// A fresh directory in the build tree for one test.
 std::string fresh_dir(const std::string& name) {
     const std::string d = std::string(RUBBLE_BINARY) + "-test-runs/run/" + name;

@@ -4,6 +4,7 @@
 // files are refused. Layout: docs/checkpoint.md.
 
 #include "engine/checkpoint.hpp"
+#include "tests/support.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/h5file.hpp"
 #include "engine/random.hpp"
@@ -28,15 +29,12 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 namespace fs = std::filesystem;
 
 namespace {
-
-struct Threads {
-    int saved = omp_get_max_threads();
-    explicit Threads(int n) { omp_set_num_threads(n); }
-    ~Threads() { omp_set_num_threads(saved); }
-};
 
 /// A fresh scratch directory in the build tree, for this test only.
 std::string scratch(const std::string& name) {

@@ -2,6 +2,7 @@
 // overlap stop and the non-finite-state stop, each naming what went wrong.
 
 #include "engine/gravity.hpp"
+#include "tests/support.hpp"
 #include "engine/simulation.hpp"
 #include "engine/timestep.hpp"
 
@@ -15,14 +16,11 @@
 #include <string>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 
 namespace {
-
-struct OneThread { // two-particle runs: threads would only cost barriers
-    int saved = omp_get_max_threads();
-    OneThread() { omp_set_num_threads(1); }
-    ~OneThread() { omp_set_num_threads(saved); }
-};
 
 State pair_at(double d, std::uint32_t id0, std::uint32_t id1, double r = 0.05) {
     const double m = 4.0 / 3.0 * M_PI * r * r * r / 0.63;

@@ -2,6 +2,7 @@
 // system, linear and angular momentum with every force on.
 
 #include "engine/diagnostics.hpp"
+#include "tests/support.hpp"
 #include "engine/random.hpp"
 #include "engine/timestep.hpp"
 #include "pipeline/setup.hpp"
@@ -14,16 +15,11 @@
 #include <cstdio>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 
 namespace {
-
-/// Runs a test body on one thread (small systems: thread barriers would dominate),
-/// restoring the thread count afterwards.
-struct OneThread {
-    int saved = omp_get_max_threads();
-    OneThread() { omp_set_num_threads(1); }
-    ~OneThread() { omp_set_num_threads(saved); }
-};
 
 /// Random velocities (each component uniform in [-dv, dv]), a solid rotation omega about z,
 /// a drift u along x and random spins (each component uniform in [-spin, spin]).

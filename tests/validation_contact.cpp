@@ -3,6 +3,7 @@
 // where an external force is needed), plus direct checks of evaluate<>().
 
 #include "engine/contact_law.hpp"
+#include "tests/support.hpp"
 #include "engine/simulation.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/timestep.hpp"
@@ -17,16 +18,11 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 
 namespace {
-
-/// Two-particle runs are far too small for threads (and a loaded machine makes the
-/// barriers cost milliseconds): run them on one thread, restoring the count afterwards.
-struct OneThread {
-    int saved = omp_get_max_threads();
-    OneThread() { omp_set_num_threads(1); }
-    ~OneThread() { omp_set_num_threads(saved); }
-};
 
 /// Two particles: slot 0 (id 0) at the origin, slot 1 (id 1) at distance d along +x.
 /// The pair normal n (from 1 to 0) is then -x.

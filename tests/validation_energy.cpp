@@ -8,6 +8,7 @@
 // conserved quantity, and these tests must not depend on the tangential law.
 
 #include "engine/diagnostics.hpp"
+#include "tests/support.hpp"
 #include "engine/measure.hpp"
 #include "engine/random.hpp"
 #include "engine/spinup.hpp"
@@ -25,14 +26,11 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 
 namespace {
-
-struct OneThread {
-    int saved = omp_get_max_threads();
-    OneThread() { omp_set_num_threads(1); }
-    ~OneThread() { omp_set_num_threads(saved); }
-};
 
 constexpr double kPi = 3.14159265358979323846;
 
@@ -117,10 +115,6 @@ Scene aggregate_scene() {
     s.cohesion.interface = 0.07;
     s.cohesion.core = 0.05;
     return s;
-}
-
-std::string shared_packings() {
-    return std::string(RUBBLE_BINARY) + "-test-packings";
 }
 
 /// Undamped, frictionless, no rolling: Hertz, cohesion and gravity, a Hamiltonian system.

@@ -4,6 +4,7 @@
 // The figures printed here are the ones bench/RESULTS.md ("Packing (issue 28)") quotes.
 
 #include "engine/measure.hpp"
+#include "tests/support.hpp"
 #include "engine/prepare.hpp"
 #include "pipeline/run.hpp"
 #include "pipeline/scene.hpp"
@@ -17,14 +18,11 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 
 namespace {
-
-struct OneThread {
-    int saved = omp_get_max_threads();
-    OneThread() { omp_set_num_threads(1); }
-    ~OneThread() { omp_set_num_threads(saved); }
-};
 
 /// A cache of this test's own, emptied first: the packings are prepared, not read.
 std::string fresh_packings() {

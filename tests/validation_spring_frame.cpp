@@ -5,6 +5,7 @@
 // contact, on the net normal force or on its repulsive part, against their closed forms.
 
 #include "engine/contact_law.hpp"
+#include "tests/support.hpp"
 #include "engine/pair_loop.hpp"
 #include "engine/simulation.hpp"
 
@@ -17,14 +18,11 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 
 namespace {
-
-struct OneThread {
-    int saved = omp_get_max_threads();
-    OneThread() { omp_set_num_threads(1); }
-    ~OneThread() { omp_set_num_threads(saved); }
-};
 
 /// The study's law at a stiffness of 1e4: Hertz, dashpot, cohesion, friction, rolling.
 ContactParams full_law(bool turning) {

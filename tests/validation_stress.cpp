@@ -6,6 +6,7 @@
 // The figures printed here are the ones bench/RESULTS.md quotes.
 
 #include "engine/diagnostics.hpp"
+#include "tests/support.hpp"
 #include "engine/measure.hpp"
 #include "engine/random.hpp"
 #include "engine/spinup.hpp"
@@ -23,16 +24,12 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::OneThread;
+using rubble::test::Threads;
+using rubble::test::shared_packings;
 
 namespace {
 
-struct OneThread {
-    int saved = omp_get_max_threads();
-    OneThread() { omp_set_num_threads(1); }
-    ~OneThread() { omp_set_num_threads(saved); }
-};
-
-std::string shared_packings() { return std::string(RUBBLE_BINARY) + "-test-packings"; }
 
 /// Random velocities, each component uniform in [-dv, dv].
 void stir(State& s, std::uint64_t seed, double dv) {
