@@ -11,14 +11,23 @@
 
 namespace rubble {
 
-double filling_fraction(const State& s, double radius) {
+namespace {
+
+// Centre of mass of every grain (serial, in slot order).
+Vec3 centre_of_mass(const State& s) {
     Vec3 com = Vec3::Zero();
     double mt = 0.0;
     for (std::size_t i = 0; i < s.size(); ++i) {
         com += s.m[i] * s.x[i];
         mt += s.m[i];
     }
-    com /= mt;
+    return com / mt;
+}
+
+} // namespace
+
+double filling_fraction(const State& s, double radius) {
+    const Vec3 com = centre_of_mass(s);
     double vol = 0.0;
     for (std::size_t i = 0; i < s.size(); ++i)
         if ((s.x[i] - com).norm() < radius) vol += 4.0 / 3.0 * M_PI * std::pow(s.r[i], 3);
@@ -69,13 +78,7 @@ double outer_radius(const State& s) {
 // mass, each by sqrt(lambda_max / lambda_k) >= 1, so that the moments become isotropic.
 // Only stretched, so no pair comes closer than it was: no overlap is made. Serial sums.
 void make_isotropic(State& s) {
-    Vec3 c = Vec3::Zero();
-    double mt = 0.0;
-    for (std::size_t i = 0; i < s.size(); ++i) {
-        c += s.m[i] * s.x[i];
-        mt += s.m[i];
-    }
-    c /= mt;
+    const Vec3 c = centre_of_mass(s);
     Eigen::Matrix3d T = Eigen::Matrix3d::Zero();
     for (std::size_t i = 0; i < s.size(); ++i) {
         const Vec3 y = s.x[i] - c;
