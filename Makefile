@@ -4,7 +4,7 @@ BUILD ?= build
 JOBS ?= $(shell nproc)
 CMAKE_FLAGS ?=
 
-.PHONY: deps configure build demo test bench clean format
+.PHONY: deps configure build demo study test bench clean format
 
 deps:
 	@./tools/install-deps
@@ -20,6 +20,18 @@ demo: build
 	@./$(BUILD)/rubble sweep run sweeps/demo.json --db out/demo/results.db --jobs 2
 	@./$(BUILD)/rubble query --db out/demo/results.db --sweep demo
 	@./$(BUILD)/rubble report --db out/demo/results.db --sweep demo --out out/demo/report
+
+# The study (docs/study.md): both sweeps, every point on three packings, as one queue on
+# every core; resumable (run it again after a crash or a stop); then the report.
+STUDY ?= out/study
+STUDY_SWEEPS = sweeps/core_size.json sweeps/core_strength.json
+study: build
+	@mkdir -p $(STUDY)
+	@./$(BUILD)/rubble sweep plan $(STUDY_SWEEPS) --brief --jobs $(JOBS)
+	@./$(BUILD)/rubble sweep run $(STUDY_SWEEPS) --db $(STUDY)/study.db --jobs $(JOBS) --threads 1
+	@./$(BUILD)/rubble query --db $(STUDY)/study.db --sweep core_size --stats
+	@./$(BUILD)/rubble query --db $(STUDY)/study.db --sweep core_strength --stats
+	@./$(BUILD)/rubble report --db $(STUDY)/study.db --out $(STUDY)/report
 
 test: build
 	@cd $(BUILD) && ctest --output-on-failure -j $(JOBS) --timeout 900

@@ -124,6 +124,101 @@ JOIN runs AS r ON r.run_id = l.run_id
 LEFT JOIN results AS s ON s.run_id = r.run_id;
 )sql";
 
+// Version 2: replicate packings and the critical spin's qualifiers. runs.seed is the packing
+// seed; sweep_runs.point the axis values that made the run (canonical JSON, without the seed)
+// and sweep_runs.replicate its packing's index among the point's; results gains the lower
+// bound flag and reason and the onset of creep. The critical_spins view shows them, and
+// critical_spin_stats gives the statistics of each point's replicates. Rows of version 1 have
+// no point: their point is their parameters (core radius, the three cohesions, N).
+const char* const kSchemaV2 = R"sql(
+ALTER TABLE runs ADD COLUMN seed INTEGER;
+UPDATE runs SET seed = json_extract(scene, '$.seed');
+ALTER TABLE sweep_runs ADD COLUMN point TEXT;
+ALTER TABLE sweep_runs ADD COLUMN replicate INTEGER NOT NULL DEFAULT 0;
+ALTER TABLE results ADD COLUMN critical_spin_lower_bound INTEGER;
+ALTER TABLE results ADD COLUMN lower_bound_reason TEXT;
+ALTER TABLE results ADD COLUMN creep_onset_hold INTEGER;
+UPDATE results SET
+    critical_spin_lower_bound = json_extract(result, '$.critical_spin_lower_bound'),
+    lower_bound_reason = json_extract(result, '$.lower_bound_reason'),
+    creep_onset_hold = json_extract(result, '$.creep_onset_hold');
+DROP VIEW critical_spins;
+CREATE VIEW critical_spins AS
+SELECT l.sweep                     AS sweep,
+       r.run_id                    AS run_id,
+       r.core_radius               AS core_radius,
+       r.shell_cohesion            AS shell_cohesion,
+       r.interface_cohesion        AS interface_cohesion,
+       r.core_cohesion             AS core_cohesion,
+       r.particles                 AS particles,
+       r.seed                      AS seed,
+       l.replicate                 AS replicate,
+       s.critical_spin             AS critical_spin,
+       s.critical_spin_lower_bound AS critical_spin_lower_bound,
+       s.lower_bound_reason        AS lower_bound_reason,
+       s.eps_at_critical           AS eps_at_critical,
+       s.critical_hold             AS critical_hold,
+       s.creep_onset_hold          AS creep_onset_hold,
+       s.failure_hold              AS failure_hold,
+       s.failure_mode              AS failure_mode,
+       s.final_mass_fraction       AS final_mass_fraction,
+       r.status                    AS status,
+       s.state_digest              AS state_digest,
+       COALESCE(l.point, json_object('core_radius', r.core_radius,
+                                     'cohesion.shell', r.shell_cohesion,
+                                     'cohesion.interface', r.interface_cohesion,
+                                     'cohesion.core', r.core_cohesion,
+                                     'particles', r.particles)) AS point
+FROM sweep_runs AS l
+JOIN runs AS r ON r.run_id = l.run_id
+LEFT JOIN results AS s ON s.run_id = r.run_id;
+CREATE VIEW critical_spin_stats AS
+WITH done AS (
+    SELECT * FROM critical_spins WHERE status = 'done' AND critical_spin IS NOT NULL
+),
+groups AS (
+    SELECT sweep, point,
+           MIN(core_radius) AS core_radius, MIN(shell_cohesion) AS shell_cohesion,
+           MIN(interface_cohesion) AS interface_cohesion, MIN(core_cohesion) AS core_cohesion,
+           MIN(particles) AS particles
+    FROM critical_spins GROUP BY sweep, point
+),
+moments AS (
+    SELECT sweep, point, COUNT(*) AS n,
+           AVG(critical_spin) AS spin_mean, MIN(critical_spin) AS spin_min,
+           MAX(critical_spin) AS spin_max,
+           AVG(eps_at_critical) AS eps_mean, MIN(eps_at_critical) AS eps_min,
+           MAX(eps_at_critical) AS eps_max,
+           SUM(critical_spin_lower_bound) AS lower_bounds
+    FROM done GROUP BY sweep, point
+),
+squares AS (
+    SELECT d.sweep, d.point,
+           SUM((d.critical_spin - m.spin_mean) * (d.critical_spin - m.spin_mean)) AS spin_ss,
+           SUM((d.eps_at_critical - m.eps_mean) * (d.eps_at_critical - m.eps_mean)) AS eps_ss
+    FROM done AS d JOIN moments AS m ON m.sweep = d.sweep AND m.point = d.point
+    GROUP BY d.sweep, d.point
+)
+SELECT g.sweep AS sweep, g.point AS point, g.core_radius AS core_radius,
+       g.shell_cohesion AS shell_cohesion, g.interface_cohesion AS interface_cohesion,
+       g.core_cohesion AS core_cohesion, g.particles AS particles,
+       (SELECT COUNT(*) FROM critical_spins AS c WHERE c.sweep = g.sweep AND c.point = g.point)
+           AS replicates,
+       COALESCE(m.n, 0) AS n,
+       m.spin_mean AS critical_spin_mean,
+       CASE WHEN m.n > 1 THEN sqrt(q.spin_ss / (m.n - 1)) END AS critical_spin_std,
+       CASE WHEN m.n > 1 THEN sqrt(q.spin_ss / (m.n - 1) / m.n) END AS critical_spin_stderr,
+       m.spin_min AS critical_spin_min, m.spin_max AS critical_spin_max,
+       m.eps_mean AS eps_at_critical_mean,
+       CASE WHEN m.n > 1 THEN sqrt(q.eps_ss / (m.n - 1)) END AS eps_at_critical_std,
+       CASE WHEN m.n > 1 THEN sqrt(q.eps_ss / (m.n - 1) / m.n) END AS eps_at_critical_stderr,
+       m.eps_min AS eps_at_critical_min, m.eps_max AS eps_at_critical_max,
+       COALESCE(m.lower_bounds, 0) AS lower_bounds
+FROM groups AS g
+LEFT JOIN moments AS m ON m.sweep = g.sweep AND m.point = g.point
+LEFT JOIN squares AS q ON q.sweep = g.sweep AND q.point = g.point;
+)sql";
+
 /// Seconds since the Unix epoch, from the system clock.
 double system_now() {
     using namespace std::chrono;
@@ -171,6 +266,9 @@ const std::vector<Migration>& schema_migrations() {
     static const std::vector<Migration> steps = {
         {1, "create sweeps, runs, sweep_runs, results, holds, jobs and the critical_spins view",
          kSchemaV1},
+        {2, "replicates (runs.seed, sweep_runs.point and replicate), the critical spin's lower "
+            "bound and onset of creep, the critical_spin_stats view",
+         kSchemaV2},
     };
     return steps;
 }
@@ -565,10 +663,12 @@ void Database::add_sweep(const std::string& name, const std::string& spec_json,
     Stmt find(d, "SELECT scene FROM runs WHERE run_id = ?1", what + ": looking up a run");
     Stmt ins(d,
              "INSERT INTO runs (run_id, scene, run_dir, core_radius, shell_cohesion, "
-             "interface_cohesion, core_cohesion, particles, status, attempts, created) "
-             "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, 'pending', 0, ?9)",
+             "interface_cohesion, core_cohesion, particles, status, attempts, created, seed) "
+             "VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, 'pending', 0, ?9, ?10)",
              what + ": inserting a run");
-    Stmt link(d, "INSERT INTO sweep_runs (sweep, run_id, position) VALUES (?1, ?2, ?3)",
+    Stmt link(d,
+              "INSERT INTO sweep_runs (sweep, run_id, position, point, replicate) "
+              "VALUES (?1, ?2, ?3, ?4, ?5)",
               what + ": linking a run");
     int position = 0;
     for (const PlannedRun* r : planned) {
@@ -596,10 +696,16 @@ void Database::add_sweep(const std::string& name, const std::string& spec_json,
                 .bind(7, r->core_cohesion)
                 .bind(8, r->particles)
                 .bind(9, now)
+                .bind(10, r->seed)
                 .run();
         }
         sqlite3_reset(link.handle());
-        link.bind(1, name).bind(2, r->run_id).bind(3, position++).run();
+        link.bind(1, name).bind(2, r->run_id).bind(3, position++);
+        if (r->point_json.empty())
+            link.bind_null(4);
+        else
+            link.bind(4, canonical_json(r->point_json, "run " + r->run_id + ": point"));
+        link.bind(5, r->replicate).run();
     }
     tx.commit();
 }
@@ -721,7 +827,7 @@ void Database::finish_run(const std::string& run_id, const std::string& worker,
         "status",        "stop_reason",     "failed",       "failure_mode",        "critical_spin",
         "critical_hold", "eps_at_critical", "failure_hold", "final_mass_fraction", "fragments",
         "escaped",       "steps",           "wall_seconds", "state_digest",        "version",
-        "model_version"};
+        "model_version", "critical_spin_lower_bound", "lower_bound_reason", "creep_onset_hold"};
     constexpr int kNumFields = sizeof(kFields) / sizeof(kFields[0]);
     std::string cols = "run_id", params = "?1";
     for (int k = 0; k < kNumFields; ++k) {
@@ -923,8 +1029,17 @@ std::vector<HoldRow> Database::holds(const std::string& run_id) const {
 QueryResult Database::critical_spins(const std::string& sweep) const {
     Stmt s(*m_impl,
            "SELECT * FROM critical_spins WHERE sweep = ?1 ORDER BY core_radius, core_cohesion, "
-           "interface_cohesion, shell_cohesion, run_id",
+           "interface_cohesion, shell_cohesion, point, replicate, run_id",
            "reading the critical spins of sweep '" + sweep + "'");
+    s.bind(1, sweep);
+    return s.table();
+}
+
+QueryResult Database::critical_spin_stats(const std::string& sweep) const {
+    Stmt s(*m_impl,
+           "SELECT * FROM critical_spin_stats WHERE sweep = ?1 ORDER BY core_radius, "
+           "core_cohesion, interface_cohesion, shell_cohesion, point",
+           "reading the critical-spin statistics of sweep '" + sweep + "'");
     s.bind(1, sweep);
     return s.table();
 }

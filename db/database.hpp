@@ -46,6 +46,11 @@ struct PlannedRun {
     double interface_cohesion = 0.0; ///< sigma_c core-shell [pi rho^2 G R^2]
     double core_cohesion = 0.0;      ///< sigma_c core-core [pi rho^2 G R^2]
     int particles = 0;               ///< N
+    std::int64_t seed = 1;           ///< packing seed
+    /// The axis values that made the run in its sweep (JSON object, dotted keys, the seed
+    /// not among them): the replicates of one point share it. "" for none.
+    std::string point_json;
+    int replicate = 0;               ///< index of the run's packing among its point's
 };
 
 /// A run handed to a worker by claim_run.
@@ -187,6 +192,10 @@ public:
     /// The critical_spins view for one sweep, ordered by core_radius, core_cohesion (then
     /// interface_cohesion, shell_cohesion, run_id).
     QueryResult critical_spins(const std::string& sweep) const;
+    /// The critical_spin_stats view for one sweep (one row per point: its replicates, the
+    /// mean, standard deviation, standard error and range of the critical spin and of the
+    /// ellipticity at critical over the done ones), in the order of critical_spins.
+    QueryResult critical_spin_stats(const std::string& sweep) const;
     /// Runs one read-only statement (SELECT, WITH, VALUES, EXPLAIN or a reading PRAGMA) on
     /// a read-only connection; anything that could write, or more than one statement, is
     /// refused with an error.

@@ -276,6 +276,10 @@ void check_criteria(const FailureCriteria& c) {
         m << "failure criteria: d_omega must be > 0, got " << c.d_omega;
     else if (!(c.deficit >= 0.0))
         m << "failure criteria: deficit must be >= 0, got " << c.deficit;
+    else if (!(c.creep_keep >= 0.0 && c.creep_keep <= 1.0))
+        m << "failure criteria: creep_keep must be in [0, 1], got " << c.creep_keep;
+    else if (!(c.still_rising >= 0.0))
+        m << "failure criteria: still_rising must be >= 0, got " << c.still_rising;
     else if (!(c.lag > 0.0))
         m << "failure criteria: lag must be > 0, got " << c.lag;
     else if (!(c.mass_loss >= 0.0))
@@ -333,6 +337,22 @@ CriticalSpin analyze_holds(const std::vector<HoldRecord>& holds, const FailureCr
     out.critical_spin = holds[peak].measured_spin;
     out.critical_hold = holds[peak].hold;
     out.eps_at_critical = holds[peak].eps;
+    if (!out.failed) {
+        out.lower_bound = true;
+        out.lower_bound_reason = "no_failure";
+    } else if (out.failure_mode != "mass_loss" &&
+               holds.back().measured_spin > out.critical_spin + c.still_rising * c.d_omega) {
+        out.lower_bound = true;
+        out.lower_bound_reason = "still_rising";
+    }
+    for (std::size_t k = 1; k < holds.size(); ++k) {
+        const double given = holds[k].imposed_spin - holds[k - 1].imposed_spin;
+        const double kept = holds[k].measured_spin - holds[k - 1].measured_spin;
+        if (given > 0.0 && kept < c.creep_keep * given) {
+            out.creep_onset_hold = holds[k].hold;
+            break;
+        }
+    }
     return out;
 }
 

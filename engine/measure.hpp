@@ -131,6 +131,13 @@ struct FailureCriteria {
     double mass_loss = 0.002;
     /// d_omega, the spin increment of one hold [sqrt(pi rho G)] (study value 5.5e-3).
     double d_omega = 5.5e-3;
+    /// The onset of creep: the first hold that keeps less than this fraction of its
+    /// increment (gain in measured spin over gain in imposed spin). Reported, never a stop.
+    double creep_keep = 0.9;
+    /// A stopped run's critical spin is a lower bound when its last record lies more than
+    /// this times d_omega above the critical spin: the spin was still rising when the run
+    /// stopped, and no peak was seen (docs/model.md section 9).
+    double still_rising = 0.5;
 };
 
 /// The critical spin of a hold series.
@@ -142,11 +149,20 @@ struct CriticalSpin {
     int critical_hold = -1; ///< hold number of that peak (the first, if repeated); -1 if no records
     double eps_at_critical = 0.0; ///< ellipticity at the critical hold
     std::string failure_mode =
-        "none"; ///< "none", "spin_deficit" or "mass_loss" (mass loss named first when both hold)
+        "none"; ///< "none", "spin_stall", "spin_deficit" or "mass_loss" (mass loss named first)
+    /// The critical spin is only a lower bound on the body's: no failure was found
+    /// (reason "no_failure"), or the spin was still rising when the records end
+    /// (reason "still_rising": the last record lies more than still_rising * d_omega above
+    /// the critical spin, as a creeping body stopped by the lag test does). "" otherwise.
+    bool lower_bound = false;
+    std::string lower_bound_reason; ///< "", "no_failure" or "still_rising"
+    /// The onset of creep: hold number of the first record after the first whose gain in
+    /// measured spin is below creep_keep times its gain in imposed spin; -1 if none.
+    int creep_onset_hold = -1;
 };
 
-/// Analyzes a hold series in record order. Throws std::invalid_argument for d_omega <= 0 or
-/// a negative deficit or mass_loss.
+/// Analyzes a hold series in record order. Throws std::invalid_argument for d_omega <= 0, a
+/// negative deficit or mass_loss, creep_keep outside [0, 1] or a negative still_rising.
 CriticalSpin analyze_holds(const std::vector<HoldRecord>& holds, const FailureCriteria& c);
 
 /// Stopping rule of MODEL.md section 9: failure found and at least holds_after_failure

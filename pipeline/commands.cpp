@@ -3,6 +3,7 @@
 #include "engine/diagnostics.hpp"
 #include "pipeline/bench.hpp"
 #include "pipeline/commands_slurm.hpp"
+#include "pipeline/files.hpp"
 #include "pipeline/report.hpp"
 #include "engine/timestep.hpp"
 #include "pipeline/run.hpp"
@@ -15,6 +16,7 @@
 
 #include <omp.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <functional>
@@ -22,6 +24,7 @@
 #include <map>
 #include <set>
 #include <string>
+#include <thread>
 
 namespace rubble {
 
@@ -152,23 +155,44 @@ void register_commands(CLI::App& app) {
     auto* sw = app.add_subcommand("sweep", "parameter sweeps (docs/sweep.md)");
     sw->require_subcommand(1);
     static std::vector<std::string> plan_specs;
-    auto* plan = sw->add_subcommand("plan", "print the expanded runs of sweep specs; runs nothing");
+    static int plan_jobs = 0;
+    static bool plan_brief = false;
+    auto* plan = sw->add_subcommand("plan", "print the expanded runs of sweep specs and their "
+                                            "projected cost; runs nothing");
     plan->add_option("spec", plan_specs, "sweep spec files")->required();
+    plan->add_option("--jobs", plan_jobs, "workers the projected wall time assumes (0: the cores)");
+    plan->add_flag("--brief", plan_brief, "the counts and the projected cost only, not every run");
     actions()[plan] = [] {
-        std::set<std::string> distinct;
+        const int jobs = plan_jobs > 0 ? plan_jobs : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
+        std::set<std::string> distinct, packings;
+        double run_seconds = 0.0, packing_seconds = 0.0;
         for (const auto& path : plan_specs) {
             const SweepPlan p = load_sweep(path);
-            std::printf("sweep %s: %zu runs\n", p.name.c_str(), p.runs.size());
+            std::printf("sweep %s: %zu runs: %zu points x %zu replicate%s (seeds", p.name.c_str(),
+                        p.runs.size(), p.points, p.seeds.size(), p.seeds.size() == 1 ? "" : "s");
+            for (const auto seed : p.seeds) std::printf(" %llu", static_cast<unsigned long long>(seed));
+            std::printf(")\n");
             for (const auto& r : p.runs) {
-                std::printf("  %s  N %d  core_radius %-5g shell %-6g interface %-6g core %-6g "
-                            "start %-7.4g %s\n",
-                            r.run_id.c_str(), r.scene.particles, r.scene.core_radius,
+                const RunCost c = projected_cost(r.scene);
+                if (!plan_brief)
+                    std::printf("  %s  N %d  seed %-3llu core_radius %-5g shell %-6g interface %-6g "
+                            "core %-6g start %-7.4g ~%4.0f holds ~%6.0f s  %s\n",
+                            r.run_id.c_str(), r.scene.particles,
+                            static_cast<unsigned long long>(r.scene.seed), r.scene.core_radius,
                             r.scene.cohesion.shell, r.scene.cohesion.interface, r.scene.cohesion.core,
-                            start_spin(r.scene), point_text(r.point).c_str());
-                distinct.insert(r.run_id);
+                            start_spin(r.scene), c.holds, c.run_seconds, point_text(r.point).c_str());
+                if (distinct.insert(r.run_id).second) run_seconds += c.run_seconds;
+                if (packings.insert(packing_key(r.scene)).second) packing_seconds += c.packing_seconds;
             }
         }
         if (plan_specs.size() > 1) std::printf("distinct runs: %zu\n", distinct.size());
+        const double total = run_seconds + packing_seconds;
+        std::printf("projected cost: %.1f core-hours (%zu runs, %zu packings), about %s on %d "
+                    "job%s of one thread (a projection: the critical spin taken as the "
+                    "Drucker-Prager spin, %.0f ns per grain-step as measured here)\n",
+                    total / 3600.0, distinct.size(), packings.size(),
+                    format_hms(total / jobs).c_str(), jobs, jobs == 1 ? "" : "s",
+                    kGrainStepSeconds * 1e9);
         return 0;
     };
 
@@ -214,13 +238,18 @@ void register_commands(CLI::App& app) {
     };
 
     static std::string q_db, q_sweep, q_sql, q_format = "table";
+    static bool q_stats = false;
     auto* q = app.add_subcommand("query", "query the results database (default: critical spins)");
     q->add_option("--db", q_db, "results database")->required();
     q->add_option("--sweep", q_sweep, "sweep whose critical-spin table to print");
+    q->add_flag("--stats", q_stats,
+                "the statistics of each point over its replicates (critical_spin_stats) "
+                "instead of one row per run");
     q->add_option("--sql", q_sql, "a read-only SQL statement instead");
     q->add_option("--format", q_format, "table, csv or json")->capture_default_str();
     actions()[q] = [] {
         if (!std::filesystem::exists(q_db)) throw std::invalid_argument("--db: no database at " + q_db);
+        if (!q_sql.empty() && q_stats) throw std::invalid_argument("--stats: not with --sql");
         Database db(q_db);
         QueryResult res;
         if (!q_sql.empty()) {
@@ -234,7 +263,12 @@ void register_commands(CLI::App& app) {
                                                 " sweeps; name one");
                 sweep = all.front();
             }
-            res = db.critical_spins(sweep);
+            if (!q_sweep.empty()) {
+                const auto all = db.sweeps();
+                if (std::find(all.begin(), all.end(), sweep) == all.end())
+                    throw std::invalid_argument("--sweep: no sweep '" + sweep + "' in " + q_db);
+            }
+            res = q_stats ? db.critical_spin_stats(sweep) : db.critical_spins(sweep);
         }
         std::printf("%s", format_result(res, q_format).c_str());
         return 0;

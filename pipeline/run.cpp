@@ -124,6 +124,26 @@ double gravity_interval(double accuracy, double max_spin) {
     return std::sqrt(12.0 * accuracy) / omega;
 }
 
+RunCost projected_cost(const Scene& s) {
+    GrainSpec gs;
+    gs.count = std::size_t(s.particles);
+    gs.size_ratio = s.grains.size_ratio;
+    gs.filling_fraction = s.grains.filling_fraction;
+    Rng rng(s.seed);
+    const State cloud = random_cloud(gs, s.preparation.cloud_radius, rng);
+    const ContactSettings cs = contact_settings(s);
+    const double dt = calibrated_time_step(cloud, calibrated_contact(cloud, cs), cs);
+    const double critical = std::min(s.spinup.max_spin,
+                                     drucker_prager_spin(s.cohesion.shell, s.contact.friction_angle));
+    RunCost c;
+    c.holds = std::max(0.0, std::ceil((critical - start_spin(s)) / s.spinup.d_omega)) + 1.0 +
+              s.stop.holds_after_failure;
+    c.steps = c.holds * std::ceil(s.spinup.hold_time / dt);
+    c.run_seconds = c.steps * s.particles * kGrainStepSeconds;
+    c.packing_seconds = kPackingSeconds3000 * std::pow(s.particles / 3000.0, 1.5);
+    return c;
+}
+
 int gravity_every(const Scene& s, double dt) {
     if (s.gravity.every > 0) return s.gravity.every;
     const double tau = gravity_interval(s.gravity.accuracy, s.spinup.max_spin);
@@ -285,7 +305,12 @@ nlohmann::json critical_spin_json(const CriticalSpin& cs) {
             {"critical_hold", cs.critical_hold},
             {"eps_at_critical", cs.eps_at_critical},
             {"failure_hold", cs.failure_hold},
-            {"failed_in_first_hold", failed_in_first_hold(cs)}};
+            {"failed_in_first_hold", failed_in_first_hold(cs)},
+            {"critical_spin_lower_bound", cs.lower_bound},
+            {"lower_bound_reason", cs.lower_bound_reason.empty() ? nlohmann::json(nullptr)
+                                                                 : nlohmann::json(cs.lower_bound_reason)},
+            {"creep_onset_hold", cs.creep_onset_hold < 0 ? nlohmann::json(nullptr)
+                                                         : nlohmann::json(cs.creep_onset_hold)}};
 }
 
 namespace {

@@ -54,8 +54,29 @@ State obtain_packing(const Scene& s, const std::string& packings_dir, PackingRep
 /// lies below spinup.omega0), and the peak spin is that of what was left, not a critical spin.
 bool failed_in_first_hold(const CriticalSpin& cs);
 /// The fields of result.json that analyze_holds gives (failed, failure_mode, critical_spin,
-/// critical_hold, eps_at_critical, failure_hold) and failed_in_first_hold.
+/// critical_hold, eps_at_critical, failure_hold), failed_in_first_hold,
+/// critical_spin_lower_bound with its lower_bound_reason (null when the critical spin is a
+/// peak) and creep_onset_hold (null when no hold kept less than 90 % of its increment).
 nlohmann::json critical_spin_json(const CriticalSpin& cs);
+
+/// What a run of a scene is projected to cost on one core of this machine, before it runs.
+struct RunCost {
+    double holds = 0.0;          ///< from the start spin to the estimated critical spin, and after
+    double steps = 0.0;          ///< holds x steps per hold
+    double run_seconds = 0.0;    ///< steps x N x kGrainStepSeconds
+    double packing_seconds = 0.0; ///< preparing the packing (shared by the runs that share it)
+};
+/// Seconds of one grain-step of a spin-up run on one core: the mean of the 20 runs of the
+/// contact-mechanics benchmark (N = 3000, model 5, 2 jobs of one thread: 36-55 ns,
+/// bench/RESULTS.md, "The study").
+constexpr double kGrainStepSeconds = 4.6e-8;
+/// Seconds to prepare a packing of N = 3000 on one core (bench/RESULTS.md, "Packing"); it
+/// grows as N^1.5 (1000: 5 s, 10 000: 188 s).
+constexpr double kPackingSeconds3000 = 35.0;
+/// The projection: the critical spin is taken as the Drucker-Prager spin of the shell
+/// cohesion (within 20 % of the measured ones of the study's bodies), capped by
+/// spinup.max_spin; the holds after failure are added. A projection, not a measurement.
+RunCost projected_cost(const Scene& s);
 
 /// The contact settings of a scene (its contact and time keys).
 ContactSettings contact_settings(const Scene& s);

@@ -121,6 +121,11 @@ std::vector<PlannedRun> planned_runs(const SweepPlan& plan, const std::string& r
         p.interface_cohesion = r.scene.cohesion.interface;
         p.core_cohesion = r.scene.cohesion.core;
         p.particles = r.scene.particles;
+        p.seed = static_cast<std::int64_t>(r.scene.seed);
+        nlohmann::json point = r.point;
+        point.erase("seed"); // a seed axis makes replicates of one point, as `replicates` does
+        p.point_json = point.dump();
+        p.replicate = r.replicate;
         planned.push_back(p);
     }
     return planned;

@@ -59,6 +59,50 @@ std::vector<std::pair<std::string, json>> axes(const json& spec, const std::stri
     return out;
 }
 
+bool is_seed(const json& v) { return v.is_number_integer() && (v.is_number_unsigned() || v.get<std::int64_t>() >= 0); }
+
+/// The packing seeds of `replicates`: a count n gives the base scene's seed and the n - 1
+/// after it; a list gives itself. Without the key, the base scene's seed alone.
+std::vector<std::uint64_t> replicate_seeds(const json& spec, const json& base,
+                                           const std::vector<json>& points, const std::string& name) {
+    std::uint64_t first = Scene{}.seed;
+    if (base.contains("seed")) {
+        const json& s = base["seed"];
+        if (!is_seed(s))
+            bad("sweep " + name + ": base.seed must be a non-negative integer, got " + s.dump());
+        first = s.get<std::uint64_t>();
+    }
+    if (!spec.contains("replicates")) return {first};
+    for (const json& p : points)
+        if (p.contains("seed"))
+            bad("sweep " + name + ": 'replicates' sets every run's packing seed; the point " +
+                point_text(p) + " sets seed as an axis (use one or the other)");
+    const json& r = spec["replicates"];
+    std::vector<std::uint64_t> seeds;
+    if (r.is_number_integer() || r.is_number_unsigned()) {
+        const std::int64_t n = r.get<std::int64_t>();
+        if (n < 1 || n > 1000)
+            bad("sweep " + name + ": 'replicates' must be a count in [1, 1000] or a list of seeds, got " +
+                r.dump());
+        for (std::int64_t k = 0; k < n; ++k) seeds.push_back(first + static_cast<std::uint64_t>(k));
+    } else if (r.is_array()) {
+        if (r.empty()) bad("sweep " + name + ": 'replicates' is an empty list of seeds");
+        std::set<std::uint64_t> seen;
+        for (const json& s : r) {
+            if (!is_seed(s))
+                bad("sweep " + name + ": 'replicates': a seed must be a non-negative integer, got " +
+                    s.dump());
+            if (!seen.insert(s.get<std::uint64_t>()).second)
+                bad("sweep " + name + ": 'replicates': seed " + s.dump() + " is listed twice");
+            seeds.push_back(s.get<std::uint64_t>());
+        }
+    } else {
+        bad("sweep " + name + ": 'replicates' must be a count in [1, 1000] or a list of seeds, got " +
+            r.dump());
+    }
+    return seeds;
+}
+
 } // namespace
 
 std::string point_text(const json& point) {
@@ -69,10 +113,12 @@ std::string point_text(const json& point) {
 
 SweepPlan expand_sweep(const json& spec) {
     if (!spec.is_object()) bad("sweep: the spec must be a JSON object");
-    static const std::set<std::string> known{"name", "base", "grid", "zip", "extra", "description"};
+    static const std::set<std::string> known{"name",  "base",        "grid",      "zip",
+                                             "extra", "description", "replicates"};
     for (const auto& [k, v] : spec.items())
         if (!known.count(k))
-            bad("sweep: unknown key '" + k + "' (known: name, base, grid, zip, extra, description)");
+            bad("sweep: unknown key '" + k +
+                "' (known: name, base, grid, zip, extra, replicates, description)");
     if (!spec.contains("name") || !spec["name"].is_string() || spec["name"].get<std::string>().empty())
         bad("sweep: 'name' must be a non-empty string");
     const std::string name = spec["name"];
@@ -130,20 +176,31 @@ SweepPlan expand_sweep(const json& spec) {
     SweepPlan plan;
     plan.name = name;
     plan.spec = spec;
+    plan.seeds = replicate_seeds(spec, base, points, name);
+    // Replicate-major: every point's first packing before any point's second, so that an
+    // interrupted study has a whole first pass.
     std::set<std::string> ids;
-    for (const json& p : points) {
-        json scene = base;
-        for (const auto& [k, v] : p.items()) set_dotted(scene, k, v);
-        PlannedScene ps;
-        try {
-            ps.scene = parse_scene(scene);
-        } catch (const std::invalid_argument& e) {
-            bad("sweep " + name + ": run " + point_text(p) + ": " + e.what());
+    std::set<std::string> distinct_points;
+    for (std::size_t rep = 0; rep < plan.seeds.size(); ++rep)
+        for (const json& p : points) {
+            json scene = base;
+            for (const auto& [k, v] : p.items()) set_dotted(scene, k, v);
+            if (spec.contains("replicates")) scene["seed"] = plan.seeds[rep];
+            PlannedScene ps;
+            try {
+                ps.scene = parse_scene(scene);
+            } catch (const std::invalid_argument& e) {
+                bad("sweep " + name + ": run " + point_text(p) + ": " + e.what());
+            }
+            ps.run_id = run_id(ps.scene);
+            ps.point = p;
+            ps.replicate = static_cast<int>(rep);
+            if (ids.insert(ps.run_id).second) {
+                distinct_points.insert(p.dump());
+                plan.runs.push_back(std::move(ps));
+            }
         }
-        ps.run_id = run_id(ps.scene);
-        ps.point = p;
-        if (ids.insert(ps.run_id).second) plan.runs.push_back(std::move(ps));
-    }
+    plan.points = distinct_points.size();
     return plan;
 }
 

@@ -1,11 +1,13 @@
 #pragma once
 /// Sweep specs (docs/sweep.md): a base scene, crossed `grid` axes, paired `zip` axes and
-/// `extra` single points, expanded into fully resolved runs with their identities.
+/// `extra` single points, each point run once per replicate packing, expanded into fully
+/// resolved runs with their identities.
 
 #include "pipeline/scene.hpp"
 
 #include <nlohmann/json.hpp>
 
+#include <cstdint>
 #include <string>
 #include <vector>
 
@@ -16,6 +18,7 @@ struct PlannedScene {
     std::string run_id;           ///< hash of the resolved scene and the model version
     Scene scene;                  ///< resolved parameters
     nlohmann::json point;         ///< the axis values that made this run (dotted keys)
+    int replicate = 0;            ///< index of the run's packing among its point's (0, 1, ...)
 };
 
 /// An expanded sweep.
@@ -23,6 +26,10 @@ struct SweepPlan {
     std::string name;                  ///< sweep name
     nlohmann::json spec;               ///< the spec as given (canonical)
     std::vector<PlannedScene> runs;    ///< in expansion order, duplicates removed
+    /// The packing seeds every point is run with, one run each (`replicates`; without it
+    /// the one seed of the base scene).
+    std::vector<std::uint64_t> seeds;
+    std::size_t points = 0;            ///< distinct points (runs = points x seeds, less duplicates)
 };
 
 /// Expands a spec; throws std::invalid_argument naming the problem (and the run point,

@@ -12,6 +12,7 @@
 #include "pipeline/run.hpp"
 #include "pipeline/scene.hpp"
 #include "pipeline/snapshots.hpp"
+#include "tests/support.hpp"
 
 #include <gtest/gtest.h>
 
@@ -181,16 +182,8 @@ std::vector<std::vector<std::string>> read_csv(const std::string& path) {
     std::vector<std::vector<std::string>> rows;
     std::istringstream in(read_file(path));
     std::string line;
-    while (std::getline(in, line)) {
-        std::vector<std::string> cells;
-        std::string c;
-        std::istringstream ls(line);
-        while (std::getline(ls, c, ','))
-            cells.push_back(c);
-        if (!line.empty() && line.back() == ',')
-            cells.push_back("");
-        rows.push_back(cells);
-    }
+    while (std::getline(in, line))
+        rows.push_back(test::csv_cells(line));
     return rows;
 }
 
@@ -229,6 +222,8 @@ TEST_F(Report, CsvFilesMatchTheDatabase) {
                 EXPECT_EQ(std::stod(spins[i + 1][c]), v.get<double>()) << q.columns[c];
             else if (v.is_string())
                 EXPECT_EQ(spins[i + 1][c], v.get<std::string>()) << q.columns[c];
+            else if (v.is_null())
+                EXPECT_EQ(spins[i + 1][c], "") << q.columns[c];
             else
                 EXPECT_EQ(spins[i + 1][c], v.dump()) << q.columns[c];
         }

@@ -10,6 +10,7 @@
 #include "engine/checkpoint.hpp"
 #include "pipeline/runner.hpp"
 #include "pipeline/sweep.hpp"
+#include "tests/support.hpp"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -234,21 +235,23 @@ std::string host_name() {
 
 // --- sweep plan (issue 5, item 1) ----------------------------------------------------------
 
-TEST(SweepPlanCommand, StudySweepsGiveSevenAndTwentyOneRunsAndTwentyFiveTogether) {
+TEST(SweepPlanCommand, StudySweepsGiveSevenAndTwentyOnePointsOnThreePackingsAndTwentyFiveTogether) {
     TempDir tmp;
     const Ran size = run({kBinary, "sweep", "plan", kSweeps + "core_size.json"}, tmp.file("size"));
     ASSERT_EQ(size.code, 0) << size.err;
-    EXPECT_THAT(size.out, HasSubstr("sweep core_size: 7 runs\n"));
+    EXPECT_THAT(size.out, HasSubstr("sweep core_size: 21 runs: 7 points x 3 replicates (seeds 1 2 3)\n"));
     const Ran strength = run({kBinary, "sweep", "plan", kSweeps + "core_strength.json"}, tmp.file("strength"));
     ASSERT_EQ(strength.code, 0) << strength.err;
-    EXPECT_THAT(strength.out, HasSubstr("sweep core_strength: 21 runs\n"));
+    EXPECT_THAT(strength.out, HasSubstr("sweep core_strength: 63 runs: 21 points x 3 replicates (seeds 1 2 3)\n"));
 
     const Ran both = run({kBinary, "sweep", "plan", kSweeps + "core_size.json", kSweeps + "core_strength.json"},
                          tmp.file("both"));
     ASSERT_EQ(both.code, 0) << both.err;
-    EXPECT_THAT(both.out, AllOf(HasSubstr("sweep core_size: 7 runs\n"), HasSubstr("sweep core_strength: 21 runs\n"),
-                                HasSubstr("distinct runs: 25\n")));
-    // every run line names a run of the in-process expansion, and the distinct ones are 25
+    EXPECT_THAT(both.out, AllOf(HasSubstr("sweep core_size: 21 runs"), HasSubstr("sweep core_strength: 63 runs"),
+                                HasSubstr("distinct runs: 75\n"),
+                                HasSubstr("projected cost: "), HasSubstr("(75 runs, 3 packings)")));
+    // every run line names a run of the in-process expansion, and the distinct ones are 75:
+    // the 25 points three sweeps share, each on three packings
     std::set<std::string> printed;
     std::size_t lines = 0;
     std::istringstream in(both.out);
@@ -257,12 +260,18 @@ TEST(SweepPlanCommand, StudySweepsGiveSevenAndTwentyOneRunsAndTwentyFiveTogether
             ++lines;
             printed.insert(line.substr(2, line.find(' ', 2) - 2));
         }
-    EXPECT_EQ(lines, 28u);
+    EXPECT_EQ(lines, 84u);
     std::set<std::string> expected;
     for (const auto& id : run_ids(kSweeps + "core_size.json")) expected.insert(id);
     for (const auto& id : run_ids(kSweeps + "core_strength.json")) expected.insert(id);
     EXPECT_EQ(printed, expected);
-    EXPECT_EQ(printed.size(), 25u);
+    EXPECT_EQ(printed.size(), 75u);
+    // --brief: the counts and the cost, no run lines
+    const Ran brief = run({kBinary, "sweep", "plan", "--brief", "--jobs", "2", kSweeps + "core_size.json"},
+                          tmp.file("brief"));
+    ASSERT_EQ(brief.code, 0) << brief.err;
+    EXPECT_THAT(brief.out, AllOf(HasSubstr("21 runs"), HasSubstr("on 2 jobs")));
+    EXPECT_THAT(brief.out, Not(HasSubstr("\n  ")));
 }
 
 // --- bad specs (issue 5, item 5) -----------------------------------------------------------
@@ -658,15 +667,6 @@ TEST(SweepRunner, RunUnderAnExpiredForeignLeaseIsTakenOver) {
 // --- query (and the README's queries on a real sweep database) -----------------------------
 
 /// CSV cells of one line (no quoted cells expected here).
-std::vector<std::string> csv_cells(const std::string& line) {
-    std::vector<std::string> out;
-    std::stringstream ss(line);
-    std::string c;
-    while (std::getline(ss, c, ',')) out.push_back(c);
-    if (!line.empty() && line.back() == ',') out.push_back("");
-    return out;
-}
-
 TEST(SweepQuery, CsvMatchesTheDatabaseAndTheRunDirectories) {
     TempDir tmp;
     // named core_size so that db/README.md's queries apply as written
@@ -683,12 +683,12 @@ TEST(SweepQuery, CsvMatchesTheDatabaseAndTheRunDirectories) {
     std::istringstream in(q.out);
     std::string line;
     std::getline(in, line);
-    std::vector<std::string> header = csv_cells(line);
+    std::vector<std::string> header = test::csv_cells(line);
     EXPECT_EQ(header, want.columns);
     std::size_t k = 0;
     for (; std::getline(in, line); ++k) {
         ASSERT_LT(k, want.rows.size()) << q.out;
-        const auto cells = csv_cells(line);
+        const auto cells = test::csv_cells(line);
         ASSERT_EQ(cells.size(), want.columns.size()) << line;
         for (std::size_t c = 0; c < cells.size(); ++c) {
             const json& v = want.rows[k][c];
@@ -749,7 +749,7 @@ TEST(SweepQuery, CsvMatchesTheDatabaseAndTheRunDirectories) {
     k = 0;
     for (; std::getline(rows, line); ++k) {
         ASSERT_LT(k, want.rows.size()) << sh.out;
-        const auto cells = csv_cells(line); // core_radius, interface, core, critical_spin, eps, mode, status
+        const auto cells = test::csv_cells(line); // core_radius, interface, core, critical_spin, eps, mode, status
         ASSERT_EQ(cells.size(), 7u) << line;
         EXPECT_EQ(std::stod(cells[0]), want.rows[k][col("core_radius")].get<double>());
         EXPECT_NEAR(std::stod(cells[3]), want.rows[k][col("critical_spin")].get<double>(), 1e-12);

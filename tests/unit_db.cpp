@@ -7,6 +7,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdio>
 #include <filesystem>
 #include <fstream>
@@ -159,9 +160,9 @@ const std::vector<std::string> kTables = {"sweeps",  "runs",  "sweep_runs",
 TEST(DatabaseSchema, NewFileGetsEveryTableTheViewAndTheCurrentVersion) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    EXPECT_EQ(db.schema_version(), 1);
+    EXPECT_EQ(db.schema_version(), 2);
     EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
-    EXPECT_EQ(scalar(db, "PRAGMA user_version"), 1);
+    EXPECT_EQ(scalar(db, "PRAGMA user_version"), 2);
     for (const auto& t : kTables)
         EXPECT_EQ(count(db, "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = '" +
                                 t + "'"),
@@ -169,6 +170,9 @@ TEST(DatabaseSchema, NewFileGetsEveryTableTheViewAndTheCurrentVersion) {
             << t;
     EXPECT_EQ(count(db, "SELECT count(*) FROM sqlite_master WHERE type = 'view' AND name = "
                         "'critical_spins'"),
+              1);
+    EXPECT_EQ(count(db, "SELECT count(*) FROM sqlite_master WHERE type = 'view' AND name = "
+                        "'critical_spin_stats'"),
               1);
 }
 
@@ -202,7 +206,7 @@ TEST(DatabaseSchema, VersionZeroFileIsUpgradedInPlace) {
     ASSERT_EQ(fs::file_size(empty), 0u);
     {
         Database db(empty);
-        EXPECT_EQ(db.schema_version(), 1);
+        EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
         EXPECT_EQ(count(db, "SELECT count(*) FROM runs"), 0);
         db.add_sweep("s", "{}", {planned("a")});
     }
@@ -219,7 +223,7 @@ TEST(DatabaseSchema, VersionZeroFileIsUpgradedInPlace) {
     ASSERT_EQ(rc, 0) << out;
     ASSERT_EQ(out, "0\n");
     Database db(made);
-    EXPECT_EQ(db.schema_version(), 1);
+    EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
     EXPECT_EQ(scalar(db, "SELECT x FROM notes"), "kept");
     EXPECT_EQ(count(db, "SELECT count(*) FROM sweeps"), 0);
 }
@@ -228,14 +232,15 @@ TEST(DatabaseSchema, NextStepIsAppliedOnceKeepingDataAndANewerFileIsRefused) {
     TempDir tmp;
     const std::string path = tmp.file("a.db");
     std::vector<Migration> steps = schema_migrations();
-    steps.push_back({2, "add runs.note", "ALTER TABLE runs ADD COLUMN note TEXT;"});
+    const int next = steps.back().version + 1;
+    steps.push_back({next, "add runs.note", "ALTER TABLE runs ADD COLUMN note TEXT;"});
     {
         Database v1(path);
         v1.add_sweep("s", "{}", planned_runs(3));
     }
     {
         Database v2(path, steps);
-        EXPECT_EQ(v2.schema_version(), 2);
+        EXPECT_EQ(v2.schema_version(), next);
         EXPECT_EQ(count(v2, "SELECT count(*) FROM pragma_table_info('runs') WHERE name = 'note'"),
                   1);
         EXPECT_EQ(count(v2, "SELECT count(*) FROM runs"), 3);
@@ -244,13 +249,13 @@ TEST(DatabaseSchema, NextStepIsAppliedOnceKeepingDataAndANewerFileIsRefused) {
     EXPECT_NO_THROW(Database(path, steps));
     try {
         Database old(path);
-        FAIL() << "a version-2 file was opened by a version-1 program";
+        FAIL() << "a newer file was opened by an older program";
     } catch (const DatabaseError& e) {
-        EXPECT_THAT(e.what(), HasSubstr("schema version 2 is newer"));
+        EXPECT_THAT(e.what(), HasSubstr("schema version " + std::to_string(next) + " is newer"));
     }
     // a list with a gap is a programming error
     std::vector<Migration> gap = schema_migrations();
-    gap.push_back({3, "gap", "SELECT 1;"});
+    gap.push_back({next + 1, "gap", "SELECT 1;"});
     EXPECT_THROW(Database(tmp.file("b.db"), gap), std::invalid_argument);
 }
 
@@ -258,16 +263,17 @@ TEST(DatabaseSchema, FailedStepLeavesTheVersionAndNamesTheStep) {
     TempDir tmp;
     const std::string path = tmp.file("a.db");
     std::vector<Migration> steps = schema_migrations();
-    steps.push_back({2, "broken step", "ALTER TABLE no_such_table ADD COLUMN x;"});
+    const int latest = steps.back().version;
+    steps.push_back({latest + 1, "broken step", "ALTER TABLE no_such_table ADD COLUMN x;"});
     try {
         Database db(path, steps);
         FAIL() << "a broken step was applied";
     } catch (const DatabaseError& e) {
-        EXPECT_THAT(e.what(), HasSubstr("version 2 (broken step)"));
+        EXPECT_THAT(e.what(), HasSubstr("version " + std::to_string(latest + 1) + " (broken step)"));
         EXPECT_THAT(e.what(), HasSubstr("no_such_table"));
     }
     Database db(path);
-    EXPECT_EQ(db.schema_version(), 1);
+    EXPECT_EQ(db.schema_version(), latest);
 }
 
 // --- sweeps --------------------------------------------------------------------------------
@@ -600,29 +606,155 @@ TEST(CriticalSpinsView, HasTheDocumentedColumnsOrderedByCoreRadiusAndStrength) {
     const QueryResult q = db.critical_spins("s");
     EXPECT_THAT(q.columns,
                 ElementsAre("sweep", "run_id", "core_radius", "shell_cohesion",
-                            "interface_cohesion", "core_cohesion", "particles", "critical_spin",
-                            "eps_at_critical", "failure_hold", "failure_mode",
-                            "final_mass_fraction", "status", "state_digest"));
+                            "interface_cohesion", "core_cohesion", "particles", "seed",
+                            "replicate", "critical_spin", "critical_spin_lower_bound",
+                            "lower_bound_reason", "eps_at_critical", "critical_hold",
+                            "creep_onset_hold", "failure_hold", "failure_mode",
+                            "final_mass_fraction", "status", "state_digest", "point"));
+    auto at = [&](std::size_t row, const std::string& col) {
+        const auto c = std::find(q.columns.begin(), q.columns.end(), col);
+        return q.rows.at(row).at(static_cast<std::size_t>(c - q.columns.begin()));
+    };
     ASSERT_EQ(q.rows.size(), 3u);
-    EXPECT_EQ(q.rows[0][1], "r");
-    EXPECT_EQ(q.rows[1][1], "q");
-    EXPECT_EQ(q.rows[2][1], "p");
-    EXPECT_EQ(q.rows[2][0], "s");
-    EXPECT_EQ(q.rows[2][2], 0.7);
-    EXPECT_EQ(q.rows[2][3], 0.1);
-    EXPECT_EQ(q.rows[2][4], 0.05);
-    EXPECT_EQ(q.rows[2][5], 0.05);
-    EXPECT_EQ(q.rows[2][6], 3000);
-    EXPECT_EQ(q.rows[2][7], 0.31);
-    EXPECT_EQ(q.rows[2][8], 0.12);
-    EXPECT_EQ(q.rows[2][9], 8);
-    EXPECT_EQ(q.rows[2][10], "spin_deficit");
-    EXPECT_EQ(q.rows[2][11], 0.97);
-    EXPECT_EQ(q.rows[2][12], "done");
-    EXPECT_EQ(q.rows[2][13], "abcdef0123456789");
-    EXPECT_TRUE(q.rows[0][7].is_null()); // not finished yet
-    EXPECT_EQ(q.rows[0][12], "pending");
+    EXPECT_EQ(at(0, "run_id"), "r");
+    EXPECT_EQ(at(1, "run_id"), "q");
+    EXPECT_EQ(at(2, "run_id"), "p");
+    EXPECT_EQ(at(2, "sweep"), "s");
+    EXPECT_EQ(at(2, "core_radius"), 0.7);
+    EXPECT_EQ(at(2, "shell_cohesion"), 0.1);
+    EXPECT_EQ(at(2, "interface_cohesion"), 0.05);
+    EXPECT_EQ(at(2, "core_cohesion"), 0.05);
+    EXPECT_EQ(at(2, "particles"), 3000);
+    EXPECT_EQ(at(2, "seed"), 1);
+    EXPECT_EQ(at(2, "replicate"), 0);
+    EXPECT_EQ(at(2, "critical_spin"), 0.31);
+    EXPECT_EQ(at(2, "eps_at_critical"), 0.12);
+    EXPECT_EQ(at(2, "failure_hold"), 8);
+    EXPECT_EQ(at(2, "failure_mode"), "spin_deficit");
+    EXPECT_EQ(at(2, "final_mass_fraction"), 0.97);
+    EXPECT_EQ(at(2, "status"), "done");
+    EXPECT_EQ(at(2, "state_digest"), "abcdef0123456789");
+    EXPECT_TRUE(at(0, "critical_spin").is_null()); // not finished yet
+    EXPECT_EQ(at(0, "status"), "pending");
     EXPECT_TRUE(db.critical_spins("nothing").rows.empty());
+}
+
+/// A replicate of a point: run `id` of point `point`, packing seed `seed`.
+PlannedRun replicate_of(const std::string& id, const std::string& point, int seed, int replicate) {
+    PlannedRun r = planned(id);
+    r.seed = seed;
+    r.point_json = point;
+    r.replicate = replicate;
+    return r;
+}
+
+/// Column `col` of row `row` of a query result.
+json cell(const QueryResult& q, std::size_t row, const std::string& col) {
+    const auto c = std::find(q.columns.begin(), q.columns.end(), col);
+    if (c == q.columns.end()) throw std::out_of_range("no column " + col);
+    return q.rows.at(row).at(static_cast<std::size_t>(c - q.columns.begin()));
+}
+
+TEST(CriticalSpinStats, MeanStandardDeviationErrorAndRangeOfEachPointsDoneReplicates) {
+    TempDir tmp;
+    Database db(tmp.file("a.db"));
+    const std::string a = R"({"core_radius":0.5})", b = R"({"core_radius":0.7})";
+    db.add_sweep("s", R"({"replicates":3})",
+                 {replicate_of("a1", a, 1, 0), replicate_of("b1", b, 1, 0), replicate_of("a2", a, 2, 1),
+                  replicate_of("b2", b, 2, 1), replicate_of("a3", a, 3, 2)});
+    // point a: spins 1.0, 1.2, 1.1 and eps 0.01, 0.03, 0.02, one of them a lower bound
+    const std::map<std::string, std::pair<double, double>> done = {
+        {"a1", {1.0, 0.01}}, {"a2", {1.2, 0.03}}, {"a3", {1.1, 0.02}}, {"b1", {0.9, 0.05}}};
+    for (const auto& [id, v] : done) {
+        json r = result_of(id, v.first);
+        r["eps_at_critical"] = v.second;
+        r["critical_spin_lower_bound"] = id == "a2";
+        r["lower_bound_reason"] = id == "a2" ? json("still_rising") : json(nullptr);
+        r["creep_onset_hold"] = 5;
+        db.finish_run(id, "w", r, {});
+    }
+    const QueryResult q = db.critical_spin_stats("s");
+    ASSERT_EQ(q.rows.size(), 2u);
+    EXPECT_EQ(cell(q, 0, "point"), a);
+    EXPECT_EQ(cell(q, 0, "replicates"), 3);
+    EXPECT_EQ(cell(q, 0, "n"), 3);
+    // by hand: mean 1.1; deviations -0.1, 0.1, 0; std sqrt(0.02 / 2) = 0.1; stderr 0.1 / sqrt 3
+    EXPECT_NEAR(cell(q, 0, "critical_spin_mean").get<double>(), 1.1, 1e-12);
+    EXPECT_NEAR(cell(q, 0, "critical_spin_std").get<double>(), 0.1, 1e-12);
+    EXPECT_NEAR(cell(q, 0, "critical_spin_stderr").get<double>(), 0.1 / std::sqrt(3.0), 1e-12);
+    EXPECT_EQ(cell(q, 0, "critical_spin_min"), 1.0);
+    EXPECT_EQ(cell(q, 0, "critical_spin_max"), 1.2);
+    EXPECT_NEAR(cell(q, 0, "eps_at_critical_mean").get<double>(), 0.02, 1e-12);
+    EXPECT_NEAR(cell(q, 0, "eps_at_critical_std").get<double>(), 0.01, 1e-12);
+    EXPECT_NEAR(cell(q, 0, "eps_at_critical_stderr").get<double>(), 0.01 / std::sqrt(3.0), 1e-12);
+    EXPECT_EQ(cell(q, 0, "eps_at_critical_min"), 0.01);
+    EXPECT_EQ(cell(q, 0, "eps_at_critical_max"), 0.03);
+    EXPECT_EQ(cell(q, 0, "lower_bounds"), 1);
+    // point b: one of its two replicates done: a mean but no spread
+    EXPECT_EQ(cell(q, 1, "point"), b);
+    EXPECT_EQ(cell(q, 1, "replicates"), 2);
+    EXPECT_EQ(cell(q, 1, "n"), 1);
+    EXPECT_EQ(cell(q, 1, "critical_spin_mean"), 0.9);
+    EXPECT_TRUE(cell(q, 1, "critical_spin_std").is_null());
+    EXPECT_TRUE(cell(q, 1, "critical_spin_stderr").is_null());
+    EXPECT_EQ(cell(q, 1, "core_radius"), 0.5); // planned() gives every run core radius 0.5
+    // the per-run view carries the qualifiers
+    const QueryResult runs = db.critical_spins("s");
+    for (std::size_t k = 0; k < runs.rows.size(); ++k)
+        if (cell(runs, k, "run_id") == "a2") {
+            EXPECT_EQ(cell(runs, k, "critical_spin_lower_bound"), 1);
+            EXPECT_EQ(cell(runs, k, "lower_bound_reason"), "still_rising");
+            EXPECT_EQ(cell(runs, k, "creep_onset_hold"), 5);
+            EXPECT_EQ(cell(runs, k, "seed"), 2);
+            EXPECT_EQ(cell(runs, k, "replicate"), 1);
+        }
+}
+
+TEST(DatabaseSchema, VersionOneFileIsUpgradedToReplicatesKeepingItsRunsAndResults) {
+    TempDir tmp;
+    const std::string path = tmp.file("v1.db");
+    if (!have_sqlite_shell())
+        GTEST_SKIP() << "no sqlite3 shell";
+    {
+        // a version-1 file with a sweep of two runs, one done, as version 1 wrote them
+        const std::vector<Migration> v1(schema_migrations().begin(), schema_migrations().begin() + 1);
+        Database old(path, v1);
+        ASSERT_EQ(old.schema_version(), 1);
+    }
+    json res = result_of("a", 1.25);
+    res["critical_spin_lower_bound"] = true;
+    res["lower_bound_reason"] = "still_rising";
+    res["creep_onset_hold"] = 3;
+    const std::string sql =
+        "INSERT INTO sweeps VALUES ('s', '{}', 0, 0);"
+        "INSERT INTO runs (run_id, scene, run_dir, core_radius, shell_cohesion, interface_cohesion, "
+        "core_cohesion, particles, status, created) VALUES "
+        "('a', '{\"seed\":4,\"core_radius\":0.5}', 'runs/a', 0.5, 0.1, 0.05, 0.01, 3000, 'done', 0),"
+        "('b', '{\"seed\":1,\"core_radius\":0.7}', 'runs/b', 0.7, 0.1, 0.05, 0.01, 3000, 'pending', 0);"
+        "INSERT INTO sweep_runs VALUES ('s', 'a', 0), ('s', 'b', 1);"
+        "INSERT INTO results (run_id, critical_spin, result, recorded) VALUES ('a', 1.25, '" +
+        res.dump() + "', 0);";
+    const std::string file = tmp.file("v1.sql");
+    std::ofstream(file) << sql;
+    const auto [rc, out] = shell("sqlite3 -bail '" + path + "' < '" + file + "'");
+    ASSERT_EQ(rc, 0) << out;
+    Database db(path);
+    EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
+    const QueryResult q = db.critical_spins("s");
+    ASSERT_EQ(q.rows.size(), 2u);
+    EXPECT_EQ(cell(q, 0, "run_id"), "a");
+    EXPECT_EQ(cell(q, 0, "critical_spin"), 1.25);
+    EXPECT_EQ(cell(q, 0, "seed"), 4);                          // from the stored scene
+    EXPECT_EQ(cell(q, 0, "critical_spin_lower_bound"), 1);     // from the stored result.json
+    EXPECT_EQ(cell(q, 0, "lower_bound_reason"), "still_rising");
+    EXPECT_EQ(cell(q, 0, "creep_onset_hold"), 3);
+    // a version-1 run has no point: its parameters are its point
+    EXPECT_EQ(json::parse(cell(q, 0, "point").get<std::string>()).at("core_radius"), 0.5);
+    const QueryResult st = db.critical_spin_stats("s");
+    ASSERT_EQ(st.rows.size(), 2u);
+    EXPECT_EQ(cell(st, 0, "n"), 1);
+    EXPECT_EQ(cell(st, 1, "n"), 0);
+    EXPECT_TRUE(cell(st, 1, "critical_spin_mean").is_null());
 }
 
 TEST(Query, ReturnsColumnsAndTypedValues) {
@@ -674,7 +806,7 @@ TEST(Query, RefusesAnyStatementThatWrites) {
     }
     EXPECT_THROW(db.query("PRAGMA user_version = 7"), DatabaseError);
     EXPECT_EQ(count(db, "SELECT count(*) FROM runs"), 3);
-    EXPECT_EQ(db.schema_version(), 1);
+    EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
     EXPECT_EQ(db.journal_mode(), "wal");
 }
 
@@ -782,12 +914,12 @@ TEST(Concurrency, ProcessesOpeningANewFileAtOnceCreateTheSchemaOnce) {
     const auto codes = run_children(4, [&](int) {
         Database db(path);
         db.add_sweep("s", "{}", planned_runs(20));
-        if (db.schema_version() != 1)
+        if (db.schema_version() != schema_migrations().back().version)
             throw std::runtime_error("version");
     });
     EXPECT_THAT(codes, ::testing::Each(0));
     Database db(path);
-    EXPECT_EQ(db.schema_version(), 1);
+    EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
     EXPECT_EQ(db.journal_mode(), "wal");
     EXPECT_EQ(count(db, "SELECT count(*) FROM runs"), 20);
     EXPECT_EQ(count(db, "SELECT count(*) FROM sweep_runs"), 20);
@@ -814,7 +946,7 @@ TEST(DbReadme, DocumentsEveryTableViewAndColumnAndNothingElse) {
     const QueryResult objects =
         db.query("SELECT name FROM sqlite_master WHERE type IN ('table', 'view') AND name NOT LIKE "
                  "'sqlite_%' ORDER BY name");
-    ASSERT_EQ(objects.rows.size(), kTables.size() + 1);
+    ASSERT_EQ(objects.rows.size(), kTables.size() + 2); // and the two views
     for (const auto& row : objects.rows) {
         const std::string name = row[0].get<std::string>();
         const std::string section = readme_section(readme, name);

@@ -475,6 +475,58 @@ TEST(FailureEstablished, CountsRecordsAfterTheFailure) {
     EXPECT_FALSE(failure_established({}, criteria(), 0));
 }
 
+TEST(AnalyzeHolds, CriticalSpinIsALowerBoundWhenNoFailureOrTheSpinStillRisesAfterIt) {
+    // no failure: the spin was still following the staircase when the records end
+    CriticalSpin cs = analyze_holds(staircase(20), criteria());
+    EXPECT_TRUE(cs.lower_bound);
+    EXPECT_EQ(cs.lower_bound_reason, "no_failure");
+
+    // a creeping body: it keeps 80 % of each increment from hold 6 on, so the lag test fires,
+    // and the holds after it still rise: the critical spin is where the lag crossed 3 steps
+    auto creep = staircase(30);
+    for (std::size_t k = 5; k < creep.size(); ++k)
+        creep[k].measured_spin = creep[k - 1].measured_spin + 0.8 * kStep;
+    cs = analyze_holds(creep, criteria());
+    ASSERT_TRUE(cs.failed);
+    EXPECT_EQ(cs.failure_mode, "spin_deficit");
+    EXPECT_TRUE(cs.lower_bound);
+    EXPECT_EQ(cs.lower_bound_reason, "still_rising");
+    EXPECT_EQ(cs.creep_onset_hold, 6); // the first hold that kept less than 90 %
+
+    // a real peak: the spin falls after it; not a lower bound
+    auto peak = staircase(20);
+    for (std::size_t k = 12; k < peak.size(); ++k)
+        peak[k].measured_spin = peak[11].measured_spin - 2.0 * kStep * double(k - 11);
+    cs = analyze_holds(peak, criteria());
+    ASSERT_TRUE(cs.failed);
+    EXPECT_FALSE(cs.lower_bound);
+    EXPECT_EQ(cs.lower_bound_reason, "");
+    EXPECT_EQ(cs.critical_hold, 12);
+    EXPECT_EQ(cs.creep_onset_hold, 13);
+
+    // a stall that flattens: later records within still_rising * d_omega of the peak are a
+    // plateau, not a rise; just above it they are
+    auto stall = staircase(20);
+    for (std::size_t k = 12; k < stall.size(); ++k) stall[k].measured_spin = stall[11].measured_spin;
+    stall.back().measured_spin = stall[11].measured_spin + 0.49 * kStep;
+    cs = analyze_holds(stall, criteria());
+    ASSERT_TRUE(cs.failed);
+    EXPECT_EQ(cs.failure_mode, "spin_stall");
+    EXPECT_FALSE(cs.lower_bound);
+    stall.back().measured_spin = stall[11].measured_spin + 0.51 * kStep;
+    EXPECT_TRUE(analyze_holds(stall, criteria()).lower_bound);
+
+    // mass loss is a failure however the spin moves
+    auto shed = creep;
+    for (std::size_t k = 8; k < shed.size(); ++k) shed[k].mass_fraction = 0.99;
+    cs = analyze_holds(shed, criteria());
+    EXPECT_EQ(cs.failure_mode, "mass_loss");
+    EXPECT_FALSE(cs.lower_bound);
+
+    // a clean staircase has no onset of creep
+    EXPECT_EQ(analyze_holds(staircase(20), criteria()).creep_onset_hold, -1);
+}
+
 TEST(AnalyzeHolds, EmptySeriesAndBadCriteria) {
     const CriticalSpin cs = analyze_holds({}, criteria());
     EXPECT_FALSE(cs.failed);
@@ -484,5 +536,11 @@ TEST(AnalyzeHolds, EmptySeriesAndBadCriteria) {
     EXPECT_THROW(analyze_holds(staircase(3), bad), std::invalid_argument);
     bad = criteria();
     bad.deficit = -1.0;
+    EXPECT_THROW(analyze_holds(staircase(3), bad), std::invalid_argument);
+    bad = criteria();
+    bad.creep_keep = 1.5;
+    EXPECT_THROW(analyze_holds(staircase(3), bad), std::invalid_argument);
+    bad = criteria();
+    bad.still_rising = -0.1;
     EXPECT_THROW(analyze_holds(staircase(3), bad), std::invalid_argument);
 }

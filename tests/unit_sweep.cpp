@@ -1,5 +1,5 @@
 // Sweep specs in process (pipeline/sweep.hpp): the study's sweeps expand to the runs of
-// MODEL.md section 12, the run identity is the resolved scene, and bad specs are refused
+// docs/model.md section 12, the run identity is the resolved scene, and bad specs are refused
 // with a message naming the problem. The binary's side (sweep plan, sweep run) is in
 // tests/integration_sweep.cpp.
 #include "pipeline/run.hpp"
@@ -89,16 +89,29 @@ json good_spec() {
     })");
 }
 
-// --- the study's sweeps (MODEL.md section 12) ---------------------------------------------
+// --- the study's sweeps (docs/model.md section 12), each point on three packings -----------
 
-TEST(StudySweeps, CoreSizeHasSevenRuns) {
-    const SweepPlan p = load_sweep(kSweeps + "core_size.json");
-    EXPECT_EQ(p.name, "core_size");
-    ASSERT_EQ(p.runs.size(), 7u);
+/// The runs of the first replicate (packing seed 1) of a plan.
+std::vector<PlannedScene> first_replicate(const SweepPlan& p) {
+    std::vector<PlannedScene> out;
+    for (const auto& r : p.runs)
+        if (r.replicate == 0) out.push_back(r);
+    return out;
+}
+
+TEST(StudySweeps, CoreSizeHasSevenPointsOnThreePackings) {
+    const SweepPlan full = load_sweep(kSweeps + "core_size.json");
+    EXPECT_EQ(full.name, "core_size");
+    EXPECT_EQ(full.runs.size(), 21u);
+    EXPECT_EQ(full.points, 7u);
+    EXPECT_EQ(full.seeds, (std::vector<std::uint64_t>{1, 2, 3}));
+    const auto p = first_replicate(full);
+    ASSERT_EQ(p.size(), 7u);
     std::set<Strengths> got;
-    for (const auto& r : p.runs) {
+    for (const auto& r : p) {
         got.insert(strengths(r));
         EXPECT_EQ(r.scene.particles, 3000);
+        EXPECT_EQ(r.scene.seed, 1u);
     }
     const std::set<Strengths> want{{0.5, 0.1, 0.05, 0.01}, {0.6, 0.1, 0.05, 0.01}, {0.7, 0.1, 0.05, 0.01},
                                    {0.8, 0.1, 0.05, 0.01}, {0.9, 0.1, 0.05, 0.01}, {0.0, 0.1, 0.1, 0.1},
@@ -106,10 +119,12 @@ TEST(StudySweeps, CoreSizeHasSevenRuns) {
     EXPECT_EQ(got, want);
 }
 
-TEST(StudySweeps, CoreStrengthHasTwentyOneRunsWithTheStrengthsPairedNotCrossed) {
-    const SweepPlan p = load_sweep(kSweeps + "core_strength.json");
-    EXPECT_EQ(p.name, "core_strength");
-    ASSERT_EQ(p.runs.size(), 21u);
+TEST(StudySweeps, CoreStrengthHasTwentyOnePointsWithTheStrengthsPairedNotCrossed) {
+    const SweepPlan full = load_sweep(kSweeps + "core_strength.json");
+    EXPECT_EQ(full.name, "core_strength");
+    EXPECT_EQ(full.runs.size(), 63u);
+    const auto p = first_replicate(full);
+    ASSERT_EQ(p.size(), 21u);
     const std::vector<std::pair<double, double>> pairs{
         {0.05, 0.01}, {0.06, 0.03},  {0.07, 0.05}, {0.08, 0.07}, {0.095, 0.09},
         {0.11, 0.15}, {0.12, 0.20}, {0.13, 0.30}, {0.14, 0.40}, {0.15, 0.50}};
@@ -119,18 +134,18 @@ TEST(StudySweeps, CoreStrengthHasTwentyOneRunsWithTheStrengthsPairedNotCrossed) 
         for (const auto& [i, c] : pairs) want.emplace_back(rb, 0.1, i, c);
     want.emplace_back(0.0, 0.1, 0.1, 0.1);
     std::vector<Strengths> got;
-    for (const auto& r : p.runs) got.push_back(strengths(r));
+    for (const auto& r : p) got.push_back(strengths(r));
     EXPECT_EQ(got, want);
 }
 
-TEST(StudySweeps, TogetherTheyAreTwentyFiveDistinctRunsSharingThree) {
+TEST(StudySweeps, TogetherTheyAreTwentyFiveDistinctPointsSharingThreeOnThreePackings) {
     const SweepPlan size = load_sweep(kSweeps + "core_size.json");
     const SweepPlan strength = load_sweep(kSweeps + "core_strength.json");
-    EXPECT_EQ(ids(size).size(), 7u);
-    EXPECT_EQ(ids(strength).size(), 21u);
+    EXPECT_EQ(ids(size).size(), 21u);
+    EXPECT_EQ(ids(strength).size(), 63u);
     std::set<std::string> all = ids(size);
     all.merge(ids(strength));
-    EXPECT_EQ(all.size(), 25u);
+    EXPECT_EQ(all.size(), 75u);
     // the shared runs are R_b 0.5 and 0.7 at (0.05, 0.01) and the homogeneous 0.1 aggregate
     std::set<Strengths> shared;
     const std::set<std::string> b = ids(strength);
@@ -187,6 +202,79 @@ TEST(SweepExpansion, ZipAlonePairsItsAxes) {
     ASSERT_EQ(p.runs.size(), 2u);
     EXPECT_EQ(strengths(p.runs[0]), Strengths(0.0, 0.1, 0.05, 0.01));
     EXPECT_EQ(strengths(p.runs[1]), Strengths(0.0, 0.1, 0.08, 0.07));
+}
+
+// --- replicates -------------------------------------------------------------------------
+
+TEST(SweepReplicates, ACountRunsEveryPointOnThatManyPackingsReplicateMajor) {
+    json spec = good_spec();
+    spec["replicates"] = 3;
+    const SweepPlan one = expand_sweep(good_spec());
+    const SweepPlan p = expand_sweep(spec);
+    ASSERT_EQ(p.runs.size(), 3 * one.runs.size());
+    EXPECT_EQ(p.points, one.runs.size());
+    EXPECT_EQ(p.seeds, (std::vector<std::uint64_t>{1, 2, 3}));
+    std::set<std::string> distinct;
+    for (std::size_t k = 0; k < p.runs.size(); ++k) {
+        const PlannedScene& r = p.runs[k];
+        const std::size_t point = k % one.runs.size(), rep = k / one.runs.size();
+        EXPECT_EQ(r.replicate, static_cast<int>(rep));
+        EXPECT_EQ(r.scene.seed, 1 + rep);
+        EXPECT_EQ(r.point, one.runs[point].point); // the seed is not part of the point
+        EXPECT_EQ(r.run_id, run_id(r.scene));
+        // everything but the seed as the point's single run has it
+        Scene same = r.scene;
+        same.seed = one.runs[point].scene.seed;
+        EXPECT_EQ(run_id(same), one.runs[point].run_id);
+        distinct.insert(r.run_id);
+    }
+    EXPECT_EQ(distinct.size(), p.runs.size());
+    // the first replicate is the run the spec without replicates plans: an existing run's
+    // result is reused, not computed again
+    for (std::size_t k = 0; k < one.runs.size(); ++k)
+        EXPECT_EQ(p.runs[k].run_id, one.runs[k].run_id);
+}
+
+TEST(SweepReplicates, AListGivesTheSeedsAndTheBaseSeedStartsACount) {
+    json spec = good_spec();
+    spec["replicates"] = json::array({7, 3});
+    SweepPlan p = expand_sweep(spec);
+    EXPECT_EQ(p.seeds, (std::vector<std::uint64_t>{7, 3}));
+    EXPECT_EQ(p.runs.front().scene.seed, 7u);
+    EXPECT_EQ(p.runs.back().scene.seed, 3u);
+    spec["replicates"] = 2;
+    spec["base"]["seed"] = 10;
+    p = expand_sweep(spec);
+    EXPECT_EQ(p.seeds, (std::vector<std::uint64_t>{10, 11}));
+    // a seed two sweeps share is one run: the replicates of a sweep that adds packings later
+    // find the ones already computed
+    json more = spec;
+    more["name"] = "more";
+    more["replicates"] = json::array({11, 12});
+    const SweepPlan q = expand_sweep(more);
+    EXPECT_EQ(q.runs.front().run_id, p.runs[p.runs.size() / 2].run_id);
+}
+
+TEST(SweepReplicates, BadReplicatesAreRefusedNamingTheValue) {
+    for (const char* bad : {"0", "-2", "1.5", "\"3\"", "[]", "[1, 1]", "[-1]", "[2.5]", "{}", "1001"}) {
+        json spec = good_spec();
+        spec["replicates"] = json::parse(bad);
+        try {
+            expand_sweep(spec);
+            ADD_FAILURE() << "accepted replicates " << bad;
+        } catch (const std::invalid_argument& e) {
+            EXPECT_THAT(e.what(), HasSubstr("replicates")) << bad;
+        }
+    }
+    json spec = good_spec();
+    spec["replicates"] = 2;
+    spec["grid"]["seed"] = json::array({1, 2});
+    try {
+        expand_sweep(spec);
+        ADD_FAILURE() << "accepted replicates with a seed axis";
+    } catch (const std::invalid_argument& e) {
+        EXPECT_THAT(e.what(), AllOf(HasSubstr("replicates"), HasSubstr("seed")));
+    }
 }
 
 // --- bad specs (issue 5, item 5): each refused with a message naming the problem ----------
