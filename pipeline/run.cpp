@@ -568,6 +568,12 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
                     static_cast<unsigned long long>(sim.step_count),
                     format_hms(wall_before + elapsed()).c_str(),
                     r["state_digest"].get<std::string>().c_str());
+    if (r["critical_spin_lower_bound"].get<bool>() && !o.quiet)
+        std::printf("note: the critical spin %.5f is a lower bound (%s): %s\n",
+                    r["critical_spin"].get<double>(), r["lower_bound_reason"].get<std::string>().c_str(),
+                    r["lower_bound_reason"] == "no_failure"
+                        ? "the run ended before any failure"
+                        : "the spin was still rising when the run stopped; no peak was seen");
     if (r["failed_in_first_hold"].get<bool>())
         std::fprintf(stderr,
                      "run %s: warning: the body failed in its first hold; it started above its "

@@ -149,6 +149,9 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
                             "eps_at_critical",
                             "failure_hold",
                             "failed_in_first_hold",
+                            "critical_spin_lower_bound",
+                            "lower_bound_reason",
+                            "creep_onset_hold",
                             "final_mass_fraction",
                             "fragments",
                             "escaped",
@@ -168,6 +171,16 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
     EXPECT_EQ(r.at("stop_reason"), "failure_established");
     EXPECT_EQ(r.at("failed"), true);
     EXPECT_EQ(r.at("failed_in_first_hold"), false);
+    // the qualifiers are those of the recorded holds: still rising at the end, or a peak
+    {
+        const std::vector<std::string> rows = lines_of(read_file(dir + "/holds.csv"));
+        ASSERT_GE(rows.size(), 2u);
+        const double last = std::stod(test::csv_cells(rows.back()).at(3));
+        const bool rising = last > r.at("critical_spin").get<double>() + 0.5 * scene.spinup.d_omega &&
+                            r.at("failure_mode") != "mass_loss";
+        EXPECT_EQ(r.at("critical_spin_lower_bound").get<bool>(), rising);
+        EXPECT_EQ(r.at("lower_bound_reason"), rising ? nlohmann::json("still_rising") : nlohmann::json());
+    }
     // by the spin (spin_deficit; spin_stall or spin_lag with the stall and lag criteria) or by
     // mass loss
     const std::string mode = r.at("failure_mode");
@@ -266,6 +279,10 @@ TEST(CompletedRun, StartFractionStartsTheSpinUpAtThatFractionOfTheWeakestDrucker
     const RunOutcome out = run_scene(scene, options(dir));
     ASSERT_EQ(out.exit_code, 0);
     EXPECT_DOUBLE_EQ(out.result.at("start_spin").get<double>(), start);
+    // stopped at spinup.max_spin before any failure: its critical spin is a lower bound
+    EXPECT_EQ(out.result.at("failed"), false);
+    EXPECT_EQ(out.result.at("critical_spin_lower_bound"), true);
+    EXPECT_EQ(out.result.at("lower_bound_reason"), "no_failure");
     const std::vector<std::string> csv = lines_of(read_file(dir + "/holds.csv"));
     ASSERT_GE(csv.size(), 3u);
     // hold k is imposed at start + k d_omega
