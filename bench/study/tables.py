@@ -1,0 +1,151 @@
+#!/usr/bin/env python3
+"""Tables of the study's database for docs/study.md and bench/RESULTS.md (issue 29).
+
+usage: tables.py DB [--lag] [--start-bias] [--sweeps=A,B]
+
+--lag          the critical spin of every done run of the study's sweeps re-read from its
+               recorded holds with failure.lag 1, 2, 3 and 5 increments, by point (mean over
+               the replicates) and the largest shift from lag 3 in increments. A run stops at
+               its own first failure plus three holds; a smaller lag only stops it earlier, so
+               lags 1 and 2 are exact re-readings. Lag 5 is exact when the run's failure at lag 3
+               was a stall or mass loss (a lag-5 crossing cannot come before the lag-3 one);
+               for a run stopped by the lag-3 test itself it is not known and left out ("n/a").
+--sweeps=A,B   the sweeps the lag table reads and the start-bias table compares with
+               (default core_size,core_strength, the study's)
+--start-bias   the ellipticity at critical (and the critical spin) of the start_bias sweep's
+               bodies, spun up from rest, against the same points of the study's sweeps (the
+               study's fast start at 0.75 of the weakest Drucker-Prager spin), mean +- standard
+               error over the replicates, the difference and its standard error.
+The rule is engine/measure.cpp's analyze_holds(), as bench/contact_mechanics/analyze.py
+writes it again (imported from there)."""
+import json
+import math
+import os
+import sqlite3
+import sys
+
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "contact_mechanics"))
+from analyze import critical, body_name  # noqa: E402
+
+STUDY = ("core_size", "core_strength")
+
+
+def runs_of(db, sweeps):
+    """Done runs of the sweeps: run_id -> (scene, result, holds), each run once."""
+    out = {}
+    q = ("SELECT r.run_id, r.scene, s.result FROM sweep_runs AS l JOIN runs AS r USING (run_id) "
+         "JOIN results AS s USING (run_id) WHERE r.status = 'done' AND l.sweep IN (%s)"
+         % ",".join("?" * len(sweeps)))
+    for run_id, scene, result in db.execute(q, sweeps):
+        holds = [dict(hold=h, imposed_spin=i, measured_spin=m, eps=e, mass_fraction=f)
+                 for h, i, m, e, f in db.execute(
+                     "SELECT hold, imposed_spin, measured_spin, eps, mass_fraction FROM holds "
+                     "WHERE run_id = ? ORDER BY hold", (run_id,))]
+        if holds:
+            out[run_id] = (json.loads(scene), json.loads(result), holds)
+    return out
+
+
+def point_of(scene):
+    c = scene["cohesion"]
+    return (scene["core_radius"], c["shell"], c["interface"], c["core"])
+
+
+def mean_se(xs):
+    n = len(xs)
+    if n == 0:
+        return float("nan"), float("nan"), 0
+    m = sum(xs) / n
+    if n < 2:
+        return m, float("nan"), n
+    sd = math.sqrt(sum((x - m) ** 2 for x in xs) / (n - 1))
+    return m, sd / math.sqrt(n), n
+
+
+def fmt(m, se, digits=5):
+    if math.isnan(m):
+        return "n/a"
+    if math.isnan(se):
+        return "%.*f" % (digits, m)
+    return "%.*f +- %.*f" % (digits, m, digits, se)
+
+
+def lag_table(db):
+    runs = runs_of(db, STUDY)
+    if not runs:
+        print("no done runs in sweeps %s" % ", ".join(STUDY))
+        return
+    by_point = {}
+    for run_id, (scene, result, holds) in runs.items():
+        fc = scene["failure"]
+        dw = scene["spinup"]["d_omega"]
+        base = critical(holds, fc["deficit"], fc["lag"], fc["mass_loss"], dw)
+        row = {}
+        for lag in (1.0, 2.0, 3.0, 5.0):
+            if lag > fc["lag"] and base["mode"] == "spin_deficit":
+                row[lag] = None  # the run stopped on the lag test itself: not known
+            else:
+                row[lag] = critical(holds, fc["deficit"], lag, fc["mass_loss"], dw)["spin"]
+        by_point.setdefault(point_of(scene), []).append((scene, row, dw, base["mode"]))
+    print("| body | n | lag 1 | lag 2 | lag 3 | lag 5 | largest shift from lag 3 [d_omega] | failure modes |")
+    print("|---|---|---|---|---|---|---|---|")
+    worst = 0.0
+    for p in sorted(by_point):
+        rs = by_point[p]
+        dw = rs[0][2]
+        cells = []
+        for lag in (1.0, 2.0, 3.0, 5.0):
+            xs = [r[lag] for _, r, _, _ in rs if r[lag] is not None]
+            cells.append(fmt(*mean_se(xs)[:2]) + ("" if len(xs) == len(rs) else " (%d of %d)" % (len(xs), len(rs))))
+        shift = max(abs(r[lag] - r[3.0]) / dw for _, r, _, _ in rs for lag in (1.0, 2.0, 5.0)
+                    if r[lag] is not None)
+        worst = max(worst, shift)
+        modes = ", ".join(sorted({m for _, _, _, m in rs}))
+        print("| %s | %d | %s | %.2f | %s |" % (body_name(rs[0][0]), len(rs), " | ".join(cells), shift, modes))
+    print("\nlargest shift over every run: %.2f increments (%d runs)" % (worst, len(runs)))
+
+
+def start_bias(db):
+    fast = runs_of(db, STUDY)
+    rest = runs_of(db, ("start_bias",))
+    points = sorted({point_of(s) for s, _, _ in rest.values()})
+    print("| body | start | n | eps at critical | critical spin |")
+    print("|---|---|---|---|---|")
+    for p in points:
+        cols = {}
+        for name, runs in (("from rest", rest), ("fast (0.75 DP)", fast)):
+            # the same packings: the start_bias sweep's seeds
+            sel = [(s, r) for s, r, _ in runs.values() if point_of(s) == p
+                   and s["spinup"]["start_fraction"] == (0 if name == "from rest" else 0.75)]
+            eps = [r["eps_at_critical"] for _, r in sel]
+            spin = [r["critical_spin"] for _, r in sel]
+            cols[name] = (mean_se(eps), mean_se(spin))
+            body = body_name(sel[0][0]) if sel else str(p)
+            print("| %s | %s | %d | %s | %s |" % (body, name, len(sel), fmt(*cols[name][0][:2], digits=4),
+                                                  fmt(*cols[name][1][:2])))
+        (er, ser, nr), (ef, sef, nf) = cols["from rest"][0], cols["fast (0.75 DP)"][0]
+        if nr and nf:
+            se = math.sqrt((ser if not math.isnan(ser) else 0) ** 2 + (sef if not math.isnan(sef) else 0) ** 2)
+            print("| | rest - fast | | %+.4f +- %.4f | |" % (er - ef, se))
+
+
+def main(argv):
+    if len(argv) < 2:
+        sys.stderr.write(__doc__)
+        return 2
+    global STUDY
+    for a in argv:
+        if a.startswith("--sweeps="):
+            STUDY = tuple(a.split("=", 1)[1].split(","))
+    db = sqlite3.connect("file:%s?mode=ro" % argv[1], uri=True)
+    only = [a for a in argv[2:] if a in ("--lag", "--start-bias")]
+    if "--lag" in argv or not only:
+        lag_table(db)
+    if "--start-bias" in argv or not only:
+        print()
+        start_bias(db)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main(sys.argv))
