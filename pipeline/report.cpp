@@ -15,6 +15,7 @@
 #include <cstdlib>
 #include <filesystem>
 #include <map>
+#include <optional>
 #include <set>
 #include <sstream>
 #include <stdexcept>
@@ -198,9 +199,17 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
                  {"core_radius", "shell_cohesion", "interface_cohesion", "core_cohesion"})
                 r[c] = number(column(q, row, c));
             r["particles"] = column(q, row, "particles");
+            r["seed"] = column(q, row, "seed");
+            r["replicate"] = column(q, row, "replicate");
+            r["point"] = column(q, row, "point");
             r["status"] = column(q, row, "status");
             r["critical_spin"] = column(q, row, "critical_spin");
             r["eps_at_critical"] = column(q, row, "eps_at_critical");
+            const json lb = column(q, row, "critical_spin_lower_bound");
+            r["critical_spin_lower_bound"] =
+                lb.is_number() ? json(lb.get<int>() != 0) : json(nullptr);
+            r["lower_bound_reason"] = column(q, row, "lower_bound_reason");
+            r["creep_onset_hold"] = column(q, row, "creep_onset_hold");
             r["failure_mode"] = column(q, row, "failure_mode");
             r["final_mass_fraction"] = column(q, row, "final_mass_fraction");
             const json fh = column(q, row, "failure_hold");
@@ -208,11 +217,13 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
             r["critical_hold"] = nullptr;
             r["drucker_prager_spin"] = nullptr;
             r["hold_time"] = nullptr;
+            r["friction_angle"] = nullptr;
             if (const auto res = db.result(id)) {
                 if (res->contains("critical_hold") && res->at("critical_hold").get<int>() >= 0)
                     r["critical_hold"] = res->at("critical_hold");
                 const json& scene = res->at("scene");
                 r["hold_time"] = scene.at("spinup").at("hold_time");
+                r["friction_angle"] = scene.at("contact").at("friction_angle");
                 // MODEL 11: with no core every contact is shell-shell, so Y = sigma_c shell
                 if (r["core_radius"].get<double>() == 0.0)
                     r["drucker_prager_spin"] =
@@ -235,6 +246,16 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
             sw["runs"].push_back(r);
         }
 
+        // The statistics over each point's replicates, one object per row of the view.
+        const QueryResult st = db.critical_spin_stats(name);
+        sw["stats"] = json::array();
+        for (const auto& row : st.rows) {
+            json p = json::object();
+            for (std::size_t c = 0; c < st.columns.size(); ++c)
+                p[st.columns[c]] = row[c];
+            sw["stats"].push_back(p);
+        }
+
         // Which figures the sweep supports.
         std::set<double> radii, strengths;
         bool any_holds = false;
@@ -245,6 +266,30 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
                 strengths.insert(r["core_cohesion"].get<double>());
             }
         }
+        int cored_points = 0;
+        for (const json& p : sw["stats"])
+            cored_points += number(p["core_radius"]) > 0 && p["eps_at_critical_mean"].is_number();
+        // MODEL 11: the homogeneous bodies against the analytic limit at their friction
+        // angle (that of the first homogeneous run with a result), Y = the shell cohesion
+        std::optional<double> angle;
+        double max_y = 0.0;
+        for (const json& r : sw["runs"])
+            if (r["core_radius"].get<double>() == 0.0) {
+                max_y = std::max(max_y, r["shell_cohesion"].get<double>());
+                if (!angle && r["friction_angle"].is_number())
+                    angle = r["friction_angle"].get<double>();
+            }
+        if (angle) {
+            const double top = max_y > 0 ? 1.5 * max_y : 0.1;
+            constexpr int kSamples = 61;
+            json y = json::array(), w = json::array();
+            for (int k = 0; k < kSamples; ++k) {
+                const double c = top * k / (kSamples - 1);
+                y.push_back(c);
+                w.push_back(drucker_prager_spin(c, *angle));
+            }
+            sw["drucker_prager_curve"] = {{"friction_angle", *angle}, {"cohesion", y}, {"spin", w}};
+        }
         json fig = json::object();
         if (any_holds)
             fig["spin_time"] = name + "_spin_time.png";
@@ -252,6 +297,10 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
             fig["strength"] = name + "_critical_vs_strength.png";
         if (radii.size() >= 2)
             fig["radius"] = name + "_critical_vs_radius.png";
+        if (cored_points >= 2)
+            fig["eps"] = name + "_eps_at_critical.png";
+        if (angle)
+            fig["drucker_prager"] = name + "_drucker_prager.png";
         if (any_holds)
             fig["mass"] = name + "_mass_fraction.png";
         sw["figures"] = fig;
@@ -353,27 +402,106 @@ std::string cell_text(const json& v) {
 }
 
 /// The figures of a sweep in the order index.html shows them.
-constexpr const char* kFigureOrder[] = {"spin_time", "strength", "radius", "mass"};
+constexpr const char* kFigureOrder[] = {"spin_time", "strength",       "radius",
+                                        "eps",       "drucker_prager", "mass"};
 
-const std::map<std::string, std::string>& captions() {
-    static const std::map<std::string, std::string> c = {
-        {"spin_time",
-         "Spin against time for every run: the imposed staircase (grey), the measured "
-         "spin of the main body at each hold end (blue), the critical spin (red star and "
-         "dashed line) and the first hold of failure (dotted)."},
-        {"strength", "Critical spin against core strength (core-core cohesion), one line per core "
-                     "radius; the homogeneous runs (dashed) and the Drucker-Prager spin of a "
-                     "homogeneous sphere of the same strength (MODEL.md 11, dotted)."},
-        {"radius", "Critical spin against core radius, one line per set of strengths; the "
-                   "homogeneous runs (dashed) and their Drucker-Prager spin (dotted)."},
-        {"mass", "Main-body mass over the initial mass against time: a slow decline is shedding, "
-                 "a sudden drop is fission (x: first hold of failure)."},
-    };
-    return c;
+/// "3" or "2 to 3": the range of a column of the statistics rows.
+std::string count_range(const json& stats, const char* col) {
+    int lo = 0, hi = 0;
+    bool first = true;
+    for (const json& p : stats) {
+        const int v = p[col].is_number() ? p[col].get<int>() : 0;
+        lo = first ? v : std::min(lo, v);
+        hi = first ? v : std::max(hi, v);
+        first = false;
+    }
+    return lo == hi ? std::to_string(lo) : std::to_string(lo) + " to " + std::to_string(hi);
+}
+
+/// How many replicates (packings) the points of a sweep have, as a sentence.
+std::string replicates_sentence(const json& sw) {
+    const json& stats = sw["stats"];
+    if (stats.empty())
+        return "The sweep has no points.";
+    const std::string r = count_range(stats, "replicates"), n = count_range(stats, "n");
+    std::string s = (r.find(' ') == std::string::npos ? "Every point has " + r
+                                                      : "The points have " + r) +
+                    (r == "1" ? " replicate (packing)" : " replicates (packings)");
+    s += n == r && r.find(' ') == std::string::npos
+             ? ", all done."
+             : "; n, the replicates done with a critical spin, is " + n + ".";
+    return s;
+}
+
+/// What the markers of the figures with replicates are.
+std::string bars_text(const json& sw) {
+    return " Markers: the mean over a point's replicates, bars +- one standard error over n "
+           "packings (n = " +
+           count_range(sw["stats"], "n") +
+           "; a point with n = 1 has no bar); faint dots: each replicate; open triangles: "
+           "critical spins that are only lower bounds (no failure, or the spin still rising "
+           "when the run stopped).";
+}
+
+std::string caption(const std::string& kind, const json& sw) {
+    const std::string homogeneous_bands =
+        " Homogeneous bodies: the mean over their replicates (dashed) with a shaded +- one "
+        "standard error band.";
+    if (kind == "spin_time")
+        return "Spin against time, one panel per point with each of its replicates (packing "
+               "seed) in its own colour: the imposed staircase (grey), the measured spin of the "
+               "main body at each hold end (line and dots), the critical spin (star and dashed "
+               "line) and the first hold of failure (dotted); lower-bound critical spins are "
+               "noted in the legend. " +
+               replicates_sentence(sw);
+    if (kind == "strength")
+        return "Critical spin against core strength (core-core cohesion), one line per core "
+               "radius." +
+               bars_text(sw) + homogeneous_bands +
+               " Dotted: the Drucker-Prager spin of a homogeneous sphere of the same strength "
+               "(docs/model.md 11).";
+    if (kind == "radius")
+        return "Critical spin against core radius, one line per set of strengths." +
+               bars_text(sw) + homogeneous_bands + " Dotted: their Drucker-Prager spin.";
+    if (kind == "eps")
+        return "Ellipticity at the critical spin against core strength (left, one line per core "
+               "radius) and against core radius (right, one line per set of strengths). "
+               "Markers: the mean over a point's replicates, bars +- one standard error over n "
+               "packings (n = " +
+               count_range(sw["stats"], "n") +
+               "; none for n = 1); faint dots: each replicate." + homogeneous_bands;
+    if (kind == "drucker_prager") {
+        std::string angle;
+        if (sw.contains("drucker_prager_curve"))
+            angle = " at the friction angle " +
+                    cell_text(sw["drucker_prager_curve"]["friction_angle"]) + " deg";
+        return "Critical spin of the homogeneous bodies against their cohesion Y (the shell "
+               "cohesion), over the volume-averaged Drucker-Prager limit of a homogeneous "
+               "sphere" +
+               angle + " (line; docs/model.md section 11)." + bars_text(sw);
+    }
+    if (kind == "mass")
+        return "Main-body mass over the initial mass against time, one line per run: a slow "
+               "decline is shedding, a sudden drop is fission (x: first hold of failure).";
+    return "";
+}
+
+/// "mean +- stderr" (the stderr left out when null), "" when there is no mean.
+std::string mean_pm(const json& mean, const json& err) {
+    if (!mean.is_number())
+        return "";
+    return cell_text(mean) + (err.is_number() ? " &plusmn; " + cell_text(err) : std::string());
+}
+
+std::string range_text(const json& lo, const json& hi) {
+    if (!lo.is_number())
+        return "";
+    return cell_text(lo) + " &ndash; " + cell_text(hi);
 }
 
 std::string index_html(const json& data, const std::map<std::string, std::string>& spin_csv,
-                       const std::map<std::string, std::string>& eps_csv) {
+                       const std::map<std::string, std::string>& eps_csv,
+                       const std::map<std::string, std::string>& stats_csv) {
     std::ostringstream o;
     o << "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
          "<title>rubble report</title>\n<style>\n"
@@ -391,27 +519,63 @@ std::string index_html(const json& data, const std::map<std::string, std::string
         o << "<h2>Sweep " << esc(name) << "</h2>\n";
         if (!sw["description"].get<std::string>().empty())
             o << "<p>" << esc(sw["description"]) << "</p>\n";
+        o << "<p>" << esc(replicates_sentence(sw)) << "</p>\n";
         for (const char* kind : kFigureOrder) {
             if (!sw["figures"].contains(kind))
                 continue;
             const std::string file = sw["figures"][kind];
             o << "<figure>\n<a href=\"" << esc(file) << "\"><img src=\"" << esc(file) << "\" alt=\""
-              << esc(kind) << "\"></a>\n<figcaption>" << esc(captions().at(kind))
+              << esc(kind) << "\"></a>\n<figcaption>" << esc(caption(kind, sw))
               << "</figcaption>\n</figure>\n";
         }
         o << "<h3>Critical spins</h3>\n<p><a href=\"" << esc(spin_csv.at(name))
+          << "\">CSV</a>; statistics over replicates: <a href=\"" << esc(stats_csv.at(name))
           << "\">CSV</a></p>\n<table>\n<tr><th>run</th><th>R_b</th><th>shell</th><th>interface</th>"
-             "<th>core</th><th>N</th><th>status</th><th>critical spin</th><th>critical hold</th>"
+             "<th>core</th><th>N</th><th>seed</th><th>status</th><th>critical spin</th>"
+             "<th>lower bound (reason)</th><th>critical hold</th><th>creep onset hold</th>"
              "<th>eps at critical</th><th>failure hold</th><th>failure mode</th>"
              "<th>final mass fraction</th><th>Drucker-Prager</th></tr>\n";
+        auto cells = [&](const json& r, std::initializer_list<const char*> cols) {
+            for (const char* c : cols)
+                o << "<td>" << esc(cell_text(r[c])) << "</td>";
+        };
         for (const json& r : sw["runs"]) {
             o << "<tr>";
-            for (const char* c :
-                 {"run_id", "core_radius", "shell_cohesion", "interface_cohesion", "core_cohesion",
-                  "particles", "status", "critical_spin", "critical_hold", "eps_at_critical",
-                  "failure_hold", "failure_mode", "final_mass_fraction", "drucker_prager_spin"})
-                o << "<td>" << esc(cell_text(r[c])) << "</td>";
+            cells(r, {"run_id", "core_radius", "shell_cohesion", "interface_cohesion",
+                      "core_cohesion", "particles", "seed", "status", "critical_spin"});
+            std::string lb;
+            if (r["critical_spin_lower_bound"].is_boolean())
+                lb = r["critical_spin_lower_bound"].get<bool>()
+                         ? "yes" + (r["lower_bound_reason"].is_string()
+                                        ? " (" + r["lower_bound_reason"].get<std::string>() + ")"
+                                        : std::string())
+                         : "no";
+            o << "<td>" << esc(lb) << "</td>";
+            cells(r, {"critical_hold", "creep_onset_hold", "eps_at_critical", "failure_hold",
+                      "failure_mode", "final_mass_fraction", "drucker_prager_spin"});
             o << "</tr>\n";
+        }
+        o << "</table>\n<h3>Statistics over replicates</h3>\n<p>"
+          << esc(replicates_sentence(sw))
+          << " Over the n done replicates of each point: the mean &plusmn; one standard error, "
+             "the standard deviation and the range. <a href=\""
+          << esc(stats_csv.at(name))
+          << "\">CSV</a></p>\n<table>\n<tr><th>R_b</th><th>shell</th><th>interface</th>"
+             "<th>core</th><th>N</th><th>replicates</th><th>n</th>"
+             "<th>critical spin mean &plusmn; stderr</th><th>std</th><th>min &ndash; max</th>"
+             "<th>eps at critical mean &plusmn; stderr</th><th>std</th><th>min &ndash; max</th>"
+             "<th>lower bounds</th></tr>\n";
+        for (const json& p : sw["stats"]) {
+            o << "<tr>";
+            cells(p, {"core_radius", "shell_cohesion", "interface_cohesion", "core_cohesion",
+                      "particles", "replicates", "n"});
+            o << "<td>" << mean_pm(p["critical_spin_mean"], p["critical_spin_stderr"])
+              << "</td><td>" << cell_text(p["critical_spin_std"]) << "</td><td>"
+              << range_text(p["critical_spin_min"], p["critical_spin_max"]) << "</td><td>"
+              << mean_pm(p["eps_at_critical_mean"], p["eps_at_critical_stderr"])
+              << "</td><td>" << cell_text(p["eps_at_critical_std"]) << "</td><td>"
+              << range_text(p["eps_at_critical_min"], p["eps_at_critical_max"]) << "</td><td>"
+              << cell_text(p["lower_bounds"]) << "</td></tr>\n";
         }
         o << "</table>\n<h3>Ellipticity at critical spin</h3>\n<p>Rows: strengths (shell, "
              "interface, core); columns: core radius R_b (0: homogeneous). <a href=\""
@@ -461,16 +625,20 @@ std::vector<std::string> write_report(const ReportOptions& o) {
     const json data = report_data(db, names);
     make_dirs(o.out_dir);
     std::vector<std::string> files;
-    std::map<std::string, std::string> spin_csv, eps_csv;
+    std::map<std::string, std::string> spin_csv, eps_csv, stats_csv;
     for (const json& sw : data["sweeps"]) {
         const std::string name = sw["name"];
         spin_csv[name] = name + "_critical_spins.csv";
         eps_csv[name] = name + "_eps_at_critical.csv";
+        stats_csv[name] = name + "_critical_spin_stats.csv";
         write_file_atomic(o.out_dir + "/" + spin_csv[name],
                           format_result(db.critical_spins(name), "csv"));
         write_file_atomic(o.out_dir + "/" + eps_csv[name], eps_table_csv(sw));
+        write_file_atomic(o.out_dir + "/" + stats_csv[name],
+                          format_result(db.critical_spin_stats(name), "csv"));
         files.push_back(spin_csv[name]);
         files.push_back(eps_csv[name]);
+        files.push_back(stats_csv[name]);
     }
     write_file_atomic(o.out_dir + "/report.json", data.dump(1) + "\n");
     files.push_back("report.json");
@@ -481,7 +649,7 @@ std::vector<std::string> write_report(const ReportOptions& o) {
                 throw std::runtime_error(script + " did not write " + file.get<std::string>());
             files.push_back(file);
         }
-    write_file_atomic(o.out_dir + "/index.html", index_html(data, spin_csv, eps_csv));
+    write_file_atomic(o.out_dir + "/index.html", index_html(data, spin_csv, eps_csv, stats_csv));
     files.push_back("index.html");
     return files;
 }

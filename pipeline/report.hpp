@@ -23,8 +23,10 @@ struct ReportOptions {
     std::string out_dir; ///< figures, CSV, report.json, index.html
 };
 
-/// The data of the report of the sweeps (figure names, runs with their holds and results,
-/// the ellipticity table), as written to report.json.
+/// The data of the report of the sweeps (figure names, runs with their holds, results and
+/// replicate (seed, point), the statistics over each point's replicates (the rows of
+/// critical_spin_stats), the ellipticity table and, with homogeneous runs, the analytic
+/// Drucker-Prager curve), as written to report.json.
 nlohmann::json report_data(const Database& db, const std::vector<std::string>& sweeps);
 
 /// The ellipticity at critical spin of one sweep as CSV: one row per (shell, interface,
@@ -32,7 +34,7 @@ nlohmann::json report_data(const Database& db, const std::vector<std::string>& s
 std::string eps_table_csv(const nlohmann::json& sweep_data);
 
 /// Writes the report: <sweep>_*.png, <sweep>_critical_spins.csv, <sweep>_eps_at_critical.csv,
-/// report.json and index.html. Returns the files written (relative to out_dir).
+/// <sweep>_critical_spin_stats.csv, report.json and index.html. Returns the files written (relative to out_dir).
 std::vector<std::string> write_report(const ReportOptions& o);
 
 /// What `rubble render` reads and writes.

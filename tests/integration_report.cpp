@@ -5,7 +5,13 @@
 // the declared shapes; a run resumed from an older checkpoint, with later snapshots left
 // (one of them damaged), ends with the same snapshot series as an uninterrupted run; a
 // missing python module or database is named. Runs of 200 grains: seconds each.
+// Replicates (issue 29), on a database built through the Database API (no simulation): the
+// report's statistics over each point's replicates (report.json, the stats CSV, the table
+// of index.html) are the replicates' mean and standard error, the ellipticity and
+// Drucker-Prager figures are drawn where the sweep supports them, and the analytic curve is
+// engine/analytic.hpp's.
 #include "db/database.hpp"
+#include "engine/analytic.hpp"
 #include "engine/checkpoint.hpp"
 #include "engine/h5file.hpp"
 #include "pipeline/files.hpp"
@@ -23,6 +29,7 @@
 
 #include <algorithm>
 #include <cctype>
+#include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -194,12 +201,16 @@ TEST_F(Report, EveryFigureIsAValidPngOfSensibleSizeAndIndexLinksIt) {
     for (const char* kind : {"spin_time", "strength", "radius", "mass"})
         EXPECT_TRUE(figs.contains(kind)) << "no " << kind << " figure";
     const std::string html = read_file(report + "/index.html");
+    // four cored points and a homogeneous body: the ellipticity and Drucker-Prager figures
+    for (const char* kind : {"eps", "drucker_prager"})
+        EXPECT_TRUE(figs.contains(kind)) << "no " << kind << " figure";
     for (const auto& [kind, file] : figs.items()) {
         const std::string f = file.get<std::string>();
         EXPECT_EQ(png_problem(report + "/" + f), "") << f;
         EXPECT_NE(html.find("<img src=\"" + f + "\""), std::string::npos) << f << " not shown";
     }
-    for (const char* csv : {"minidemo_critical_spins.csv", "minidemo_eps_at_critical.csv"})
+    for (const char* csv : {"minidemo_critical_spins.csv", "minidemo_eps_at_critical.csv",
+                            "minidemo_critical_spin_stats.csv"})
         EXPECT_NE(html.find(std::string("href=\"") + csv + "\""), std::string::npos) << csv;
     EXPECT_NE(html.find("Ellipticity at critical spin"), std::string::npos);
 }
@@ -324,6 +335,333 @@ TEST_F(Report, MissingPythonModulesDatabaseAndSweepAreNamed) {
     const Ran p = run({kBinary, "render", dir, "--out", scratch + "/r4"}, scratch + "/norun");
     EXPECT_EQ(p.code, 1);
     EXPECT_NE(p.err.find("no result.json in " + dir), std::string::npos) << p.err;
+}
+
+// --- replicates -----------------------------------------------------------------------------
+
+/// One point of the replicate sweep: its parameters and its replicates' critical spins and
+/// ellipticities (NaN: the replicate is not done), the lower-bound reason of each ("" none).
+struct RepPoint {
+    double core_radius, shell, interface, core;
+    std::vector<double> spins, eps;
+    std::vector<std::string> lower_bound;
+    std::string point_json() const {
+        return json{{"core_radius", core_radius},
+                    {"cohesion.shell", shell},
+                    {"cohesion.interface", interface},
+                    {"cohesion.core", core}}
+            .dump();
+    }
+};
+
+const double kPending = std::nan("");
+
+/// Four cored points (R_b 0.5, 0.7 by two strength sets) and two homogeneous bodies, three
+/// packings each; one cored replicate not done, two lower bounds.
+const std::vector<RepPoint> kRepPoints = {
+    {0.5, 0.1, 0.05, 0.01, {1.02, 1.08, 1.11}, {0.010, 0.030, 0.026}, {"", "still_rising", ""}},
+    {0.5, 0.1, 0.08, 0.07, {1.15, 1.19, 1.14}, {0.041, 0.052, 0.047}, {"", "", ""}},
+    {0.7, 0.1, 0.05, 0.01, {0.98, 1.01, 0.97}, {0.020, 0.018, 0.025}, {"", "", ""}},
+    {0.7, 0.1, 0.08, 0.07, {1.21, kPending, 1.26}, {0.061, kPending, 0.058}, {"", "", ""}},
+    {0.0, 0.05, 0.05, 0.05, {1.10, 1.13, 1.09}, {0.031, 0.029, 0.035}, {"", "", ""}},
+    {0.0, 0.1, 0.1, 0.1, {1.22, 1.25, 1.20}, {0.044, 0.050, 0.040}, {"", "", "no_failure"}},
+};
+
+std::string rep_run_id(std::size_t point, std::size_t replicate) {
+    return "rep" + std::to_string(point) + "-" + std::to_string(replicate);
+}
+
+/// A database of the replicate sweep "reps" (every point) and of "single" (the three
+/// replicates of the first point only), built through the Database API, and its report.
+class ReportReplicates : public ::testing::Test {
+protected:
+    static std::string dir, db, report, scratch;
+    static bool ready;
+
+    static void build_database() {
+        fs::remove(db);
+        Database d(db);
+        std::vector<PlannedRun> all, single;
+        for (std::size_t p = 0; p < kRepPoints.size(); ++p) {
+            const RepPoint& pt = kRepPoints[p];
+            for (std::size_t k = 0; k < pt.spins.size(); ++k) {
+                PlannedRun r;
+                r.run_id = rep_run_id(p, k);
+                r.scene_json = json{{"point", p}, {"seed", k + 1}}.dump();
+                r.run_dir = dir + "/runs/" + r.run_id;
+                r.core_radius = pt.core_radius;
+                r.shell_cohesion = pt.shell;
+                r.interface_cohesion = pt.interface;
+                r.core_cohesion = pt.core;
+                r.particles = 1000;
+                r.seed = std::int64_t(k + 1);
+                r.point_json = pt.point_json();
+                r.replicate = int(k);
+                all.push_back(r);
+                if (p == 0)
+                    single.push_back(r);
+            }
+        }
+        d.add_sweep("reps", R"({"replicates":3,"description":"replicates by hand"})", all);
+        d.add_sweep("single", R"({"replicates":3})", single);
+        for (std::size_t p = 0; p < kRepPoints.size(); ++p) {
+            const RepPoint& pt = kRepPoints[p];
+            for (std::size_t k = 0; k < pt.spins.size(); ++k) {
+                if (std::isnan(pt.spins[k]))
+                    continue;
+                const bool lb = !pt.lower_bound[k].empty();
+                const json res = {
+                    {"run_id", rep_run_id(p, k)},
+                    {"status", "completed"},
+                    {"failed", !lb || pt.lower_bound[k] == "still_rising"},
+                    {"failure_mode", lb && pt.lower_bound[k] == "no_failure" ? json(nullptr)
+                                                                             : json("shedding")},
+                    {"critical_spin", pt.spins[k]},
+                    {"critical_hold", 3},
+                    {"creep_onset_hold", 2 + int(k)},
+                    {"critical_spin_lower_bound", lb},
+                    {"lower_bound_reason", lb ? json(pt.lower_bound[k]) : json(nullptr)},
+                    {"eps_at_critical", pt.eps[k]},
+                    {"failure_hold", lb && pt.lower_bound[k] == "no_failure" ? -1 : 4},
+                    {"final_mass_fraction", 0.98},
+                    {"state_digest", rep_run_id(p, k) + "-digest"},
+                    {"scene",
+                     {{"spinup", {{"hold_time", 0.4}}}, {"contact", {{"friction_angle", 35.0}}}}}};
+                std::vector<HoldRow> holds;
+                for (int h = 0; h < 6; ++h) {
+                    HoldRow x;
+                    x.hold = h;
+                    x.time = 0.4 * (h + 1);
+                    x.imposed_spin = pt.spins[k] - 0.09 + 0.03 * h;
+                    x.measured_spin = x.imposed_spin - (h > 3 ? 0.02 * (h - 3) : 0.001);
+                    x.eps = pt.eps[k] * (0.5 + 0.15 * h);
+                    x.mass_fraction = h > 3 ? 1.0 - 0.01 * (h - 3) : 1.0;
+                    holds.push_back(x);
+                }
+                d.finish_run(rep_run_id(p, k), "test", res, holds);
+            }
+        }
+    }
+
+    static void SetUpTestSuite() {
+        const auto built = fs::last_write_time(kBinary).time_since_epoch().count() ^
+                           fs::last_write_time(RUBBLE_SOURCE_DIR "/tools/plot_report.py")
+                               .time_since_epoch()
+                               .count();
+        dir = root() + "/replicates-" + std::to_string(static_cast<unsigned long long>(built));
+        db = dir + "/results.db";
+        report = dir + "/report";
+        scratch = dir + "/scratch-" + std::to_string(::getpid());
+        fs::create_directories(scratch);
+        const int lock = ::open((root() + "/.lock").c_str(), O_RDWR | O_CREAT, 0644);
+        ::flock(lock, LOCK_EX);
+        struct Unlock {
+            int fd;
+            ~Unlock() { ::close(fd); }
+        } unlock{lock};
+        for (const auto& e : fs::directory_iterator(root())) // reports of older builds
+            if (e.path().filename().string().rfind("replicates-", 0) == 0 &&
+                e.path() != fs::path(dir))
+                fs::remove_all(e.path());
+        if (fs::exists(report + "/index.html")) {
+            ready = true;
+            return;
+        }
+        build_database();
+        fs::remove_all(report);
+        const Ran r = run({kBinary, "report", "--db", db, "--out", report}, scratch + "/report");
+        if (r.code != 0) {
+            ADD_FAILURE() << "report failed: " << r.out << r.err;
+            fs::remove_all(report);
+            return;
+        }
+        ready = true;
+    }
+    static void TearDownTestSuite() {
+        if (!::testing::Test::HasFailure())
+            fs::remove_all(scratch);
+    }
+    void SetUp() override { ASSERT_TRUE(ready) << "the database or its report failed (see above)"; }
+
+    /// The sweep of report.json by name.
+    static json sweep_of(const std::string& name) {
+        const json data = json::parse(read_file(report + "/report.json"));
+        for (const json& sw : data["sweeps"])
+            if (sw["name"] == name)
+                return sw;
+        ADD_FAILURE() << "no sweep " << name << " in report.json";
+        return json::object();
+    }
+};
+std::string ReportReplicates::dir, ReportReplicates::db, ReportReplicates::report,
+    ReportReplicates::scratch;
+bool ReportReplicates::ready = false;
+
+/// n, mean and standard error (sample standard deviation over sqrt n; NaN for n < 2) of the
+/// values that are not NaN, computed here by hand.
+struct Moments {
+    int n = 0;
+    double mean = 0, stderr_ = std::nan("");
+};
+Moments moments(const std::vector<double>& v) {
+    Moments m;
+    double sum = 0;
+    for (double x : v)
+        if (!std::isnan(x)) {
+            ++m.n;
+            sum += x;
+        }
+    m.mean = sum / m.n;
+    if (m.n > 1) {
+        double ss = 0;
+        for (double x : v)
+            if (!std::isnan(x))
+                ss += (x - m.mean) * (x - m.mean);
+        m.stderr_ = std::sqrt(ss / (m.n - 1)) / std::sqrt(double(m.n));
+    }
+    return m;
+}
+
+TEST_F(ReportReplicates, ReportJsonStatsAreTheMeanAndStandardErrorOfTheReplicates) {
+    const json sw = sweep_of("reps");
+    ASSERT_TRUE(sw.contains("stats"));
+    ASSERT_EQ(sw["stats"].size(), kRepPoints.size());
+    for (std::size_t p = 0; p < kRepPoints.size(); ++p) {
+        const RepPoint& pt = kRepPoints[p];
+        const auto it = std::find_if(sw["stats"].begin(), sw["stats"].end(), [&](const json& s) {
+            return s["point"] == pt.point_json();
+        });
+        ASSERT_NE(it, sw["stats"].end()) << "no stats row for " << pt.point_json();
+        const json& s = *it;
+        SCOPED_TRACE(pt.point_json());
+        EXPECT_EQ(s["core_radius"].get<double>(), pt.core_radius);
+        EXPECT_EQ(s["core_cohesion"].get<double>(), pt.core);
+        EXPECT_EQ(s["replicates"], 3);
+        for (const auto& [key, values] :
+             {std::pair{"critical_spin", pt.spins}, std::pair{"eps_at_critical", pt.eps}}) {
+            const Moments m = moments(values);
+            EXPECT_EQ(s["n"], m.n);
+            EXPECT_NEAR(s[std::string(key) + "_mean"].get<double>(), m.mean, 1e-12) << key;
+            ASSERT_TRUE(s[std::string(key) + "_stderr"].is_number()) << key;
+            EXPECT_NEAR(s[std::string(key) + "_stderr"].get<double>(), m.stderr_, 1e-12) << key;
+        }
+        int lower = 0;
+        for (const std::string& r : pt.lower_bound)
+            lower += !r.empty();
+        EXPECT_EQ(s["lower_bounds"], lower);
+    }
+    // the point with a replicate not done: n = 2 of 3
+    EXPECT_EQ(moments(kRepPoints[3].spins).n, 2);
+    // every run carries its replicate and the qualifiers of its critical spin
+    ASSERT_EQ(sw["runs"].size(), 18u);
+    for (const json& r : sw["runs"]) {
+        const std::string id = r["run_id"];
+        const std::size_t p = std::stoul(id.substr(3)), k = std::stoul(id.substr(id.find('-') + 1));
+        SCOPED_TRACE(id);
+        EXPECT_EQ(r["seed"], int(k + 1));
+        EXPECT_EQ(r["replicate"], int(k));
+        EXPECT_EQ(r["point"], kRepPoints[p].point_json());
+        if (std::isnan(kRepPoints[p].spins[k])) {
+            EXPECT_TRUE(r["critical_spin_lower_bound"].is_null());
+            continue;
+        }
+        const std::string reason = kRepPoints[p].lower_bound[k];
+        EXPECT_EQ(r["critical_spin_lower_bound"], !reason.empty());
+        EXPECT_EQ(r["lower_bound_reason"], reason.empty() ? json(nullptr) : json(reason));
+        EXPECT_EQ(r["creep_onset_hold"], int(2 + k));
+    }
+}
+
+TEST_F(ReportReplicates, EpsAndDruckerPragerFiguresWhereTheSweepHasThemWithTheAnalyticCurve) {
+    const json sw = sweep_of("reps");
+    const std::string html = read_file(report + "/index.html");
+    for (const char* kind : {"spin_time", "strength", "radius", "eps", "drucker_prager", "mass"})
+        EXPECT_TRUE(sw["figures"].contains(kind)) << "reps: no " << kind << " figure";
+    EXPECT_EQ(sw["figures"].value("eps", ""), "reps_eps_at_critical.png");
+    EXPECT_EQ(sw["figures"].value("drucker_prager", ""), "reps_drucker_prager.png");
+    for (const auto& [kind, file] : sw["figures"].items()) {
+        const std::string f = file.get<std::string>();
+        EXPECT_EQ(png_problem(report + "/" + f), "") << f;
+        EXPECT_NE(html.find("<img src=\"" + f + "\""), std::string::npos) << f << " not shown";
+    }
+    // the analytic curve is engine/analytic.hpp's, Y from 0 to 1.5 x the largest cohesion
+    const json& c = sw["drucker_prager_curve"];
+    EXPECT_EQ(c["friction_angle"].get<double>(), 35.0);
+    ASSERT_GE(c["cohesion"].size(), 50u);
+    ASSERT_EQ(c["spin"].size(), c["cohesion"].size());
+    EXPECT_EQ(c["cohesion"].front().get<double>(), 0.0);
+    EXPECT_NEAR(c["cohesion"].back().get<double>(), 0.15, 1e-12);
+    for (std::size_t k = 0; k < c["spin"].size(); ++k)
+        EXPECT_EQ(c["spin"][k].get<double>(),
+                  drucker_prager_spin(c["cohesion"][k].get<double>(), 35.0));
+    EXPECT_NE(html.find("volume-averaged Drucker-Prager limit"), std::string::npos);
+    // one cored point and no homogeneous body: neither figure, nor the curve
+    const json one = sweep_of("single");
+    EXPECT_TRUE(one["figures"].contains("spin_time"));
+    for (const char* kind : {"eps", "drucker_prager", "strength", "radius"})
+        EXPECT_FALSE(one["figures"].contains(kind)) << "single: a " << kind << " figure";
+    EXPECT_FALSE(one.contains("drucker_prager_curve"));
+    EXPECT_FALSE(fs::exists(report + "/single_eps_at_critical.png"));
+}
+
+TEST_F(ReportReplicates, StatsCsvMatchesTheDatabase) {
+    const Database d(db);
+    for (const char* sweep : {"reps", "single"}) {
+        SCOPED_TRACE(sweep);
+        const QueryResult q = d.critical_spin_stats(sweep);
+        ASSERT_EQ(q.rows.size(), std::string(sweep) == "reps" ? kRepPoints.size() : 1u);
+        const auto rows = read_csv(report + "/" + sweep + "_critical_spin_stats.csv");
+        ASSERT_EQ(rows.size(), q.rows.size() + 1);
+        ASSERT_EQ(rows[0], q.columns);
+        for (std::size_t i = 0; i < q.rows.size(); ++i) {
+            ASSERT_EQ(rows[i + 1].size(), q.columns.size());
+            for (std::size_t c = 0; c < q.columns.size(); ++c) {
+                const json& v = q.rows[i][c];
+                if (v.is_number_float())
+                    EXPECT_EQ(std::stod(rows[i + 1][c]), v.get<double>()) << q.columns[c];
+                else if (v.is_string())
+                    EXPECT_EQ(rows[i + 1][c], v.get<std::string>()) << q.columns[c];
+                else if (v.is_null())
+                    EXPECT_EQ(rows[i + 1][c], "") << q.columns[c];
+                else
+                    EXPECT_EQ(rows[i + 1][c], v.dump()) << q.columns[c];
+            }
+        }
+    }
+}
+
+TEST_F(ReportReplicates, IndexHasTheStatisticsTableAndTheReplicatesOfEachPoint) {
+    const std::string html = read_file(report + "/index.html");
+    const std::size_t reps = html.find("<h2>Sweep reps</h2>"), single = html.find("<h2>Sweep single");
+    ASSERT_NE(reps, std::string::npos);
+    ASSERT_NE(single, std::string::npos);
+    const std::string part = html.substr(reps, single > reps ? single - reps : std::string::npos);
+    EXPECT_NE(part.find("<h3>Statistics over replicates</h3>"), std::string::npos);
+    EXPECT_NE(part.find("href=\"reps_critical_spin_stats.csv\""), std::string::npos);
+    EXPECT_NE(part.find("Every point has 3 replicates"), std::string::npos);
+    EXPECT_NE(part.find("+- one standard error over n packings"), std::string::npos);
+    for (const char* th : {"<th>seed</th>", "<th>lower bound (reason)</th>",
+                           "<th>creep onset hold</th>", "<th>replicates</th>", "<th>n</th>",
+                           "<th>critical spin mean &plusmn; stderr</th>"})
+        EXPECT_NE(part.find(th), std::string::npos) << th;
+    EXPECT_NE(part.find("<td>yes (still_rising)</td>"), std::string::npos);
+    EXPECT_NE(part.find("<td>yes (no_failure)</td>"), std::string::npos);
+    // a row of the statistics table: the first point, mean +- stderr of both quantities
+    auto g = [](double v) {
+        char b[32];
+        std::snprintf(b, sizeof b, "%.5g", v);
+        return std::string(b);
+    };
+    const Moments w = moments(kRepPoints[0].spins), e = moments(kRepPoints[0].eps);
+    const std::string row = "<td>3</td><td>3</td><td>" + g(w.mean) + " &plusmn; " +
+                            g(w.stderr_) + "</td>";
+    EXPECT_NE(part.find(row), std::string::npos) << row;
+    EXPECT_NE(part.find("<td>" + g(e.mean) + " &plusmn; " + g(e.stderr_) + "</td>"),
+              std::string::npos);
+    // the point with two of its three replicates done
+    const Moments w3 = moments(kRepPoints[3].spins);
+    EXPECT_NE(part.find("<td>3</td><td>2</td><td>" + g(w3.mean) + " &plusmn; " + g(w3.stderr_)),
+              std::string::npos);
 }
 
 // --- XDMF ---------------------------------------------------------------------------------

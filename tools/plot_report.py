@@ -54,73 +54,161 @@ def staircase(run):
     return ts, ws
 
 
+def by_point(sweep, runs=None):
+    """The runs grouped by point (the replicates of one point share it), in sweep order."""
+    groups = {}
+    for r in sweep["runs"] if runs is None else runs:
+        groups.setdefault(r["point"], []).append(r)
+    return groups
+
+
 def spin_time(sweep, path):
-    runs = [r for r in sweep["runs"] if r["holds"]["time"]]
-    n = len(runs)
+    groups = [g for g in by_point(sweep, [r for r in sweep["runs"] if r["holds"]["time"]]).values()]
+    n = len(groups)
     ncol = min(3, n)
     nrow = int(math.ceil(n / ncol))
     fig, axes = plt.subplots(nrow, ncol, figsize=(4.2 * ncol, 3.2 * nrow), squeeze=False,
                              sharex=False, sharey=True)
-    for k, r in enumerate(runs):
+    for k, runs in enumerate(groups):
         ax = axes[k // ncol][k % ncol]
-        h = r["holds"]
-        ts, ws = staircase(r)
-        ax.plot(ts, ws, color="0.55", lw=1.2, label="imposed")
-        ax.plot(h["time"], h["measured_spin"], "o-", ms=3, lw=1, color="C0", label="measured")
-        if r["critical_spin"] is not None and r["critical_hold"] is not None:
-            ax.axhline(r["critical_spin"], color="C3", ls="--", lw=1)
-            if r["critical_hold"] in h["hold"]:
-                i = h["hold"].index(r["critical_hold"])
-                ax.plot([h["time"][i]], [h["measured_spin"][i]], "*", ms=12, color="C3",
-                        label="critical %.4f" % r["critical_spin"])
-        if r["failure_hold"] is not None and r["failure_hold"] in h["hold"]:
-            i = h["hold"].index(r["failure_hold"])
-            ax.axvline(h["time"][i], color="k", ls=":", lw=1, label="failure (%s)" % r["failure_mode"])
-        ax.set_title(r["label"], fontsize=9)
+        for j, r in enumerate(sorted(runs, key=lambda x: (x["replicate"], x["seed"] or 0))):
+            c = "C%d" % (j % 10)
+            h = r["holds"]
+            ts, ws = staircase(r)
+            ax.plot(ts, ws, color="0.6", lw=1.0, alpha=0.7,
+                    label="imposed" if j == 0 else None)
+            label = "seed %s" % r["seed"]
+            if r["critical_spin"] is not None:
+                label += ": critical %.4f" % r["critical_spin"]
+            if r["critical_spin_lower_bound"]:
+                label += " (lower bound%s)" % (
+                    ", " + r["lower_bound_reason"].replace("_", " ") if r["lower_bound_reason"] else "")
+            ax.plot(h["time"], h["measured_spin"], "o-", ms=2.5, lw=1, color=c, label=label)
+            if r["critical_spin"] is not None and r["critical_hold"] is not None:
+                ax.axhline(r["critical_spin"], color=c, ls="--", lw=0.8)
+                if r["critical_hold"] in h["hold"]:
+                    i = h["hold"].index(r["critical_hold"])
+                    ax.plot([h["time"][i]], [h["measured_spin"][i]],
+                            "^" if r["critical_spin_lower_bound"] else "*", ms=11, color=c,
+                            markeredgecolor="k", markeredgewidth=0.5)
+            if r["failure_hold"] is not None and r["failure_hold"] in h["hold"]:
+                i = h["hold"].index(r["failure_hold"])
+                ax.axvline(h["time"][i], color=c, ls=":", lw=1)
+        modes = sorted({r["failure_mode"] for r in runs if r["failure_mode"]})
+        planned = next((p["replicates"] for p in sweep["stats"] if p["point"] == runs[0]["point"]),
+                       len(runs))
+        title = runs[0]["label"] + " (%d replicate%s%s)" % (
+            planned, "" if planned == 1 else "s",
+            "" if planned == len(runs) else ", %d with holds" % len(runs))
+        if modes:
+            title += "\nfailure: " + ", ".join(modes)
+        ax.set_title(title, fontsize=8)
         ax.set_xlabel(r"$t$ [$1/\sqrt{\pi\rho G}$]")
         if k % ncol == 0:
             ax.set_ylabel(r"spin $\omega_z$ [$\sqrt{\pi\rho G}$]")
-        ax.legend(fontsize=7, loc="upper left")
+        ax.legend(fontsize=6, loc="upper left")
         ax.grid(alpha=0.3)
     for k in range(n, nrow * ncol):
         axes[k // ncol][k % ncol].axis("off")
-    fig.suptitle("Sweep %s: spin against time (imposed staircase, measured spin of the main body)"
-                 % sweep["name"], fontsize=10)
+    fig.suptitle("Sweep %s: spin against time per point (imposed staircase, measured spin of the "
+                 "main body of each replicate; star: critical, triangle: lower bound)"
+                 % sweep["name"], fontsize=9)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
 
 
-def homogeneous_lines(ax, sweep):
-    """The homogeneous runs and their Drucker-Prager spin as horizontal lines."""
-    for j, r in enumerate(x for x in sweep["runs"] if x["core_radius"] == 0):
+def strengths_of(x):
+    return (x["shell_cohesion"], x["interface_cohesion"], x["core_cohesion"])
+
+
+def series(ax, sweep, points, xkey, ykey, color, label, replicates=True, lower_bounds=True):
+    """One series of points: the means joined by a line, +- stderr bars where n > 1, each
+    replicate as a faint dot and the lower-bound critical spins as open triangles. `xkey`
+    names the abscissa (a column of both the stats rows and the runs), `ykey` the quantity
+    ("critical_spin" or "eps_at_critical")."""
+    pts = sorted((p for p in points if p[ykey + "_mean"] is not None), key=lambda p: p[xkey])
+    if not pts:
+        return
+    ax.plot([p[xkey] for p in pts], [p[ykey + "_mean"] for p in pts], "o-", color=color,
+            ms=5, label=label)
+    bars = [p for p in pts if p[ykey + "_stderr"] is not None]
+    if bars:
+        ax.errorbar([p[xkey] for p in bars], [p[ykey + "_mean"] for p in bars],
+                    yerr=[p[ykey + "_stderr"] for p in bars], fmt="none", ecolor=color,
+                    capsize=4, lw=1.2)
+    names = {p["point"] for p in pts}
+    runs = [r for r in sweep["runs"] if r["point"] in names and r[ykey] is not None]
+    if replicates:
+        ax.plot([r[xkey] for r in runs], [r[ykey] for r in runs], "o", color=color, ms=3,
+                alpha=0.3, markeredgewidth=0)
+    if lower_bounds:
+        lb = [r for r in runs if r["critical_spin_lower_bound"]]
+        if lb:
+            ax.plot([r[xkey] for r in lb], [r[ykey] for r in lb], "^", ms=8,
+                    markerfacecolor="none", markeredgecolor=color, markeredgewidth=1.2)
+
+
+def lower_bound_legend(ax, sweep):
+    """A legend entry for the lower-bound marker, when the sweep has lower bounds."""
+    reasons = sorted({r["lower_bound_reason"] for r in sweep["runs"]
+                      if r["critical_spin_lower_bound"] and r["lower_bound_reason"]})
+    if any(r["critical_spin_lower_bound"] for r in sweep["runs"]):
+        ax.plot([], [], "^", ms=8, markerfacecolor="none", markeredgecolor="k",
+                label="lower bound" + (" (%s)" % ", ".join(x.replace("_", " ") for x in reasons)
+                                       if reasons else ""))
+
+
+def homogeneous_points(sweep):
+    return [p for p in sweep["stats"] if p["core_radius"] == 0]
+
+
+def dp_spin_of(sweep, point):
+    for r in sweep["runs"]:
+        if r["point"] == point and r["drucker_prager_spin"] is not None:
+            return r["drucker_prager_spin"]
+    return None
+
+
+def homogeneous_lines(ax, sweep, ykey="critical_spin", analytic=True):
+    """The homogeneous bodies: the mean over their replicates as a horizontal line with a
+    shaded +- stderr band, and (critical spin) their Drucker-Prager spin."""
+    for j, p in enumerate(homogeneous_points(sweep)):
         c = "C%d" % (7 + j % 3)
-        if r["critical_spin"] is not None:
-            ax.axhline(r["critical_spin"], color=c, ls="--", lw=1.2,
-                       label="homogeneous %g (simulated)" % r["shell_cohesion"])
-        if r["drucker_prager_spin"] is not None:
-            ax.axhline(r["drucker_prager_spin"], color=c, ls=":", lw=1.5,
-                       label="Drucker-Prager, Y = %g" % r["shell_cohesion"])
+        m, e = p[ykey + "_mean"], p[ykey + "_stderr"]
+        if m is not None:
+            ax.axhline(m, color=c, ls="--", lw=1.2,
+                       label="homogeneous %g (mean of %d)" % (p["shell_cohesion"], p["n"]))
+            if e is not None:
+                ax.axhspan(m - e, m + e, color=c, alpha=0.15, lw=0)
+        dp = dp_spin_of(sweep, p["point"])
+        if analytic and dp is not None:
+            ax.axhline(dp, color=c, ls=":", lw=1.5,
+                       label="Drucker-Prager, Y = %g" % p["shell_cohesion"])
+
+
+def cored_points(sweep):
+    return [p for p in sweep["stats"] if p["core_radius"] > 0]
 
 
 def strength(sweep, path):
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    cored = [r for r in sweep["runs"] if r["core_radius"] > 0 and r["critical_spin"] is not None]
-    radii = sorted({r["core_radius"] for r in cored})
-    for k, rb in enumerate(radii):
-        pts = sorted((r["core_cohesion"], r["critical_spin"]) for r in cored if r["core_radius"] == rb)
-        ax.plot([p[0] for p in pts], [p[1] for p in pts], "o-", color="C%d" % k,
-                label=r"$R_b$ = %g" % rb)
+    pts = cored_points(sweep)
+    for k, rb in enumerate(sorted({p["core_radius"] for p in pts})):
+        series(ax, sweep, [p for p in pts if p["core_radius"] == rb], "core_cohesion",
+               "critical_spin", "C%d" % k, r"$R_b$ = %g" % rb)
     homogeneous_lines(ax, sweep)
-    xs = [r["core_cohesion"] for r in cored]
+    lower_bound_legend(ax, sweep)
+    xs = [p["core_cohesion"] for p in pts if p["critical_spin_mean"] is not None]
     if xs and min(xs) > 0 and max(xs) / min(xs) > 10:
         ax.set_xscale("log")
     ax.set_xlabel(r"core strength $\sigma_c$ (core-core) [$\pi\rho^2 G R^2$]")
     ax.set_ylabel(r"critical spin [$\sqrt{\pi\rho G}$]")
-    ax.set_title("Sweep %s: critical spin against core strength\n(interface strengths as in the "
-                 "table of the report)" % sweep["name"], fontsize=10)
+    ax.set_title("Sweep %s: critical spin against core strength (mean $\\pm$ stderr)\n"
+                 "(interface strengths as in the table of the report)" % sweep["name"],
+                 fontsize=10)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=DPI)
     plt.close(fig)
@@ -128,17 +216,64 @@ def strength(sweep, path):
 
 def radius(sweep, path):
     fig, ax = plt.subplots(figsize=(6.4, 4.6))
-    cored = [r for r in sweep["runs"] if r["core_radius"] > 0 and r["critical_spin"] is not None]
-    pairs = sorted({(r["shell_cohesion"], r["interface_cohesion"], r["core_cohesion"]) for r in cored})
-    for k, p in enumerate(pairs):
-        pts = sorted((r["core_radius"], r["critical_spin"]) for r in cored
-                     if (r["shell_cohesion"], r["interface_cohesion"], r["core_cohesion"]) == p)
-        ax.plot([q[0] for q in pts], [q[1] for q in pts], "o-", color="C%d" % k,
-                label="shell %g, interface %g, core %g" % p)
+    pts = cored_points(sweep)
+    for k, s in enumerate(sorted({strengths_of(p) for p in pts})):
+        series(ax, sweep, [p for p in pts if strengths_of(p) == s], "core_radius",
+               "critical_spin", "C%d" % k, "shell %g, interface %g, core %g" % s)
     homogeneous_lines(ax, sweep)
+    lower_bound_legend(ax, sweep)
     ax.set_xlabel(r"core radius $R_b$ [$R$]")
     ax.set_ylabel(r"critical spin [$\sqrt{\pi\rho G}$]")
-    ax.set_title("Sweep %s: critical spin against core radius" % sweep["name"], fontsize=10)
+    ax.set_title("Sweep %s: critical spin against core radius (mean $\\pm$ stderr)"
+                 % sweep["name"], fontsize=10)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def eps(sweep, path):
+    fig, (a, b) = plt.subplots(1, 2, figsize=(11.0, 4.6), sharey=True)
+    pts = cored_points(sweep)
+    for k, rb in enumerate(sorted({p["core_radius"] for p in pts})):
+        series(a, sweep, [p for p in pts if p["core_radius"] == rb], "core_cohesion",
+               "eps_at_critical", "C%d" % k, r"$R_b$ = %g" % rb, lower_bounds=False)
+    for k, s in enumerate(sorted({strengths_of(p) for p in pts})):
+        series(b, sweep, [p for p in pts if strengths_of(p) == s], "core_radius",
+               "eps_at_critical", "C%d" % k, "shell %g, interface %g, core %g" % s,
+               lower_bounds=False)
+    for ax in (a, b):
+        homogeneous_lines(ax, sweep, "eps_at_critical", analytic=False)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7)
+    xs = [p["core_cohesion"] for p in pts if p["eps_at_critical_mean"] is not None]
+    if xs and min(xs) > 0 and max(xs) / min(xs) > 10:
+        a.set_xscale("log")
+    a.set_xlabel(r"core strength $\sigma_c$ (core-core) [$\pi\rho^2 G R^2$]")
+    b.set_xlabel(r"core radius $R_b$ [$R$]")
+    a.set_ylabel(r"ellipticity at critical $\epsilon = 1 - (q_2 + q_3)/2$")
+    a.set_title("against core strength", fontsize=9)
+    b.set_title("against core radius", fontsize=9)
+    fig.suptitle("Sweep %s: ellipticity at the critical spin (mean $\\pm$ stderr)"
+                 % sweep["name"], fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
+def drucker_prager(sweep, path):
+    fig, ax = plt.subplots(figsize=(6.4, 4.6))
+    curve = sweep["drucker_prager_curve"]
+    ax.plot(curve["cohesion"], curve["spin"], "-", color="0.3", lw=1.5,
+            label=r"Drucker-Prager, $\phi_f$ = %g$^\circ$" % curve["friction_angle"])
+    series(ax, sweep, homogeneous_points(sweep), "shell_cohesion", "critical_spin", "C0",
+           "simulated homogeneous bodies")
+    lower_bound_legend(ax, sweep)
+    ax.set_xlabel(r"cohesion $Y$ (shell-shell $\sigma_c$) [$\pi\rho^2 G R^2$]")
+    ax.set_ylabel(r"critical spin [$\sqrt{\pi\rho G}$]")
+    ax.set_title("Sweep %s: homogeneous bodies against the Drucker-Prager limit\n"
+                 "(volume-averaged stress of a homogeneous sphere)" % sweep["name"], fontsize=10)
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     fig.tight_layout()
@@ -151,7 +286,7 @@ def mass(sweep, path):
     for k, r in enumerate(x for x in sweep["runs"] if x["holds"]["time"]):
         h = r["holds"]
         ax.plot(h["time"], h["mass_fraction"], "o-", ms=2.5, lw=1, color="C%d" % (k % 10),
-                label=r["label"])
+                label="%s, seed %s" % (r["label"], r["seed"]))
         if r["failure_hold"] is not None and r["failure_hold"] in h["hold"]:
             i = h["hold"].index(r["failure_hold"])
             ax.plot([h["time"][i]], [h["mass_fraction"][i]], "x", ms=8, color="C%d" % (k % 10))
@@ -169,7 +304,8 @@ def mass(sweep, path):
     plt.close(fig)
 
 
-DRAW = {"spin_time": spin_time, "strength": strength, "radius": radius, "mass": mass}
+DRAW = {"spin_time": spin_time, "strength": strength, "radius": radius, "eps": eps,
+        "drucker_prager": drucker_prager, "mass": mass}
 
 
 def main():
