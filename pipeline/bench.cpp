@@ -455,6 +455,7 @@ void register_bench_commands(CLI::App& app,
     bind(sg, [] { return bench_scaling(sc); });
     register_gravity_bench(b, bind);
     register_accuracy_bench(b, bind);
+    register_repose_bench(b, bind);
 }
 
 } // namespace rubble

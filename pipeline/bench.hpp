@@ -41,4 +41,9 @@ void register_gravity_bench(CLI::App* bench,
 void register_accuracy_bench(CLI::App* bench,
                              const std::function<void(const CLI::App*, std::function<int()>)>& bind);
 
+/// Adds `bench repose` (pipeline/bench_repose.cpp): the angle of repose of a cohesionless
+/// heap under uniform gravity, a direct measurement of the contact law's friction angle.
+void register_repose_bench(CLI::App* bench,
+                           const std::function<void(const CLI::App*, std::function<int()>)>& bind);
+
 }  // namespace rubble
