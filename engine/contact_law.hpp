@@ -1,5 +1,5 @@
 #pragma once
-/// The soft-sphere contact law of MODEL.md section 3, as one pure function of the
+/// The soft-sphere contact law of docs/model.md section 3, as one pure function of the
 /// pair geometry, the parameters and the pair's history.
 
 #include "engine/state.hpp"
@@ -15,7 +15,7 @@ namespace rubble {
 /// (0 shell-shell, 1 interface, 2 core-core).
 inline int region_pair(std::uint8_t a, std::uint8_t b) { return int(a) + int(b); }
 
-/// Parameters of the contact law (MODEL.md section 3).
+/// Parameters of the contact law (docs/model.md section 3).
 struct ContactParams {
     double k_n = 0.0;        ///< Hertz stiffness k_n [force / length^{3/2}]
     double gamma_n = 0.0;    ///< linear normal dashpot gamma_n [force / velocity]
@@ -27,12 +27,12 @@ struct ContactParams {
     /// When true the elastic plus dashpot part of the normal force is never attractive
     /// (the dashpot cannot pull a separating pair together); cohesion is added after.
     bool clamp_normal = true;
-    /// The springs' frame (MODEL 3.2, scene key contact.spring_frame): true ("turning") turns
+    /// The springs' frame (model.md 3.2, scene key contact.spring_frame): true ("turning") turns
     /// s and M about the current normal by the pair's mean spin about it after the tilt, so
     /// that a spring stays attached to both grains; false ("lab") carries them by the tilt
     /// alone, so that a spring in a rigidly spinning body stays fixed in space.
     bool turning_springs = true;
-    /// The force that sets both limits, mu F_n and mu_r R_r F_n (MODEL 3.2, scene key
+    /// The force that sets both limits, mu F_n and mu_r R_r F_n (model.md 3.2, scene key
     /// contact.limit_basis): false ("net") F_n = |f_n|, cohesion included; true ("repulsive")
     /// F_n = max(f_e + f_d, 0), the compressive part without cohesion.
     bool repulsive_limit = false;
@@ -91,7 +91,7 @@ struct NormalRotation {
     Vec3 operator()(const Vec3& x) const { return c * x + k.cross(x) + k * (k.dot(x) / opc); }
 };
 
-/// The twirl (MODEL 3.2): the rotation about the current normal n by the pair's mean spin
+/// The twirl (model.md 3.2): the rotation about the current normal n by the pair's mean spin
 /// about it, theta = 0.5 (omega_i + omega_j) . n dt, as a series without a division: cos =
 /// 1 - theta^2 / 2 and sin = theta (1 - theta^2 / 6). It turns by theta + O(theta^5) and
 /// scales a vector by 1 - theta^4 / 24 + O(theta^6): never longer (the twirl cannot pump
@@ -195,7 +195,7 @@ template <bool kCohesion, bool kFriction, bool kRolling>
     out.tau_i.setZero();
     out.tau_j.setZero();
     if constexpr (kFriction || kRolling) {
-        // F_n of the limits (MODEL 3.2): the net normal force, or its repulsive part
+        // F_n of the limits (model.md 3.2): the net normal force, or its repulsive part
         const double fn_lim = p.repulsive_limit ? fn_rep : std::abs(fn);
         const bool first = h.n.squaredNorm() == 0.0;
         // the springs are carried with the pair: the tilt (the minimal rotation from the

@@ -15,7 +15,7 @@ struct Energies {
     double elastic = 0.0;             ///< Hertz energy sum (2/5) k_n xi^{5/2}
     double spring = 0.0;              ///< tangential and rotational spring energy
     /// Cohesive potential U_c = -sum F_c xi over the closed contacts, F_c = coh_area sigma_yy
-    /// the constant attraction of MODEL 3.1 (its force -dU_c/dx_i = -F_c n); <= 0
+    /// the constant attraction of model.md 3.1 (its force -dU_c/dx_i = -F_c n); <= 0
     double cohesive = 0.0;
     double gravitational = 0.0;       ///< -sum G m_i m_j / d_ij
     Vec3 momentum = Vec3::Zero();     ///< sum m v

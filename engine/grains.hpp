@@ -1,5 +1,5 @@
 #pragma once
-/// Grain sizes and random placement (MODEL.md sections 2 and 7.1).
+/// Grain sizes and random placement (docs/model.md sections 2 and 7.1).
 
 #include "engine/random.hpp"
 #include "engine/state.hpp"
@@ -8,7 +8,7 @@
 
 namespace rubble {
 
-/// Normalized units (MODEL.md section 1): R = 1, rho = 1, G = 1/pi.
+/// Normalized units (docs/model.md section 1): R = 1, rho = 1, G = 1/pi.
 inline constexpr double kG = 1.0 / 3.14159265358979323846;
 
 /// How the grains are drawn.

@@ -1,5 +1,5 @@
 #pragma once
-/// Self-gravity (MODEL.md section 4) behind one interface: direct summation is the
+/// Self-gravity (docs/model.md section 4) behind one interface: direct summation is the
 /// exact reference; a tree implements the same interface.
 
 #include "engine/state.hpp"

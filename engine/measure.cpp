@@ -162,7 +162,7 @@ BodyMeasure measure_body(const State& s, const std::vector<std::uint8_t>& member
         if (lam(k) > 1e-12 * lmax)
             b.omega += (V.col(k).dot(L) / lam(k)) * V.col(k);
 
-    // DEEVE, the dynamically equivalent equal-volume ellipsoid (MODEL.md section 9): a uniform
+    // DEEVE, the dynamically equivalent equal-volume ellipsoid (docs/model.md section 9): a uniform
     // ellipsoid of semi-axes a has moments (M/5)(a_2^2 + a_3^2) etc.; inverted here.
     const double f = 2.5 / b.mass;
     double a1s = f * (lam(1) + lam(2) - lam(0));

@@ -1,5 +1,5 @@
 #pragma once
-/// The measurements of MODEL.md section 9 (main body, spin, DEEVE shape, fragments,
+/// The measurements of docs/model.md section 9 (main body, spin, DEEVE shape, fragments,
 /// escape test of section 6, critical spin from the hold series) as pure functions.
 
 #include "engine/simulation.hpp"
@@ -20,7 +20,7 @@ namespace rubble {
 /// are numbered 0, 1, ... in ascending order of their smallest stable id.
 std::vector<std::int32_t> contact_components(const Simulation& sim);
 
-/// Mass, motion and shape of a set of particles (MODEL.md section 9).
+/// Mass, motion and shape of a set of particles (docs/model.md section 9).
 struct BodyMeasure {
     std::size_t count = 0;    ///< number of particles
     double mass = 0.0;        ///< M [rho R^3]
@@ -53,7 +53,7 @@ struct BodyMeasure {
 BodyMeasure measure_body(const State& s, const std::vector<std::uint8_t>& member,
                          double bulk_density = 1.0);
 
-/// The main body and the debris (MODEL.md section 9: failure pattern).
+/// The main body and the debris (docs/model.md section 9: failure pattern).
 struct BodyCensus {
     std::vector<std::uint8_t> main; ///< per slot: 1 if the particle is in the main body
     BodyMeasure body;               ///< measure of the main body
@@ -72,7 +72,7 @@ struct BodyCensus {
 /// (descending), then smallest id. bulk_density scales the DEEVE as in measure_body.
 BodyCensus census(const Simulation& sim, double total_mass, double bulk_density = 1.0);
 
-/// Escape test of MODEL.md section 6: the active slots, ascending, that are not in the main
+/// Escape test of docs/model.md section 6: the active slots, ascending, that are not in the main
 /// body, lie farther than removal_radius [R] from its centre of mass, and have positive
 /// two-body energy per unit mass 0.5 |v - v_cm|^2 - G M / d relative to it. Membership
 /// needs no list: a grain is also required to lie beyond main.extent, the farthest member,
@@ -81,7 +81,7 @@ BodyCensus census(const Simulation& sim, double total_mass, double bulk_density 
 std::vector<std::uint32_t> escaping_slots(const State& s, const BodyMeasure& main,
                                           double removal_radius, double G);
 
-/// What is recorded at the end of every hold (MODEL.md section 9, per hold).
+/// What is recorded at the end of every hold (docs/model.md section 9, per hold).
 struct HoldRecord {
     int hold = 0;               ///< hold number
     double time = 0.0;          ///< t at the end of the hold [1/sqrt(pi rho G)]
@@ -104,7 +104,7 @@ struct HoldRecord {
     std::size_t contacts = 0;   ///< closed contacts
 };
 
-/// When a hold counts as failed (MODEL.md section 9: critical spin).
+/// When a hold counts as failed (docs/model.md section 9: critical spin).
 ///
 /// While the body holds its shape, every increment adds I d_omega to L and the measured
 /// spin follows the imposed staircase, one step per hold. After failure it stops
@@ -165,7 +165,7 @@ struct CriticalSpin {
 /// negative deficit or mass_loss, creep_keep outside [0, 1] or a negative still_rising.
 CriticalSpin analyze_holds(const std::vector<HoldRecord>& holds, const FailureCriteria& c);
 
-/// Stopping rule of MODEL.md section 9: failure found and at least holds_after_failure
+/// Stopping rule of docs/model.md section 9: failure found and at least holds_after_failure
 /// records after the failure record.
 bool failure_established(const std::vector<HoldRecord>& holds, const FailureCriteria& c,
                          int holds_after_failure);

@@ -122,7 +122,7 @@ struct Drift {
 
 /// Candidate pairs within r_i + r_j + skin, with per-pair history and the
 /// per-particle gather index. Pair (i, j) always has id[i] < id[j], and both grains
-/// are active: a grain that leaves (MODEL 6) leaves the list at the rebuild that follows.
+/// are active: a grain that leaves (model.md 6) leaves the list at the rebuild that follows.
 ///
 /// The list is held in two parts, each in slot order (ascending lower slot, then higher
 /// slot): the near pairs [0, near), in contact or within near_margin() of it at the

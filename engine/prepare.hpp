@@ -1,5 +1,5 @@
 #pragma once
-/// Aggregate preparation (MODEL.md section 7): random cloud, gravitational collapse
+/// Aggregate preparation (docs/model.md section 7): random cloud, gravitational collapse
 /// with drag, compaction in a shrinking rigid spherical wall, relaxation, centre of
 /// mass to the origin, momenta zeroed.
 
@@ -65,7 +65,7 @@ struct PackingReport {
 double filling_fraction(const State& s, double radius);
 
 /// Runs stages 2-4 on a cloud (stage 1 is random_cloud). The contact parameters must be
-/// frictionless and cohesionless (MODEL 7.6: friction and cohesion of the run start at
+/// frictionless and cohesionless (model.md 7.6: friction and cohesion of the run start at
 /// spin-up); the preparation's own sliding friction is `p.mu`.
 /// `progress(stage, sim)` is called now and then. Returns the prepared state.
 State prepare_packing(State cloud, const ContactParams& contact, double dt,

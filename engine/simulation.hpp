@@ -1,5 +1,5 @@
 #pragma once
-/// The time step: kick-drift-kick leapfrog for positions and spins (MODEL.md section 5),
+/// The time step: kick-drift-kick leapfrog for positions and spins (docs/model.md section 5),
 /// with contacts through a Verlet list and self-gravity behind the Gravity interface.
 
 #include "engine/contact_law.hpp"
@@ -37,7 +37,7 @@ struct ContactStats {
     std::uint32_t max_i = 0, max_j = 0; ///< ids of the pair with the largest overlap
 };
 
-/// Optional forces used while preparing an aggregate (MODEL.md section 7).
+/// Optional forces used while preparing an aggregate (docs/model.md section 7).
 struct PreparationForces {
     double wall_radius = 0.0;  ///< rigid spherical wall at the origin, radius [R]; 0 = none
     double wall_k = 0.0;       ///< Hertz stiffness of the wall contact
@@ -45,7 +45,7 @@ struct PreparationForces {
     double drag = 0.0;         ///< linear drag rate: f -= drag m v, tau -= drag I w [1/time]
 };
 
-/// How gravity enters the steps between two evaluations (MODEL.md section 4: evaluated
+/// How gravity enters the steps between two evaluations (docs/model.md section 4: evaluated
 /// less often than every step).
 enum class GravityScheme : std::uint8_t {
     /// Impulse multiple time stepping (Tuckerman, Berne & Martyna 1992): kicks of K dt / 2

@@ -38,7 +38,7 @@ void end_hold(Simulation& sim, const SpinUpParams& p, SpinUpState& st) {
     r.contacts = sim.stats.contacts;
     st.holds.push_back(r);
 
-    // MODEL 6: unbound grains far from the main body leave the computation.
+    // model.md 6: unbound grains far from the main body leave the computation.
     const auto gone = escaping_slots(sim.state, c.body, p.removal_radius, p.G);
     if (!gone.empty()) {
         for (std::uint32_t i : gone) sim.state.active[i] = 0;

@@ -1,5 +1,5 @@
 #pragma once
-/// The spin-up protocol (MODEL.md section 8) and its per-hold measurements (section 9):
+/// The spin-up protocol (docs/model.md section 8) and its per-hold measurements (section 9):
 /// holds of fixed length, the spin of the main body raised by d_omega between holds,
 /// the spin averaged over the second half of every hold, escaped grains removed.
 

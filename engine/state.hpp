@@ -1,5 +1,5 @@
 #pragma once
-/// Particle state as a structure of arrays, in normalized units (MODEL.md section 1).
+/// Particle state as a structure of arrays, in normalized units (docs/model.md section 1).
 
 #include <Eigen/Core>
 #include <Eigen/Geometry>
@@ -11,7 +11,7 @@ namespace rubble {
 
 using Vec3 = Eigen::Vector3d;
 
-/// Region label of a grain (MODEL.md section 2); fixed at preparation.
+/// Region label of a grain (docs/model.md section 2); fixed at preparation.
 enum class Region : std::uint8_t { Shell = 0, Core = 1 };
 
 /// The particles. Arrays are indexed by slot; `id` is the stable identity that

@@ -1,6 +1,6 @@
 #pragma once
 /// Contact time scales and the choice of stiffness, damping and time step
-/// (MODEL.md sections 3.5 and 5).
+/// (docs/model.md sections 3.5 and 5).
 
 #include "engine/contact_law.hpp"
 #include "engine/state.hpp"
@@ -19,7 +19,7 @@ double hertz_max_overlap(double mstar, double k_n, double v);
 double stable_time_step(const State& s, const ContactParams& p, double max_overlap);
 
 /// Stiffness k_n that gives overlap `fraction` of the mean radius under the mean contact
-/// force at the centre of the aggregate, 4 pi rbar^2 P_c / (phi Z) (MODEL.md 3.5).
+/// force at the centre of the aggregate, 4 pi rbar^2 P_c / (phi Z) (docs/model.md 3.5).
 double stiffness_for_overlap(double mean_radius, double fraction, double central_pressure,
                              double filling_fraction, double coordination);
 

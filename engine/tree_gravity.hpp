@@ -1,5 +1,5 @@
 #pragma once
-/// Barnes-Hut tree gravity with quadrupole moments (MODEL.md section 4), behind the
+/// Barnes-Hut tree gravity with quadrupole moments (docs/model.md section 4), behind the
 /// `Gravity` interface.
 ///
 /// Method.

@@ -1,4 +1,4 @@
-// `rubble bench accuracy`: the work-precision benchmark of MODEL.md section 10. A reduced
+// `rubble bench accuracy`: the work-precision benchmark of docs/model.md section 10. A reduced
 // aggregate is spun up to failure with a converged reference setting and with runs that
 // move one knob at a time from rubble's defaults; for each, the cost (wall and CPU time,
 // steps) and the error of the critical spin and of the ellipticity at critical spin

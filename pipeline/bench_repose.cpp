@@ -1,6 +1,6 @@
 // `rubble bench repose`: the angle of repose of a cohesionless heap of the scene's grains
 // under uniform gravity, on a rough floor of fixed grains, as a direct measurement of the
-// friction angle the contact law gives (MODEL.md 3.3 says 35 degrees "is to be measured").
+// friction angle the contact law gives (docs/model.md 3.3 says 35 degrees "is to be measured").
 //
 // Nothing of the engine is changed: uniform gravity (and the lifted cylinder that forms the
 // heap) enter through the Gravity interface, evaluated every step (impulse scheme, K = 1:

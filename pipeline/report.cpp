@@ -224,7 +224,7 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
                 const json& scene = res->at("scene");
                 r["hold_time"] = scene.at("spinup").at("hold_time");
                 r["friction_angle"] = scene.at("contact").at("friction_angle");
-                // MODEL 11: with no core every contact is shell-shell, so Y = sigma_c shell
+                // model.md 11: with no core every contact is shell-shell, so Y = sigma_c shell
                 if (r["core_radius"].get<double>() == 0.0)
                     r["drucker_prager_spin"] =
                         drucker_prager_spin(r["shell_cohesion"].get<double>(),
@@ -269,7 +269,7 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
         int cored_points = 0;
         for (const json& p : sw["stats"])
             cored_points += number(p["core_radius"]) > 0 && p["eps_at_critical_mean"].is_number();
-        // MODEL 11: the homogeneous bodies against the analytic limit at their friction
+        // model.md 11: the homogeneous bodies against the analytic limit at their friction
         // angle (that of the first homogeneous run with a result), Y = the shell cohesion
         std::optional<double> angle;
         double max_y = 0.0;

@@ -77,7 +77,7 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
     Rng rng(s.seed);
     State cloud = random_cloud(gs, s.preparation.cloud_radius, rng);
     ContactSettings cs = contact_settings(s);
-    cs.mu = cs.mu_r = 0.0; // MODEL 7.2: frictionless, cohesionless collapse
+    cs.mu = cs.mu_r = 0.0; // model.md 7.2: frictionless, cohesionless collapse
     cs.sigma_yy = 0.0;
     const ContactParams cp = calibrated_contact(cloud, cs);
     const double dt = calibrated_time_step(cloud, cp, cs);
@@ -167,7 +167,7 @@ void set_gravity_cadence(Simulation& sim, const Scene& s, int every) {
 }
 
 RunSetup setup_run(const Scene& s, State st) {
-    // MODEL 7.5: core by distance from the centre of mass (the packing is centred).
+    // model.md 7.5: core by distance from the centre of mass (the packing is centred).
     for (std::size_t i = 0; i < st.size(); ++i)
         st.region[i] = std::uint8_t(st.x[i].norm() < s.core_radius ? Region::Core : Region::Shell);
     // Slots in space-filling-curve order, so that neighbours sit near each other in memory
@@ -175,7 +175,7 @@ RunSetup setup_run(const Scene& s, State st) {
     st.reorder(spatial_order(st, 2.0 * packing_scales(st).mean_radius));
     ContactSettings cs = contact_settings(s);
     ContactParams cp = calibrated_contact(st, cs);
-    // MODEL 3.4 fixes phi = 0.63 in this mapping, whatever the grains' filling fraction.
+    // model.md 3.4 fixes phi = 0.63 in this mapping, whatever the grains' filling fraction.
     const double th = s.contact.friction_angle, phi = 0.63;
     cp.sigma_yy = {contact_tensile_strength(s.cohesion.shell, th, phi),
                    contact_tensile_strength(s.cohesion.interface, th, phi),

@@ -81,7 +81,7 @@ RunCost projected_cost(const Scene& s);
 /// The contact settings of a scene (its contact and time keys).
 ContactSettings contact_settings(const Scene& s);
 
-/// Time between gravity kicks for an impulse error bound (MODEL.md section 4). Kicks
+/// Time between gravity kicks for an impulse error bound (docs/model.md section 4). Kicks
 /// tau apart stand in for a force turning at rate Omega; a circular orbit under such
 /// kicks needs 4 sin^2(Omega tau / 2) / (Omega tau)^2 = 1 - (Omega tau)^2 / 12 of the
 /// true force, so the relative error of the gravity impulse is (Omega tau)^2 / 12. The
@@ -109,7 +109,7 @@ struct RunSetup {
     std::unique_ptr<Simulation> sim;  ///< labelled, with the scene's contact law and gravity
     SpinUpParams spin;                ///< protocol settings (hold_steps chosen here)
 };
-/// Builds the spin-up simulation from a prepared packing (MODEL 7.5, 3.4, 5).
+/// Builds the spin-up simulation from a prepared packing (model.md 7.5, 3.4, 5).
 RunSetup setup_run(const Scene& s, State packing);
 
 /// Gravity of the scene (direct or tree).

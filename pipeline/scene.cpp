@@ -66,7 +66,7 @@ constexpr Range open(double a, double b) {
 using Field = std::variant<double& (*)(Scene&), int& (*)(Scene&), std::uint64_t& (*)(Scene&),
                            std::string& (*)(Scene&)>;
 
-/// Does the key determine the prepared packing (MODEL.md section 7, steps 1-4)?
+/// Does the key determine the prepared packing (docs/model.md section 7, steps 1-4)?
 constexpr bool kPacking = true;
 constexpr bool kRun = false;
 

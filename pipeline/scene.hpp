@@ -20,7 +20,7 @@ struct Cohesion {
     bool operator==(const Cohesion&) const = default; ///< every member equal
 };
 
-/// Spin-up protocol (MODEL.md section 8).
+/// Spin-up protocol (docs/model.md section 8).
 struct SpinupSpec {
     double omega0 = 0.0;       ///< initial spin [sqrt(pi rho G)]
     double d_omega = 5.5e-3;   ///< spin increment per hold
@@ -50,7 +50,7 @@ struct FailureSpec {
     bool operator==(const FailureSpec&) const = default; ///< every member equal
 };
 
-/// Grain sizes (MODEL.md section 2).
+/// Grain sizes (docs/model.md section 2).
 struct GrainsSpec {
     double size_ratio = 1.4;         ///< r_max / r_min
     double filling_fraction = 0.63;  ///< phi
@@ -58,7 +58,7 @@ struct GrainsSpec {
     bool operator==(const GrainsSpec&) const = default; ///< every member equal
 };
 
-/// Contact law (MODEL.md section 3).
+/// Contact law (docs/model.md section 3).
 struct ContactSpec {
     double overlap = 0.002;          ///< typical central overlap over the mean radius (sets k_n)
     double restitution = 0.5;        ///< at the surface escape speed, mean pair (sets gamma_n)
@@ -73,7 +73,7 @@ struct ContactSpec {
     bool operator==(const ContactSpec&) const = default; ///< every member equal
 };
 
-/// Self-gravity (MODEL.md section 4).
+/// Self-gravity (docs/model.md section 4).
 struct GravitySpec {
     std::string method = "tree";     ///< "direct" or "tree"
     std::string scheme = "corotating"; ///< between evaluations: "corotating" hold or "impulse" kicks
@@ -87,7 +87,7 @@ struct GravitySpec {
     bool operator==(const GravitySpec&) const = default; ///< every member equal
 };
 
-/// Time stepping (MODEL.md section 5).
+/// Time stepping (docs/model.md section 5).
 struct TimeSpec {
     double steps_per_contact = 30.0; ///< Hertz duration of the smallest pair / dt
     double max_overlap = 0.05;       ///< stop when an overlap passes this fraction of a radius
@@ -95,14 +95,14 @@ struct TimeSpec {
     bool operator==(const TimeSpec&) const = default; ///< every member equal
 };
 
-/// Escaping grains (MODEL.md section 6).
+/// Escaping grains (docs/model.md section 6).
 struct EscapeSpec {
     double removal_radius = 3.0;     ///< unbound grains beyond this distance leave [R]
 
     bool operator==(const EscapeSpec&) const = default; ///< every member equal
 };
 
-/// Aggregate preparation (MODEL.md section 7).
+/// Aggregate preparation (docs/model.md section 7).
 struct PreparationSpec {
     double cloud_radius = 2.5;       ///< initial random cloud [R]
     double collapse_time = 10.0;     ///< gravitational collapse with drag
@@ -148,7 +148,7 @@ struct Scene {
 Scene parse_scene(const nlohmann::json& j);
 
 /// The spin the spin-up starts at: spinup.omega0, or, with spinup.start_fraction > 0,
-/// that fraction of the Drucker-Prager spin (MODEL.md section 11, friction angle
+/// that fraction of the Drucker-Prager spin (docs/model.md section 11, friction angle
 /// contact.friction_angle) of the body's weakest cohesion: the shell's when core_radius
 /// is 0, else the least of shell, interface and core. A lower bound of the critical spin
 /// times the fraction; docs/defaults.md gives the evidence for the study's 0.65.

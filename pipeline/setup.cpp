@@ -7,7 +7,7 @@ namespace rubble {
 ContactParams calibrated_contact(const State& s, const ContactSettings& cs) {
     const PackingScales sc = packing_scales(s);
     ContactParams p;
-    // central pressure 2/3, filling fraction 0.63, coordination 6 (MODEL.md 3.5)
+    // central pressure 2/3, filling fraction 0.63, coordination 6 (docs/model.md 3.5)
     p.k_n = stiffness_for_overlap(sc.mean_radius, cs.overlap, 2.0 / 3.0, 0.63, 6.0);
     p.mu = cs.mu;
     p.mu_r = cs.mu_r;

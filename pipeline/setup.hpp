@@ -12,7 +12,7 @@ namespace rubble {
 
 /// Which terms of the contact law are on, and how stiff and damped the contacts are.
 struct ContactSettings {
-    double overlap = 0.002;         ///< typical central overlap over the mean radius (MODEL 3.5)
+    double overlap = 0.002;         ///< typical central overlap over the mean radius (model.md 3.5)
     double restitution = 0.5;       ///< at the surface escape speed, mean pair
     double mu = 0.5;                ///< sliding friction
     double mu_r = 0.8;              ///< rolling friction

@@ -1,4 +1,4 @@
-// The strength of every contact of a set-up run (MODEL.md 3.4 and 7.5): two core grains use
+// The strength of every contact of a set-up run (docs/model.md 3.4 and 7.5): two core grains use
 // the core strength, two shell grains the shell strength, one of each the interface
 // strength, each mapped sigma_yy = sigma_c / tan(theta) sqrt(3) / (phi cos 45 deg). The
 // reference is computed here from the grains' distances to the centre of mass and R_b alone
@@ -37,7 +37,7 @@ Scene small_scene() {
     })"));
 }
 
-/// MODEL 3.4, written out: sigma_t = sigma_c / tan(35 deg), sigma_yy = sigma_t sqrt(3) /
+/// model.md 3.4, written out: sigma_t = sigma_c / tan(35 deg), sigma_yy = sigma_t sqrt(3) /
 /// (0.63 cos 45 deg).
 double mapped(double sigma_c) {
     const double pi = 3.14159265358979323846;

@@ -391,7 +391,7 @@ TEST(Packing, GrainsWithinTheCoreRadiusAreCore) {
     scene.cohesion.core = 0.01;
     PackingReport rep;
     const State packing = obtain_packing(scene, shared_packings(), rep, true);
-    // the packing is centred (MODEL 7.4), so the core is about the origin
+    // the packing is centred (model.md 7.4), so the core is about the origin
     Vec3 com = Vec3::Zero();
     double mass = 0.0;
     for (std::size_t i = 0; i < packing.size(); ++i) {

@@ -1,4 +1,4 @@
-// The spin increment of the protocol itself (engine/spinup.cpp end_hold, MODEL.md section 8)
+// The spin increment of the protocol itself (engine/spinup.cpp end_hold, docs/model.md section 8)
 // on a set-up run: at a hold's end the main body gains exactly I_body z dOmega of angular
 // momentum about its centre of mass, I_body including the grains' own (2/5) m r^2, and no
 // other grain changes. Two runs from the same packing, one with the increment and one

@@ -1,4 +1,4 @@
-// The step guards (MODEL.md section 5): the refusal of an unstable step, the runaway-
+// The step guards (docs/model.md section 5): the refusal of an unstable step, the runaway-
 // overlap stop and the non-finite-state stop, each naming what went wrong.
 
 #include "engine/gravity.hpp"

@@ -1,4 +1,4 @@
-// Measurements of MODEL.md section 9: spin, DEEVE, components, census, escape, holds.
+// Measurements of docs/model.md section 9: spin, DEEVE, components, census, escape, holds.
 
 #include "engine/grains.hpp"
 #include "engine/measure.hpp"

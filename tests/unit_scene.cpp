@@ -325,7 +325,7 @@ TEST(SceneJson, StartFractionRoundTripsAndSetsTheStartFromTheWeakestCohesion) {
     s.core_radius = 0.5;
     s.cohesion = {0.1, 0.05, 0.01};
     EXPECT_EQ(parse_scene(to_json(s)), s);
-    // MODEL.md 11 at 35 degrees: Omega_c^2 = 0.97205 + 5.2057 Y
+    // docs/model.md 11 at 35 degrees: Omega_c^2 = 0.97205 + 5.2057 Y
     EXPECT_NEAR(start_spin(s), 0.65 * std::sqrt(0.97205 + 5.2057 * 0.01), 1e-4);
     s.cohesion = {0.1, 0.11, 0.15}; // a strong core: the shell is the weakest
     EXPECT_NEAR(start_spin(s), 0.65 * 1.2217, 1e-4);

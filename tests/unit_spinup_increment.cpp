@@ -1,4 +1,4 @@
-// The spin-up increment (MODEL.md section 8): v_i += dOmega z x (x_i - x_cm), w_i += dOmega z
+// The spin-up increment (docs/model.md section 8): v_i += dOmega z x (x_i - x_cm), w_i += dOmega z
 // for every grain of the main body adds exactly I_body z dOmega of angular momentum about the
 // centre of mass, I_body the body's inertia tensor including each grain's own (2/5) m r^2.
 // The reference here is computed from the grains directly (not by measure_body).

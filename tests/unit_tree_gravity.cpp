@@ -1,4 +1,4 @@
-// Tree gravity against direct summation (MODEL.md section 4).
+// Tree gravity against direct summation (docs/model.md section 4).
 #include "engine/grains.hpp"
 #include "engine/gravity.hpp"
 #include "engine/random.hpp"
@@ -237,7 +237,7 @@ TEST(TreeGravity, NodeTermIsTheQuadrupoleExpansion) {
     // single precision). The light clumps' own forces are 1e-6 of that. Against the same
     // expansion evaluated here in double (and the light clumps summed directly):
     // a = G M d/r^3 - G Q d/r^5 + 5/2 G (d.Q.d) d/r^7, d from the target to the centre of
-    // mass, Q = sum m (3 r r^T - r^2 I) about it (MODEL.md 4: -grad of the potential
+    // mass, Q = sum m (3 r r^T - r^2 I) about it (docs/model.md 4: -grad of the potential
     // -G (M/r + d.Q.d / (2 r^5))). The clump's size over its distance makes the quadrupole
     // term about 1e-2 of the monopole's, so a wrong coefficient shows far above the
     // single-precision rounding (the 1e-6 tolerance below).

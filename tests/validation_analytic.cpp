@@ -1,4 +1,4 @@
-// MODEL.md section 11 (Drucker-Prager spin limit) and 3.4 (strength mapping).
+// docs/model.md section 11 (Drucker-Prager spin limit) and 3.4 (strength mapping).
 #include "engine/analytic.hpp"
 
 #include <gtest/gtest.h>

@@ -1,4 +1,4 @@
-// Gravity at its own cadence (MODEL.md section 4): the impulse error estimate behind
+// Gravity at its own cadence (docs/model.md section 4): the impulse error estimate behind
 // gravity.accuracy, checked on a two-body circular orbit integrated by the engine's
 // step with gravity kicks K contact steps apart; and the corotating scheme, which on the
 // same orbit holds gravity exactly however long the interval.

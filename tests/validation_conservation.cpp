@@ -1,4 +1,4 @@
-// Conservation laws of the whole step (MODEL.md section 5): energy of the conservative
+// Conservation laws of the whole step (docs/model.md section 5): energy of the conservative
 // system, linear and angular momentum with every force on.
 
 #include "engine/diagnostics.hpp"

@@ -1,4 +1,4 @@
-// Two-particle validation of the contact law (MODEL.md sections 3 and 13), run through
+// Two-particle validation of the contact law (docs/model.md sections 3 and 13), run through
 // the real engine (Simulation::step, or a minimal loop around Simulation::compute_forces
 // where an external force is needed), plus direct checks of evaluate<>().
 
@@ -114,7 +114,7 @@ double cohesive_force(double ri, double rj, double sigma) {
 } // namespace
 
 // ---------------------------------------------------------------------------------------
-// Hertz (MODEL.md 13): xi_max = (5 m* v^2 / (4 k_n))^{2/5}, duration 2.9433 xi_max / v.
+// Hertz (docs/model.md 13): xi_max = (5 m* v^2 / (4 k_n))^{2/5}, duration 2.9433 xi_max / v.
 
 TEST(HertzContact, MaxOverlapAndDurationMatchAnalyticWithinHalfPercent) {
     OneThread one_thread;
@@ -143,7 +143,7 @@ TEST(HertzContact, MaxOverlapAndDurationMatchAnalyticWithinHalfPercent) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Linear dashpot (MODEL.md 13): m* = 1, k_n = 1e4, gamma_n = 0.5, no clamping.
+// Linear dashpot (docs/model.md 13): m* = 1, k_n = 1e4, gamma_n = 0.5, no clamping.
 
 namespace {
 const double kSpeeds[5] = {1e-3, 1e-2, 1e-1, 1.0, 10.0};
@@ -203,7 +203,7 @@ TEST(DashpotRestitution, CalibratedDashpotGivesRequestedRestitutionInEngine) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Cohesion (MODEL.md 3.1): f_c = 2 pi r_i^2 r_j^2 / (r_i^2 + r_j^2) sigma_yy while overlapping.
+// Cohesion (docs/model.md 3.1): f_c = 2 pi r_i^2 r_j^2 / (r_i^2 + r_j^2) sigma_yy while overlapping.
 
 namespace {
 struct CohesivePair {
@@ -320,7 +320,7 @@ TEST(Cohesion, PullSlightlyAboveCohesiveForceSeparates) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Sliding friction (MODEL.md 3.2).
+// Sliding friction (docs/model.md 3.2).
 
 TEST(SlidingFriction, SpringLoadsLinearlyThenSaturatesAtMuFnAndUnloadsElastically) {
     OneThread one_thread;
@@ -447,7 +447,7 @@ TEST(SlidingFriction, PressedPairSticksBelowMuFnAndSlidesAtMuFnInEngine) {
     RecordProperty("slide_displacement", std::to_string(slide_disp));
 }
 
-// The spring integrates the tangential velocity, s += v_t dt, once per step (MODEL.md 3.2):
+// The spring integrates the tangential velocity, s += v_t dt, once per step (docs/model.md 3.2):
 // after k steps at a constant tangential velocity u it holds u k dt. The first forces of a
 // run (step() with forces_valid false) and the forces after grains are removed between
 // holds (refresh_forces) are those of the state as it is: they must not add an increment
@@ -476,7 +476,7 @@ TEST(SlidingFriction, SpringHoldsTheTangentialDisplacementOfTheStepsTaken) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Rolling and twisting resistance (MODEL.md 3.3).
+// Rolling and twisting resistance (docs/model.md 3.3).
 
 TEST(RollingResistance, TorqueGrowsLinearlyWithKrAndSaturatesAtMuRRrFn) {
     OneThread one_thread;
@@ -524,7 +524,7 @@ TEST(RollingResistance, TorqueGrowsLinearlyWithKrAndSaturatesAtMuRRrFn) {
 }
 
 // ---------------------------------------------------------------------------------------
-// Tangential force, torques, angular momentum (MODEL.md 3.2, 3.3).
+// Tangential force, torques, angular momentum (docs/model.md 3.2, 3.3).
 
 TEST(ContactTorque, TorquesAreLeverArmCrossTangentialForce) {
     OneThread one_thread;

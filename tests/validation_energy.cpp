@@ -1,4 +1,4 @@
-// Energy with cohesion on (MODEL.md 3.1): the cohesive force is a constant attraction
+// Energy with cohesion on (docs/model.md 3.1): the cohesive force is a constant attraction
 // F_c = coh_area sigma_yy while a pair overlaps, the force of the potential U_c = -F_c xi per
 // closed contact, and energies() counts it (Energies::cohesive, in total() and in the hold
 // records' contact energy). And the corotating gravity scheme (ARCHITECTURE.md, the step) at

@@ -1,4 +1,4 @@
-// Self-gravity (MODEL.md section 4 and 13): the direct sum against the uniform sphere,
+// Self-gravity (docs/model.md section 4 and 13): the direct sum against the uniform sphere,
 // exact action-reaction, and force as the gradient of the potential.
 
 #include "engine/grains.hpp"

@@ -1,4 +1,4 @@
-// The prepared packing (MODEL.md section 7, issue 28 part 3): the study's filling fraction
+// The prepared packing (docs/model.md section 7, issue 28 part 3): the study's filling fraction
 // 0.63 +- 0.01 in the body's interior, as result.json reports it, and a body as round as
 // its grains allow. Two seeds at N = 1000 prepared afresh (about 12 s each on one thread).
 // The figures printed here are the ones bench/RESULTS.md ("Packing (issue 28)") quotes.
@@ -47,7 +47,7 @@ TEST(Packing, ReachesTheStudysFillingFractionAndIsRound) {
                     static_cast<unsigned long long>(seed), rep.filling_fraction,
                     rep.wall_stop_filling, rep.wall_stop_pressure, rep.outer_radius,
                     rep.ellipticity, rep.max_overlap);
-        // MODEL 7.3: 0.63 +- 0.01 in the interior (centres within 0.8 R)
+        // model.md 7.3: 0.63 +- 0.01 in the interior (centres within 0.8 R)
         EXPECT_GE(rep.filling_fraction, 0.62) << "seed " << seed;
         EXPECT_LE(rep.filling_fraction, 0.64) << "seed " << seed;
         EXPECT_DOUBLE_EQ(rep.filling_fraction, filling_fraction(p, 0.8)) << "seed " << seed;

@@ -1,4 +1,4 @@
-// The frame the contact springs live in (MODEL.md 3.2, 3.3: the tilt and the twirl) and the
+// The frame the contact springs live in (docs/model.md 3.2, 3.3: the tilt and the twirl) and the
 // force their limits are taken on (the limit basis). A spring is attached to both grains at
 // the contact point: in a rigidly turning body it turns with them, so every contact force
 // seen from the body stays what it was. The sliding and rolling limits of a cohesive
@@ -236,7 +236,7 @@ TEST(SpringFrame, LoadedClusterInRigidRotationKeepsItsBodyFrameForcesTo1e8InEver
 }
 
 // ---------------------------------------------------------------------------------------
-// The limit basis (MODEL 3.2): a cohesive pair at rest, pulled tangentially and twisted
+// The limit basis (model.md 3.2): a cohesive pair at rest, pulled tangentially and twisted
 // into a roll until both springs are fully mobilised. Net: mu |f_e - F_c|; repulsive:
 // mu f_e. Three loads: pressed (f_e = 2 F_c), balanced (f_e = F_c: the net basis leaves it
 // no friction at all) and pulled (f_e = F_c / 2: net friction grows as the pair is pulled).
