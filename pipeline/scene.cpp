@@ -358,7 +358,7 @@ void read_into(const Key& k, const json& v, double& out) {
     if (!std::isfinite(x))
         fail(k.path, "must be finite", v);
     check_range(k, x, v);
-    out = x;
+    out = x == 0.0 ? 0.0 : x; // -0.0 is 0: one resolved scene, one run id
 }
 
 /// The value of an integer key as a double (exact for the bounds used): a JSON integer, or a

@@ -10,6 +10,7 @@
 
 #include <unistd.h>
 
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -202,6 +203,22 @@ TEST(SweepExpansion, ZipAlonePairsItsAxes) {
     ASSERT_EQ(p.runs.size(), 2u);
     EXPECT_EQ(strengths(p.runs[0]), Strengths(0.0, 0.1, 0.05, 0.01));
     EXPECT_EQ(strengths(p.runs[1]), Strengths(0.0, 0.1, 0.08, 0.07));
+}
+
+TEST(SweepExpansion, NegativeZeroIsZeroOneRunOneIdentity) {
+    // a sweep over 0.0 and -0.0 plans one run, the run of a scene that writes 0
+    json spec = json::parse(R"({"name": "z", "base": {"particles": 200},
+                                "grid": {"core_radius": [0.0, -0.0]}})");
+    const SweepPlan p = expand_sweep(spec);
+    ASSERT_EQ(p.runs.size(), 1u);
+    EXPECT_FALSE(std::signbit(p.runs[0].scene.core_radius));
+    const SweepPlan q = expand_sweep(json::parse(R"({"name": "z", "base": {"particles": 200, "core_radius": 0}})"));
+    EXPECT_EQ(q.runs[0].run_id, p.runs[0].run_id);
+    // every number key: -0.0 where 0 is allowed
+    const Scene neg = parse_scene(json::parse(R"({"particles": 200, "spinup": {"omega0": -0.0}})"));
+    const Scene pos = parse_scene(json::parse(R"({"particles": 200, "spinup": {"omega0": 0}})"));
+    EXPECT_EQ(run_id(neg), run_id(pos));
+    EXPECT_EQ(to_json(neg).dump(), to_json(pos).dump());
 }
 
 // --- replicates -------------------------------------------------------------------------
