@@ -648,7 +648,8 @@ void Database::add_sweep(const std::string& name, const std::string& spec_json,
                      : "the same spec but different runs (" + std::to_string(old_runs.size()) +
                            " recorded, " + std::to_string(planned.size()) +
                            " now; model version changed?)") +
-                "; give it another name or replace it");
+                "; give it another name or replace it (rubble sweep run --replace: the "
+                "results of runs the new spec still lists are kept)");
         Stmt u(d, "UPDATE sweeps SET spec = ?2, updated = ?3 WHERE name = ?1",
                what + ": replacing its spec");
         u.bind(1, name).bind(2, spec).bind(3, now).run();

@@ -208,6 +208,9 @@ void register_commands(CLI::App& app) {
     srun->add_option("--lease", ro.lease_seconds, "lease of a claimed run [s]")->capture_default_str();
     srun->add_option("--max-attempts", ro.max_attempts, "tries of a failing run")->capture_default_str();
     srun->add_flag("--quiet", ro.quiet, "no progress lines");
+    srun->add_flag("--replace", ro.replace,
+                   "a sweep recorded with another spec takes this one (done runs it still lists "
+                   "are kept: adding replicates reuses the runs already done)");
     actions()[srun] = [] {
         ro.rubble_binary = std::filesystem::canonical("/proc/self/exe").string();
         return run_sweep(ro);

@@ -147,7 +147,7 @@ int run_sweep(const RunnerOptions& o) {
     const std::string packings = runs_dir + "/packings";
     Database db(o.db_path);
     for (const SweepPlan& plan : plans)
-        db.add_sweep(plan.name, plan.spec.dump(), planned_runs(plan, runs_dir));
+        db.add_sweep(plan.name, plan.spec.dump(), planned_runs(plan, runs_dir), o.replace);
     make_dirs(packings);
 
     std::string label; // "core_size" or "core_size, core_strength"

@@ -23,6 +23,9 @@ struct RunnerOptions {
     int max_attempts = 3;         ///< a run that fails this often stays failed
     std::string rubble_binary;    ///< the executable to start workers with
     bool quiet = false;           ///< no progress lines
+    /// A sweep recorded with another spec (say, one that now asks for replicates) takes
+    /// the new one: its links are replaced, results of runs it still lists are kept.
+    bool replace = false;
 };
 
 /// The run directories' parent: runs_dir made absolute, or <db dir>/runs if empty.

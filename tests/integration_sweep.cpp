@@ -667,6 +667,40 @@ TEST(SweepRunner, RunUnderAnExpiredForeignLeaseIsTakenOver) {
 // --- query (and the README's queries on a real sweep database) -----------------------------
 
 /// CSV cells of one line (no quoted cells expected here).
+TEST(SweepReplicatesCommand, ASweepThatGainsReplicatesIsReplacedOnAskingAndKeepsItsDoneRun) {
+    TempDir tmp;
+    const std::string db = tmp.file("results.db");
+    const std::string spec = write_spec(tmp, "reps", kFastBase, {{"core_radius", {0.5}}});
+    const Ran first = run(sweep_run_args(spec, db), tmp.file("first"));
+    ASSERT_EQ(first.code, 0) << first.out << first.err;
+    const std::string id = run_ids(spec).at(0);
+    const auto stamp = fs::last_write_time(tmp.file("runs/" + id + "/result.json"));
+
+    json more = json::parse(read_text(spec));
+    more["replicates"] = 2;
+    std::ofstream(spec) << more.dump(2) << "\n";
+    // the recorded sweep has another spec: refused, and the message says how to go on
+    const Ran refused = run(sweep_run_args(spec, db), tmp.file("refused"));
+    EXPECT_NE(refused.code, 0);
+    EXPECT_THAT(refused.err, AllOf(HasSubstr("reps"), HasSubstr("--replace")));
+    // --replace: the second packing is run, the first is not run again
+    const Ran replaced = run(sweep_run_args(spec, db, {"--replace"}), tmp.file("replaced"));
+    ASSERT_EQ(replaced.code, 0) << replaced.out << replaced.err;
+    EXPECT_EQ(fs::last_write_time(tmp.file("runs/" + id + "/result.json")), stamp);
+    Database d(db);
+    const SweepStatus st = d.sweep_status("reps");
+    EXPECT_EQ(st.runs.size(), 2u);
+    EXPECT_EQ(st.done, 2);
+    const QueryResult q = d.critical_spin_stats("reps");
+    ASSERT_EQ(q.rows.size(), 1u);
+    const auto n = std::find(q.columns.begin(), q.columns.end(), "n") - q.columns.begin();
+    EXPECT_EQ(q.rows[0][std::size_t(n)], 2);
+    // and query --stats prints it
+    const Ran stats = run({kBinary, "query", "--db", db, "--stats", "--format", "csv"}, tmp.file("stats"));
+    ASSERT_EQ(stats.code, 0) << stats.err;
+    EXPECT_THAT(stats.out, AllOf(HasSubstr("critical_spin_stderr"), HasSubstr("reps,")));
+}
+
 TEST(SweepQuery, CsvMatchesTheDatabaseAndTheRunDirectories) {
     TempDir tmp;
     // named core_size so that db/README.md's queries apply as written

@@ -2,7 +2,9 @@
 // docs/model.md section 12, the run identity is the resolved scene, and bad specs are refused
 // with a message naming the problem. The binary's side (sweep plan, sweep run) is in
 // tests/integration_sweep.cpp.
+#include "db/database.hpp"
 #include "pipeline/run.hpp"
+#include "pipeline/runner.hpp"
 #include "pipeline/sweep.hpp"
 
 #include <gmock/gmock.h>
@@ -11,6 +13,7 @@
 #include <unistd.h>
 
 #include <cmath>
+#include <algorithm>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -270,6 +273,50 @@ TEST(SweepReplicates, AListGivesTheSeedsAndTheBaseSeedStartsACount) {
     more["replicates"] = json::array({11, 12});
     const SweepPlan q = expand_sweep(more);
     EXPECT_EQ(q.runs.front().run_id, p.runs[p.runs.size() / 2].run_id);
+}
+
+TEST(SweepReplicates, AddingReplicatesToARecordedSweepKeepsItsDoneRunsAndAddsTheRest) {
+    const std::string db_path = (fs::path(::testing::TempDir()) /
+                                 ("rubble_unit_sweep_reps_" + std::to_string(::getpid()) + ".db"))
+                                    .string();
+    fs::remove(db_path);
+    {
+        Database db(db_path);
+        const SweepPlan one = expand_sweep(good_spec());
+        db.add_sweep(one.name, one.spec.dump(), planned_runs(one, "runs"));
+        // the first point's run is done
+        const auto claim = db.claim_run(one.name, "w", 60, 3);
+        ASSERT_TRUE(claim);
+        db.finish_run(claim->run_id, "w",
+                      json{{"run_id", claim->run_id}, {"status", "completed"}, {"critical_spin", 1.2}}, {});
+        // the same sweep asks for three packings: its spec changed, so it is replaced; the
+        // done run is the first replicate of its point and is not run again
+        json spec = good_spec();
+        spec["replicates"] = 3;
+        const SweepPlan three = expand_sweep(spec);
+        db.add_sweep(three.name, three.spec.dump(), planned_runs(three, "runs"), true);
+        const SweepStatus st = db.sweep_status(three.name);
+        EXPECT_EQ(st.runs.size(), 3 * one.runs.size());
+        EXPECT_EQ(st.done, 1);
+        EXPECT_EQ(st.pending, static_cast<int>(3 * one.runs.size()) - 1);
+        EXPECT_EQ(db.query("SELECT count(*) FROM runs").rows.at(0).at(0), 3 * one.runs.size());
+        EXPECT_EQ(db.result(claim->run_id)->at("critical_spin"), 1.2);
+        // its point has three replicates, one of them done
+        const QueryResult q = db.critical_spin_stats(three.name);
+        ASSERT_EQ(q.rows.size(), one.runs.size());
+        const auto col = [&](const std::string& c) {
+            return std::size_t(std::find(q.columns.begin(), q.columns.end(), c) - q.columns.begin());
+        };
+        int done_points = 0;
+        for (const auto& row : q.rows) {
+            EXPECT_EQ(row.at(col("replicates")), 3);
+            done_points += row.at(col("n")).get<int>();
+        }
+        EXPECT_EQ(done_points, 1);
+    }
+    fs::remove(db_path);
+    fs::remove(db_path + "-wal");
+    fs::remove(db_path + "-shm");
 }
 
 TEST(SweepReplicates, BadReplicatesAreRefusedNamingTheValue) {
