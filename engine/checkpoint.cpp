@@ -11,6 +11,7 @@
 #include <cstring>
 #include <filesystem>
 #include <initializer_list>
+#include <limits>
 #include <stdexcept>
 #include <type_traits>
 
@@ -110,6 +111,9 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     v("spinup/spin_samples", sp.spin_samples);
     v("spinup/sample_body", sp.sample_body);
     v("spinup/initial_mass", sp.initial_mass);
+    // added with the start-of-spin-up reference of the mass-loss test: a file without it
+    // loads with NaN (the first record is the reference, as when it was written)
+    v.optional("spinup/start_mass_fraction", sp.start_mass_fraction);
     v("spinup/escaped", sp.escaped);
     v("spinup/finished", sp.finished);
     v("spinup/stop_reason", sp.stop_reason);
@@ -355,6 +359,8 @@ void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
     if (!has("contact/turning_springs")) sim.contact.turning_springs = false;
     if (!has("contact/repulsive_limit")) sim.contact.repulsive_limit = false;
     if (!has("neighbors/partitions")) nl.partitions = 0;
+    if (!has("spinup/start_mass_fraction"))
+        spin.start_mass_fraction = std::numeric_limits<double>::quiet_NaN();
     const bool has_reach = has("neighbors/motion") && has("neighbors/reach");
     const std::array<double, 16> motion = nl.motion;
     const double reach = nl.reach;

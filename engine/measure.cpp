@@ -291,12 +291,12 @@ void check_criteria(const FailureCriteria& c) {
 
 /// Index of the first record that meets a criterion (holds.size() if none), and its mode.
 std::size_t first_failure(const std::vector<HoldRecord>& holds, const FailureCriteria& c,
-                          std::string& mode) {
+                          std::string& mode, double reference_mass) {
     check_criteria(c);
     mode = "none";
     if (holds.empty())
         return 0;
-    const double ref_mass = holds.front().mass_fraction;
+    const double ref_mass = std::isnan(reference_mass) ? holds.front().mass_fraction : reference_mass;
     for (std::size_t k = 0; k < holds.size(); ++k) {
         const HoldRecord& h = holds[k];
         if (ref_mass - h.mass_fraction > c.mass_loss) {
@@ -322,9 +322,10 @@ std::size_t first_failure(const std::vector<HoldRecord>& holds, const FailureCri
 
 } // namespace
 
-CriticalSpin analyze_holds(const std::vector<HoldRecord>& holds, const FailureCriteria& c) {
+CriticalSpin analyze_holds(const std::vector<HoldRecord>& holds, const FailureCriteria& c,
+                           double reference_mass) {
     CriticalSpin out;
-    const std::size_t kf = first_failure(holds, c, out.failure_mode);
+    const std::size_t kf = first_failure(holds, c, out.failure_mode, reference_mass);
     if (holds.empty())
         return out;
     out.failed = kf < holds.size();
@@ -357,9 +358,9 @@ CriticalSpin analyze_holds(const std::vector<HoldRecord>& holds, const FailureCr
 }
 
 bool failure_established(const std::vector<HoldRecord>& holds, const FailureCriteria& c,
-                         int holds_after_failure) {
+                         int holds_after_failure, double reference_mass) {
     std::string mode;
-    const std::size_t kf = first_failure(holds, c, mode);
+    const std::size_t kf = first_failure(holds, c, mode, reference_mass);
     if (kf >= holds.size())
         return false;
     const std::size_t after = holds.size() - 1 - kf;

@@ -8,6 +8,7 @@
 #include <Eigen/Core>
 
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -126,8 +127,10 @@ struct FailureCriteria {
     /// Lag when measured_spin < imposed_spin - lag * d_omega.
     double lag = 3.0;
     /// Or when the main body has lost more than this fraction of the initial mass since the
-    /// first record: holds[0].mass_fraction - mass_fraction > mass_loss (the first record is
-    /// the reference, so grains loose before the spin-up are not counted as failure).
+    /// start of the spin-up: reference - mass_fraction > mass_loss, the reference being the
+    /// main body's mass fraction when the spin-up started (so grains loose before it are not
+    /// counted as failure, and a body that sheds in its first hold is); for a series without
+    /// it, the first record's.
     double mass_loss = 0.002;
     /// d_omega, the spin increment of one hold [sqrt(pi rho G)] (study value 5.5e-3).
     double d_omega = 5.5e-3;
@@ -163,11 +166,15 @@ struct CriticalSpin {
 
 /// Analyzes a hold series in record order. Throws std::invalid_argument for d_omega <= 0, a
 /// negative deficit or mass_loss, creep_keep outside [0, 1] or a negative still_rising.
-CriticalSpin analyze_holds(const std::vector<HoldRecord>& holds, const FailureCriteria& c);
+/// reference_mass is the main body's mass fraction at the start of the spin-up
+/// (SpinUpState::start_mass_fraction); NaN: the first record's (a series without it).
+CriticalSpin analyze_holds(const std::vector<HoldRecord>& holds, const FailureCriteria& c,
+                           double reference_mass = std::numeric_limits<double>::quiet_NaN());
 
 /// Stopping rule of docs/model.md section 9: failure found and at least holds_after_failure
 /// records after the failure record.
 bool failure_established(const std::vector<HoldRecord>& holds, const FailureCriteria& c,
-                         int holds_after_failure);
+                         int holds_after_failure,
+                         double reference_mass = std::numeric_limits<double>::quiet_NaN());
 
 } // namespace rubble

@@ -48,7 +48,7 @@ void end_hold(Simulation& sim, const SpinUpParams& p, SpinUpState& st) {
         if (sim.gravity) sim.compute_gravity();
     }
 
-    if (failure_established(st.holds, p.failure, p.holds_after_failure)) {
+    if (failure_established(st.holds, p.failure, p.holds_after_failure, st.start_mass_fraction)) {
         st.finished = true;
         st.stop_reason = "failure_established";
     } else if (imposed_spin(p, st.hold + 1) > p.max_spin * (1.0 + 1e-12)) {
@@ -74,8 +74,9 @@ std::uint64_t advance_spinup(Simulation& sim, const SpinUpParams& p, SpinUpState
     if (!st.started) {
         for (std::size_t i = 0; i < sim.state.size(); ++i)
             if (sim.state.active[i]) st.initial_mass += sim.state.m[i];
+        const BodyCensus c = census(sim, st.initial_mass, p.bulk_density);
+        st.start_mass_fraction = c.mass_fraction;
         if (p.omega0 != 0.0) {
-            const BodyCensus c = census(sim, st.initial_mass, p.bulk_density);
             spin_up(sim.state, c.main, c.body.com, p.omega0);
             sim.spin_frame();
         }

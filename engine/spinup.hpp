@@ -7,6 +7,7 @@
 #include "engine/simulation.hpp"
 
 #include <cstdint>
+#include <limits>
 #include <string>
 #include <vector>
 
@@ -35,6 +36,10 @@ struct SpinUpState {
     int spin_samples = 0;                 ///< number of samples in spin_sum
     std::vector<std::uint8_t> sample_body;///< main body (per slot) used by this hold's samples
     double initial_mass = 0.0;            ///< total mass at the start [rho R^3]
+    /// The main body's mass over initial_mass when the spin-up started: the reference of
+    /// the mass-loss test (FailureCriteria::mass_loss). NaN for a run resumed from a
+    /// checkpoint written before it was kept (the first record is the reference then).
+    double start_mass_fraction = std::numeric_limits<double>::quiet_NaN();
     std::uint64_t escaped = 0;            ///< grains removed so far
     bool finished = false;                ///< the protocol has stopped
     std::string stop_reason;              ///< "failure_established" or "max_spin"

@@ -190,7 +190,7 @@ int run_worker(const std::string& case_path) {
     const std::string error = spin_to_end(*run.sim, run.spin, st);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     const double cpu = cpu_seconds() - c0;
-    const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);
+    const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure, st.start_mass_fraction);
     nlohmann::json r = c;
     r["status"] = error.empty() ? "completed" : "error";
     if (!error.empty()) r["error"] = error;

@@ -319,7 +319,7 @@ nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpStat
                            const PackingReport& prep, double wall, double ckpt_seconds,
                            int ckpt_count, const std::string& error) {
     const Simulation& sim = *run.sim;
-    const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);
+    const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure, st.start_mass_fraction);
     const BodyCensus c = census(sim, st.initial_mass);
     nlohmann::json r;
     r["status"] = error.empty() ? "completed" : "error";
@@ -334,6 +334,8 @@ nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpStat
     r["largest_fragments"] =
         std::vector<std::size_t>(c.fragment_sizes.begin(), c.fragment_sizes.begin() + std::ptrdiff_t(nl));
     r["escaped"] = st.escaped;
+    r["start_mass_fraction"] = std::isnan(st.start_mass_fraction) ? nlohmann::json(nullptr)
+                                                                  : nlohmann::json(st.start_mass_fraction);
     r["holds"] = st.holds.size();
     r["steps"] = sim.step_count;
     r["wall_seconds"] = wall;
@@ -515,7 +517,7 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
                     const HoldRecord& h = st.holds.back();
                     const double per_hold =
                         (elapsed() - t_run0) / double(std::max<std::size_t>(1, st.holds.size() - holds0));
-                    const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure);
+                    const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure, st.start_mass_fraction);
                     const int left =
                         cs.failed ? std::max(0, cs.failure_hold + s.stop.holds_after_failure - h.hold)
                                   : int(std::floor((s.spinup.max_spin - h.imposed_spin) / s.spinup.d_omega));
@@ -552,7 +554,7 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     }
     write_file_atomic(o.out_dir + "/holds.csv", holds_csv(st.holds));
     write_holds_h5(o.out_dir + "/holds.h5", st.holds);
-    prune_snapshots(o.out_dir, kept_holds(st.holds, analyze_holds(st.holds, run.spin.failure),
+    prune_snapshots(o.out_dir, kept_holds(st.holds, analyze_holds(st.holds, run.spin.failure, st.start_mass_fraction),
                                           s.output.snapshot_every));
     write_xdmf(o.out_dir);
     const nlohmann::json r =

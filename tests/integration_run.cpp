@@ -263,6 +263,14 @@ TEST(CompletedRun, StartAboveTheCriticalSpinIsFlaggedAndNotPassedOffAsCritical) 
     EXPECT_EQ(r.at("failure_hold"), 0);
     EXPECT_EQ(r.at("failed_in_first_hold"), true);
     EXPECT_EQ(nlohmann::json::parse(read_file(dir + "/result.json")).at("failed_in_first_hold"), true);
+    // what it shed in that first hold counts: the reference is the body at the start of the
+    // spin-up, not the first record (which has already lost it)
+    const std::vector<std::string> rows = lines_of(read_file(dir + "/holds.csv"));
+    ASSERT_GE(rows.size(), 2u);
+    const double first = std::stod(test::csv_cells(rows[1]).at(8)); // mass_fraction
+    EXPECT_NEAR(r.at("start_mass_fraction").get<double>(), 1.0, 1e-12);
+    EXPECT_LT(first, 1.0 - scene.failure.mass_loss) << "the body should shed in its first hold";
+    EXPECT_EQ(r.at("failure_mode"), "mass_loss");
 }
 
 TEST(CompletedRun, StartFractionStartsTheSpinUpAtThatFractionOfTheWeakestDruckerPragerSpin) {

@@ -322,7 +322,7 @@ TEST(CheckpointFields, EveryMemberOfTheSavedAggregatesIsListed) {
     EXPECT_EQ(arity<ContactParams>(), entries_under("contact/"));
     // the hand counts, so that a broken arity trick cannot pass by agreeing with a broken list
     EXPECT_EQ(arity<State>(), 10u);
-    EXPECT_EQ(arity<SpinUpState>(), 11u);
+    EXPECT_EQ(arity<SpinUpState>(), 12u);
     EXPECT_EQ(arity<HoldRecord>(), 15u);
     EXPECT_EQ(arity<ContactParams>(), 10u);
 }

@@ -527,6 +527,23 @@ TEST(AnalyzeHolds, CriticalSpinIsALowerBoundWhenNoFailureOrTheSpinStillRisesAfte
     EXPECT_EQ(analyze_holds(staircase(20), criteria()).creep_onset_hold, -1);
 }
 
+TEST(AnalyzeHolds, MassLostInTheFirstHoldCountsAgainstTheMassAtTheStartOfTheSpinUp) {
+    // a body that shed 1 % before its first record and holds its spin from then on
+    auto h = staircase(12);
+    for (auto& r : h) r.mass_fraction = 0.9893;
+    // against the first record (no start reference) nothing is lost
+    EXPECT_FALSE(analyze_holds(h, criteria()).failed);
+    // against the main body at the start of the spin-up (0.9993) the first hold lost 1 %
+    const CriticalSpin cs = analyze_holds(h, criteria(), 0.9993);
+    ASSERT_TRUE(cs.failed);
+    EXPECT_EQ(cs.failure_mode, "mass_loss");
+    EXPECT_EQ(cs.failure_hold, 1);
+    EXPECT_TRUE(failure_established(h, criteria(), 3, 0.9993));
+    EXPECT_FALSE(failure_established(h, criteria(), 3));
+    // grains loose before the spin-up are not a failure: the reference is the main body then
+    EXPECT_FALSE(analyze_holds(h, criteria(), 0.9894).failed);
+}
+
 TEST(AnalyzeHolds, EmptySeriesAndBadCriteria) {
     const CriticalSpin cs = analyze_holds({}, criteria());
     EXPECT_FALSE(cs.failed);
