@@ -219,6 +219,98 @@ LEFT JOIN moments AS m ON m.sweep = g.sweep AND m.point = g.point
 LEFT JOIN squares AS q ON q.sweep = g.sweep AND q.point = g.point;
 )sql";
 
+// Version 3: a result that is not a measurement is marked and left out of the statistics:
+// results.failed_in_first_hold (the body started above its critical spin), and the view's
+// `measurement` (1 for a completed run that did not fail in its first hold; 0 for those and
+// for runs the engine stopped with an error); critical_spin_stats counts only measurements
+// and says how many runs it left out.
+const char* const kSchemaV3 = R"sql(
+ALTER TABLE results ADD COLUMN failed_in_first_hold INTEGER;
+UPDATE results SET failed_in_first_hold = json_extract(result, '$.failed_in_first_hold');
+DROP VIEW critical_spin_stats;
+DROP VIEW critical_spins;
+CREATE VIEW critical_spins AS
+SELECT l.sweep                     AS sweep,
+       r.run_id                    AS run_id,
+       r.core_radius               AS core_radius,
+       r.shell_cohesion            AS shell_cohesion,
+       r.interface_cohesion        AS interface_cohesion,
+       r.core_cohesion             AS core_cohesion,
+       r.particles                 AS particles,
+       r.seed                      AS seed,
+       l.replicate                 AS replicate,
+       s.critical_spin             AS critical_spin,
+       s.critical_spin_lower_bound AS critical_spin_lower_bound,
+       s.lower_bound_reason        AS lower_bound_reason,
+       CASE WHEN s.run_id IS NULL THEN NULL
+            ELSE (s.status IS 'completed' AND COALESCE(s.failed_in_first_hold, 0) = 0) END
+                                   AS measurement,
+       s.eps_at_critical           AS eps_at_critical,
+       s.critical_hold             AS critical_hold,
+       s.creep_onset_hold          AS creep_onset_hold,
+       s.failure_hold              AS failure_hold,
+       s.failure_mode              AS failure_mode,
+       s.final_mass_fraction       AS final_mass_fraction,
+       r.status                    AS status,
+       s.state_digest              AS state_digest,
+       COALESCE(l.point, json_object('core_radius', r.core_radius,
+                                     'cohesion.shell', r.shell_cohesion,
+                                     'cohesion.interface', r.interface_cohesion,
+                                     'cohesion.core', r.core_cohesion,
+                                     'particles', r.particles)) AS point
+FROM sweep_runs AS l
+JOIN runs AS r ON r.run_id = l.run_id
+LEFT JOIN results AS s ON s.run_id = r.run_id;
+CREATE VIEW critical_spin_stats AS
+WITH done AS (
+    SELECT * FROM critical_spins
+    WHERE status = 'done' AND critical_spin IS NOT NULL AND measurement = 1
+),
+groups AS (
+    SELECT sweep, point,
+           MIN(core_radius) AS core_radius, MIN(shell_cohesion) AS shell_cohesion,
+           MIN(interface_cohesion) AS interface_cohesion, MIN(core_cohesion) AS core_cohesion,
+           MIN(particles) AS particles
+    FROM critical_spins GROUP BY sweep, point
+),
+moments AS (
+    SELECT sweep, point, COUNT(*) AS n,
+           AVG(critical_spin) AS spin_mean, MIN(critical_spin) AS spin_min,
+           MAX(critical_spin) AS spin_max,
+           AVG(eps_at_critical) AS eps_mean, MIN(eps_at_critical) AS eps_min,
+           MAX(eps_at_critical) AS eps_max,
+           SUM(critical_spin_lower_bound) AS lower_bounds
+    FROM done GROUP BY sweep, point
+),
+squares AS (
+    SELECT d.sweep, d.point,
+           SUM((d.critical_spin - m.spin_mean) * (d.critical_spin - m.spin_mean)) AS spin_ss,
+           SUM((d.eps_at_critical - m.eps_mean) * (d.eps_at_critical - m.eps_mean)) AS eps_ss
+    FROM done AS d JOIN moments AS m ON m.sweep = d.sweep AND m.point = d.point
+    GROUP BY d.sweep, d.point
+)
+SELECT g.sweep AS sweep, g.point AS point, g.core_radius AS core_radius,
+       g.shell_cohesion AS shell_cohesion, g.interface_cohesion AS interface_cohesion,
+       g.core_cohesion AS core_cohesion, g.particles AS particles,
+       (SELECT COUNT(*) FROM critical_spins AS c WHERE c.sweep = g.sweep AND c.point = g.point)
+           AS replicates,
+       COALESCE(m.n, 0) AS n,
+       m.spin_mean AS critical_spin_mean,
+       CASE WHEN m.n > 1 THEN sqrt(q.spin_ss / (m.n - 1)) END AS critical_spin_std,
+       CASE WHEN m.n > 1 THEN sqrt(q.spin_ss / (m.n - 1) / m.n) END AS critical_spin_stderr,
+       m.spin_min AS critical_spin_min, m.spin_max AS critical_spin_max,
+       m.eps_mean AS eps_at_critical_mean,
+       CASE WHEN m.n > 1 THEN sqrt(q.eps_ss / (m.n - 1)) END AS eps_at_critical_std,
+       CASE WHEN m.n > 1 THEN sqrt(q.eps_ss / (m.n - 1) / m.n) END AS eps_at_critical_stderr,
+       m.eps_min AS eps_at_critical_min, m.eps_max AS eps_at_critical_max,
+       COALESCE(m.lower_bounds, 0) AS lower_bounds,
+       (SELECT COUNT(*) FROM critical_spins AS c
+        WHERE c.sweep = g.sweep AND c.point = g.point AND c.measurement = 0) AS not_measurements
+FROM groups AS g
+LEFT JOIN moments AS m ON m.sweep = g.sweep AND m.point = g.point
+LEFT JOIN squares AS q ON q.sweep = g.sweep AND q.point = g.point;
+)sql";
+
 /// Seconds since the Unix epoch, from the system clock.
 double system_now() {
     using namespace std::chrono;
@@ -269,6 +361,9 @@ const std::vector<Migration>& schema_migrations() {
         {2, "replicates (runs.seed, sweep_runs.point and replicate), the critical spin's lower "
             "bound and onset of creep, the critical_spin_stats view",
          kSchemaV2},
+        {3, "results.failed_in_first_hold; critical_spins.measurement; critical_spin_stats counts "
+            "only measurements (not_measurements: the runs it left out)",
+         kSchemaV3},
     };
     return steps;
 }
@@ -828,7 +923,8 @@ void Database::finish_run(const std::string& run_id, const std::string& worker,
         "status",        "stop_reason",     "failed",       "failure_mode",        "critical_spin",
         "critical_hold", "eps_at_critical", "failure_hold", "final_mass_fraction", "fragments",
         "escaped",       "steps",           "wall_seconds", "state_digest",        "version",
-        "model_version", "critical_spin_lower_bound", "lower_bound_reason", "creep_onset_hold"};
+        "model_version", "critical_spin_lower_bound", "lower_bound_reason", "creep_onset_hold",
+        "failed_in_first_hold"};
     constexpr int kNumFields = sizeof(kFields) / sizeof(kFields[0]);
     std::string cols = "run_id", params = "?1";
     for (int k = 0; k < kNumFields; ++k) {

@@ -169,7 +169,7 @@ constexpr Key kKeys[] = {
     {RUBBLE_KEY(gravity.max_interval), above(0),
      "corotating, every = 0: the longest interval between evaluations [1/sqrt(pi rho G)]"},
 
-    {RUBBLE_KEY(time.steps_per_contact), at_least(5), "Hertz duration of the smallest pair over dt",
+    {RUBBLE_KEY(time.steps_per_contact), at_least(10), "Hertz duration of the smallest pair over dt",
      kPacking},
     {RUBBLE_KEY(time.max_overlap), open_closed(0, 0.5),
      "stop when an overlap passes this fraction of a radius", kPacking},

@@ -160,9 +160,9 @@ const std::vector<std::string> kTables = {"sweeps",  "runs",  "sweep_runs",
 TEST(DatabaseSchema, NewFileGetsEveryTableTheViewAndTheCurrentVersion) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    EXPECT_EQ(db.schema_version(), 2);
+    EXPECT_EQ(db.schema_version(), 3);
     EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
-    EXPECT_EQ(scalar(db, "PRAGMA user_version"), 2);
+    EXPECT_EQ(scalar(db, "PRAGMA user_version"), 3);
     for (const auto& t : kTables)
         EXPECT_EQ(count(db, "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = '" +
                                 t + "'"),
@@ -608,7 +608,7 @@ TEST(CriticalSpinsView, HasTheDocumentedColumnsOrderedByCoreRadiusAndStrength) {
                 ElementsAre("sweep", "run_id", "core_radius", "shell_cohesion",
                             "interface_cohesion", "core_cohesion", "particles", "seed",
                             "replicate", "critical_spin", "critical_spin_lower_bound",
-                            "lower_bound_reason", "eps_at_critical", "critical_hold",
+                            "lower_bound_reason", "measurement", "eps_at_critical", "critical_hold",
                             "creep_onset_hold", "failure_hold", "failure_mode",
                             "final_mass_fraction", "status", "state_digest", "point"));
     auto at = [&](std::size_t row, const std::string& col) {
@@ -634,6 +634,8 @@ TEST(CriticalSpinsView, HasTheDocumentedColumnsOrderedByCoreRadiusAndStrength) {
     EXPECT_EQ(at(2, "final_mass_fraction"), 0.97);
     EXPECT_EQ(at(2, "status"), "done");
     EXPECT_EQ(at(2, "state_digest"), "abcdef0123456789");
+    EXPECT_EQ(at(2, "measurement"), 1);
+    EXPECT_TRUE(at(0, "measurement").is_null());
     EXPECT_TRUE(at(0, "critical_spin").is_null()); // not finished yet
     EXPECT_EQ(at(0, "status"), "pending");
     EXPECT_TRUE(db.critical_spins("nothing").rows.empty());
@@ -710,6 +712,37 @@ TEST(CriticalSpinStats, MeanStandardDeviationErrorAndRangeOfEachPointsDoneReplic
         }
 }
 
+TEST(CriticalSpinStats, RunsThatAreNotMeasurementsAreLeftOutAndCounted) {
+    TempDir tmp;
+    Database db(tmp.file("a.db"));
+    const std::string a = R"({"core_radius":0.5})";
+    db.add_sweep("s", R"({"replicates":4})",
+                 {replicate_of("a1", a, 1, 0), replicate_of("a2", a, 2, 1), replicate_of("a3", a, 3, 2),
+                  replicate_of("a4", a, 4, 3)});
+    db.finish_run("a1", "w", result_of("a1", 1.0), {});
+    db.finish_run("a2", "w", result_of("a2", 1.2), {});
+    json first = result_of("a3", 0.004); // lost its spin in its first hold
+    first["failed_in_first_hold"] = true;
+    db.finish_run("a3", "w", first, {});
+    json error = result_of("a4", 0.3); // stopped by the engine: holds so far only
+    error["status"] = "error";
+    db.finish_run("a4", "w", error, {});
+    const QueryResult q = db.critical_spin_stats("s");
+    ASSERT_EQ(q.rows.size(), 1u);
+    EXPECT_EQ(cell(q, 0, "replicates"), 4);
+    EXPECT_EQ(cell(q, 0, "n"), 2);
+    EXPECT_EQ(cell(q, 0, "not_measurements"), 2);
+    EXPECT_NEAR(cell(q, 0, "critical_spin_mean").get<double>(), 1.1, 1e-12);
+    EXPECT_EQ(cell(q, 0, "critical_spin_min"), 1.0);
+    const QueryResult runs = db.critical_spins("s");
+    std::map<std::string, json> measured;
+    for (std::size_t k = 0; k < runs.rows.size(); ++k)
+        measured[cell(runs, k, "run_id").get<std::string>()] = cell(runs, k, "measurement");
+    EXPECT_EQ(measured["a1"], 1);
+    EXPECT_EQ(measured["a3"], 0);
+    EXPECT_EQ(measured["a4"], 0);
+}
+
 TEST(DatabaseSchema, VersionOneFileIsUpgradedToReplicatesKeepingItsRunsAndResults) {
     TempDir tmp;
     const std::string path = tmp.file("v1.db");
@@ -732,7 +765,8 @@ TEST(DatabaseSchema, VersionOneFileIsUpgradedToReplicatesKeepingItsRunsAndResult
         "('a', '{\"seed\":4,\"core_radius\":0.5}', 'runs/a', 0.5, 0.1, 0.05, 0.01, 3000, 'done', 0),"
         "('b', '{\"seed\":1,\"core_radius\":0.7}', 'runs/b', 0.7, 0.1, 0.05, 0.01, 3000, 'pending', 0);"
         "INSERT INTO sweep_runs VALUES ('s', 'a', 0), ('s', 'b', 1);"
-        "INSERT INTO results (run_id, critical_spin, result, recorded) VALUES ('a', 1.25, '" +
+        "INSERT INTO results (run_id, status, critical_spin, result, recorded) VALUES ('a', "
+        "'completed', 1.25, '" +
         res.dump() + "', 0);";
     const std::string file = tmp.file("v1.sql");
     std::ofstream(file) << sql;

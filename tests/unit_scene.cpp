@@ -224,8 +224,8 @@ TEST(SceneParse, RefusesOutOfRangeValuesNamingKeyRangeAndValue) {
         {R"({"gravity": {"every": -1}})", "scene.gravity.every: must be >= 0, got -1"},
         {R"({"gravity": {"accuracy": 0}})", "scene.gravity.accuracy: must be in (0, 0.01], got 0"},
         {R"({"gravity": {"kick_limit": -1}})", "scene.gravity.kick_limit: must be in (0, 100], got -1"},
-        {R"({"time": {"steps_per_contact": 4}})",
-         "scene.time.steps_per_contact: must be >= 5, got 4"},
+        {R"({"time": {"steps_per_contact": 9}})",
+         "scene.time.steps_per_contact: must be >= 10, got 9"},
         {R"({"time": {"max_overlap": 0.6}})",
          "scene.time.max_overlap: must be in (0, 0.5], got 0.6"},
         {R"({"time": {"max_overlap": 0}})", "scene.time.max_overlap: must be in (0, 0.5], got 0"},
@@ -256,7 +256,7 @@ TEST(SceneParse, AcceptsTheClosedEndsOfEachRange) {
         "contact": {"overlap": 0.05, "restitution": 1, "mu": 0, "mu_r": 0, "eta_r": 0,
                     "kt_ratio": 1},
         "gravity": {"method": "tree", "theta": 1, "every": 0},
-        "time": {"steps_per_contact": 5, "max_overlap": 0.5},
+        "time": {"steps_per_contact": 10, "max_overlap": 0.5},
         "preparation": {"drag": 0, "gravity_every": 1}
     })"));
     EXPECT_EQ(s.grains.filling_fraction, 0.74);
