@@ -1,8 +1,11 @@
 #!/usr/bin/env python3
 """Tables of the study's database for docs/study.md and bench/RESULTS.md (issue 29).
 
-usage: tables.py DB [--lag] [--start-bias] [--sweeps=A,B]
+usage: tables.py DB [--stats] [--lag] [--start-bias] [--sweeps=A,B]
 
+--stats        per sweep and point: n, the critical spin and the ellipticity at critical,
+               mean +- standard error over the replicates, and the spread (min-max), from
+               the database's critical_spin_stats view (Markdown).
 --lag          the critical spin of every done run of the study's sweeps re-read from its
                recorded holds with failure.lag 1, 2, 3 and 5 increments, by point (mean over
                the replicates) and the largest shift from lag 3 in increments. A run stops at
@@ -105,6 +108,31 @@ def lag_table(db):
     print("\nlargest shift over every run: %.2f increments (%d runs)" % (worst, len(runs)))
 
 
+def stats_table(db):
+    cols = [r[1] for r in db.execute("PRAGMA table_info(critical_spin_stats)")]
+    for sweep in STUDY:
+        rows = db.execute("SELECT * FROM critical_spin_stats WHERE sweep = ? ORDER BY core_radius, "
+                          "core_cohesion, interface_cohesion, shell_cohesion", (sweep,)).fetchall()
+        if not rows:
+            continue
+        print("\n**%s**\n" % sweep)
+        print("| R_b | shell | interface | core | n | critical spin | spread | eps at critical | spread | lower bounds |")
+        print("|---|---|---|---|---|---|---|---|---|---|")
+        for row in rows:
+            r = dict(zip(cols, row))
+            if not r["n"]:
+                continue
+            se = r["critical_spin_stderr"]
+            ese = r["eps_at_critical_stderr"]
+            print("| %g | %g | %g | %g | %d of %d | %s | %.5f-%.5f | %s | %.4f-%.4f | %d |" % (
+                r["core_radius"], r["shell_cohesion"], r["interface_cohesion"], r["core_cohesion"],
+                r["n"], r["replicates"],
+                fmt(r["critical_spin_mean"], float("nan") if se is None else se),
+                r["critical_spin_min"], r["critical_spin_max"],
+                fmt(r["eps_at_critical_mean"], float("nan") if ese is None else ese, digits=4),
+                r["eps_at_critical_min"], r["eps_at_critical_max"], r["lower_bounds"] or 0))
+
+
 def start_bias(db):
     fast = runs_of(db, STUDY)
     rest = runs_of(db, ("start_bias",))
@@ -138,7 +166,10 @@ def main(argv):
         if a.startswith("--sweeps="):
             STUDY = tuple(a.split("=", 1)[1].split(","))
     db = sqlite3.connect("file:%s?mode=ro" % argv[1], uri=True)
-    only = [a for a in argv[2:] if a in ("--lag", "--start-bias")]
+    only = [a for a in argv[2:] if a in ("--stats", "--lag", "--start-bias")]
+    if "--stats" in argv or not only:
+        stats_table(db)
+        print()
     if "--lag" in argv or not only:
         lag_table(db)
     if "--start-bias" in argv or not only:
