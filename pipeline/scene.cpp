@@ -526,11 +526,20 @@ void read_object(const json& obj, const std::string& prefix, Scene& s) {
     }
 }
 
-/// Throws if a key appears twice in one object: nlohmann would silently keep the last one.
+/// Throws if a key appears twice in one object: nlohmann would silently keep the last one;
+/// and if objects and arrays nest deeper than kMaxDepth: no scene or spec needs more than a
+/// few levels, and a document nested thousands deep would exhaust the stack where it is
+/// formatted or destroyed.
 class DuplicateKeyCheck {
 public:
+    static constexpr int kMaxDepth = 32;
     explicit DuplicateKeyCheck(std::string kind) : m_kind(std::move(kind)) {}
-    bool operator()(int, json::parse_event_t event, json& parsed) {
+    bool operator()(int depth, json::parse_event_t event, json& parsed) {
+        if ((event == json::parse_event_t::object_start || event == json::parse_event_t::array_start) &&
+            depth >= kMaxDepth)
+            throw std::invalid_argument(m_kind + ": objects and arrays nested deeper than " +
+                                        std::to_string(kMaxDepth) + " levels" +
+                                        (m_pending.empty() ? "" : " (under '" + m_pending + "')"));
         switch (event) {
         case json::parse_event_t::object_start:
             m_frames.push_back({m_pending, {}});

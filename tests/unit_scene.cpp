@@ -3,7 +3,11 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <unistd.h>
+
+#include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <filesystem>
 #include <fstream>
 #include <functional>
@@ -542,6 +546,37 @@ TEST(SceneFiles, StudyScenesHoldTheStudysValues) {
     expected.spinup.omega0 = 0.9;
     expected.spinup.hold_time = 0.5;
     EXPECT_EQ(s, expected);
+}
+
+TEST(SceneFile, DeeplyNestedJsonIsRefusedNamingTheDepthNotCrashing) {
+    // 120 KB of nested arrays under one key (it crashed while formatting the error), and
+    // nested objects 100 000 deep (31 s to refuse): both refused at once
+    const std::string dir = ::testing::TempDir();
+    for (const std::string& text :
+         {"{\"particles\": " + std::string(60000, '[') + std::string(60000, ']') + "}",
+          [] {
+              std::string t;
+              for (int k = 0; k < 100000; ++k) t += "{\"a\": ";
+              return t + "1" + std::string(100000, '}');
+          }()}) {
+        const std::string path = dir + "/rubble_deep_" + std::to_string(::getpid()) + ".json";
+        std::ofstream(path) << text;
+        const auto t0 = std::chrono::steady_clock::now();
+        try {
+            load_scene(path);
+            ADD_FAILURE() << "a deeply nested scene was accepted";
+        } catch (const std::invalid_argument& e) {
+            EXPECT_THAT(e.what(), HasSubstr("nested deeper than 32 levels"));
+            EXPECT_THAT(e.what(), HasSubstr(path));
+        }
+        EXPECT_LT(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(), 1.0);
+        std::remove(path.c_str());
+    }
+    // a scene nested as deep as a scene is still reads
+    const std::string ok = dir + "/rubble_shallow_" + std::to_string(::getpid()) + ".json";
+    std::ofstream(ok) << R"({"particles": 300, "cohesion": {"shell": 0.1}})";
+    EXPECT_EQ(load_scene(ok).particles, 300);
+    std::remove(ok.c_str());
 }
 
 } // namespace
