@@ -626,6 +626,12 @@ json read_json_file(const std::string& path, const std::string& kind) {
         if (const auto close = what.find("] "); what.starts_with("[json.") && close != what.npos)
             what = what.substr(close + 2);
         throw std::invalid_argument(path + ": malformed JSON: " + what);
+    } catch (const json::exception& e) {
+        // out_of_range.406 ("number overflow parsing '1e400'") and the like: malformed too
+        std::string what = e.what();
+        if (const auto close = what.find("] "); what.starts_with("[json.") && close != what.npos)
+            what = what.substr(close + 2);
+        throw std::invalid_argument(path + ": malformed JSON: " + what);
     } catch (const std::invalid_argument& e) {
         throw std::invalid_argument(path + ": " + e.what());
     }

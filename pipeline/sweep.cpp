@@ -3,6 +3,8 @@
 #include "pipeline/files.hpp"
 #include "pipeline/run.hpp"
 
+#include <algorithm>
+#include <cctype>
 #include <set>
 #include <sstream>
 #include <stdexcept>
@@ -122,6 +124,16 @@ SweepPlan expand_sweep(const json& spec) {
     if (!spec.contains("name") || !spec["name"].is_string() || spec["name"].get<std::string>().empty())
         bad("sweep: 'name' must be a non-empty string");
     const std::string name = spec["name"];
+    // the name is a database key, a directory name (docs/cluster.md) and a word in file names
+    // of the report: letters, digits and . _ -, starting with a letter or digit
+    const bool good_name =
+        name.size() <= 100 && std::isalnum(static_cast<unsigned char>(name.front())) &&
+        std::all_of(name.begin(), name.end(), [](char c) {
+            return std::isalnum(static_cast<unsigned char>(c)) || c == '.' || c == '_' || c == '-';
+        });
+    if (!good_name)
+        bad("sweep: 'name' must be letters, digits, '.', '_' or '-', starting with a letter or "
+            "digit, at most 100 characters, got " + spec["name"].dump());
     const json base = spec.value("base", json::object());
     if (!base.is_object()) bad("sweep " + name + ": 'base' must be a scene object");
     const auto grid = axes(spec, "grid", name);

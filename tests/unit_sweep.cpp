@@ -348,6 +348,29 @@ TEST(SweepSpecErrors, MalformedJsonNamesTheFileAndTheParserPosition) {
     EXPECT_THAT(e, AllOf(HasSubstr("malformed JSON"), HasSubstr("line 2")));
 }
 
+TEST(SweepSpecErrors, NamesThatCannotBeAKeyADirectoryAndAFileNameAreRefused) {
+    for (const char* bad : {" ", "a\nb", "a b", "../up", "-x", "", "x/y"}) {
+        json spec = good_spec();
+        spec["name"] = bad;
+        try {
+            expand_sweep(spec);
+            ADD_FAILURE() << "accepted the name " << json(bad).dump();
+        } catch (const std::invalid_argument& e) {
+            EXPECT_THAT(e.what(), HasSubstr("'name'")) << bad;
+        }
+    }
+    for (const char* fine : {"core_size", "a.b-c_1", "2026"}) {
+        json spec = good_spec();
+        spec["name"] = fine;
+        EXPECT_EQ(expand_sweep(spec).name, fine);
+    }
+}
+
+TEST(SweepSpecErrors, ANumberTooLargeForADoubleNamesTheFile) {
+    const std::string e = load_error(R"({"name": "t", "base": {"particles": 1e400}})");
+    EXPECT_THAT(e, AllOf(HasSubstr("malformed JSON"), HasSubstr("number overflow")));
+}
+
 TEST(SweepSpecErrors, UnknownTopLevelKeyIsNamed) {
     json spec = good_spec();
     spec["gird"] = {{"core_radius", {0.5}}};
