@@ -171,7 +171,7 @@ TEST(SceneParse, IntegersMustBeIntegers) {
     EXPECT_EQ(parse_error(json::parse(R"({"seed": 1.5})")),
               "scene.seed: must be an integer, got 1.5");
     EXPECT_EQ(parse_error(json::parse(R"({"particles": 3e9})")),
-              "scene.particles: must be <= 2147483647, got 3000000000.0");
+              "scene.particles: must be in [10, 1e+07], got 3000000000.0");
     // an integral value written as a float is that integer
     EXPECT_EQ(parse_scene(json::parse(R"({"particles": 3000.0})")).particles, 3000);
 }
@@ -187,36 +187,36 @@ TEST(SceneParse, SeedIsAnyUnsigned64BitInteger) {
 
 TEST(SceneParse, RefusesOutOfRangeValuesNamingKeyRangeAndValue) {
     const std::vector<std::pair<std::string, std::string>> cases = {
-        {R"({"particles": 1})", "scene.particles: must be >= 2, got 1"},
+        {R"({"particles": 1})", "scene.particles: must be in [10, 1e+07], got 1"},
         {R"({"core_radius": 1.2})", "scene.core_radius: must be in [0, 1), got 1.2"},
         {R"({"core_radius": 1})", "scene.core_radius: must be in [0, 1), got 1"},
         {R"({"core_radius": -0.1})", "scene.core_radius: must be in [0, 1), got -0.1"},
-        {R"({"cohesion": {"shell": -0.1}})", "scene.cohesion.shell: must be >= 0, got -0.1"},
-        {R"({"cohesion": {"interface": -1}})", "scene.cohesion.interface: must be >= 0, got -1"},
-        {R"({"cohesion": {"core": -0.1}})", "scene.cohesion.core: must be >= 0, got -0.1"},
-        {R"({"spinup": {"omega0": -0.1}})", "scene.spinup.omega0: must be >= 0, got -0.1"},
-        {R"({"spinup": {"d_omega": 0}})", "scene.spinup.d_omega: must be > 0, got 0"},
-        {R"({"spinup": {"hold_time": -1.0}})", "scene.spinup.hold_time: must be > 0, got -1.0"},
+        {R"({"cohesion": {"shell": -0.1}})", "scene.cohesion.shell: must be in [0, 100], got -0.1"},
+        {R"({"cohesion": {"interface": -1}})", "scene.cohesion.interface: must be in [0, 100], got -1"},
+        {R"({"cohesion": {"core": -0.1}})", "scene.cohesion.core: must be in [0, 100], got -0.1"},
+        {R"({"spinup": {"omega0": -0.1}})", "scene.spinup.omega0: must be in [0, 10], got -0.1"},
+        {R"({"spinup": {"d_omega": 0}})", "scene.spinup.d_omega: must be in (0, 0.1], got 0"},
+        {R"({"spinup": {"hold_time": -1.0}})", "scene.spinup.hold_time: must be in [0.01, 1000], got -1.0"},
         {R"({"spinup": {"samples": 0}})", "scene.spinup.samples: must be >= 1, got 0"},
         {R"({"stop": {"holds_after_failure": -1}})",
          "scene.stop.holds_after_failure: must be >= 0, got -1"},
-        {R"({"failure": {"deficit": 0}})", "scene.failure.deficit: must be > 0, got 0"},
-        {R"({"failure": {"mass_loss": 1}})", "scene.failure.mass_loss: must be in (0, 1), got 1"},
+        {R"({"failure": {"deficit": 0}})", "scene.failure.deficit: must be in [0.01, 10], got 0"},
+        {R"({"failure": {"mass_loss": 1}})", "scene.failure.mass_loss: must be in [1e-05, 0.5], got 1"},
         {R"({"grains": {"size_ratio": 0.9}})", "scene.grains.size_ratio: must be >= 1, got 0.9"},
         {R"({"grains": {"filling_fraction": 0}})",
          "scene.grains.filling_fraction: must be in (0, 0.74], got 0"},
         {R"({"grains": {"filling_fraction": 0.75}})",
          "scene.grains.filling_fraction: must be in (0, 0.74], got 0.75"},
         {R"({"contact": {"overlap": 0.06}})",
-         "scene.contact.overlap: must be in (0, 0.05], got 0.06"},
-        {R"({"contact": {"overlap": 0}})", "scene.contact.overlap: must be in (0, 0.05], got 0"},
+         "scene.contact.overlap: must be in [1e-05, 0.05], got 0.06"},
+        {R"({"contact": {"overlap": 0}})", "scene.contact.overlap: must be in [1e-05, 0.05], got 0"},
         {R"({"contact": {"restitution": 0}})",
-         "scene.contact.restitution: must be in (0, 1], got 0"},
+         "scene.contact.restitution: must be in [0.01, 1], got 0"},
         {R"({"contact": {"restitution": 1.1}})",
-         "scene.contact.restitution: must be in (0, 1], got 1.1"},
-        {R"({"contact": {"mu": -0.1}})", "scene.contact.mu: must be >= 0, got -0.1"},
-        {R"({"contact": {"mu_r": -0.1}})", "scene.contact.mu_r: must be >= 0, got -0.1"},
-        {R"({"contact": {"eta_r": -0.1}})", "scene.contact.eta_r: must be >= 0, got -0.1"},
+         "scene.contact.restitution: must be in [0.01, 1], got 1.1"},
+        {R"({"contact": {"mu": -0.1}})", "scene.contact.mu: must be in [0, 10], got -0.1"},
+        {R"({"contact": {"mu_r": -0.1}})", "scene.contact.mu_r: must be in [0, 10], got -0.1"},
+        {R"({"contact": {"eta_r": -0.1}})", "scene.contact.eta_r: must be in [0, 10], got -0.1"},
         {R"({"contact": {"kt_ratio": 0}})", "scene.contact.kt_ratio: must be in (0, 1], got 0"},
         {R"({"contact": {"kt_ratio": 1.5}})", "scene.contact.kt_ratio: must be in (0, 1], got 1.5"},
         {R"({"contact": {"friction_angle": 90}})",
@@ -252,7 +252,7 @@ TEST(SceneParse, RefusesOutOfRangeValuesNamingKeyRangeAndValue) {
 
 TEST(SceneParse, AcceptsTheClosedEndsOfEachRange) {
     const Scene s = parse_scene(json::parse(R"({
-        "particles": 2, "seed": 0, "core_radius": 0,
+        "particles": 10, "seed": 0, "core_radius": 0,
         "cohesion": {"shell": 0, "interface": 0, "core": 0},
         "spinup": {"samples": 1},
         "stop": {"holds_after_failure": 0},
@@ -302,7 +302,7 @@ Scene every_value_changed() {
     s.cohesion = {0.11, 0.06, 0.03};
     s.spinup = {0.8, 1e-3, 0.75, 1.6, 4}; // start_fraction: its own test (not with omega0)
     s.stop.holds_after_failure = 12;
-    s.failure = {0.25, 0.01};
+    s.failure = {0.25, 0.2};
     s.grains = {1.2, 0.6};
     s.contact = {0.001, 0.3, 0.4, 0.5, 0.2, 0.25, 30.0};
     s.gravity = {"direct", "corotating", 0.6, 5, 0.002, 0.7, 1e-3, 0.05};
@@ -498,7 +498,7 @@ TEST(SceneSchema, ListsEveryKey) {
         EXPECT_THAT(md, HasSubstr("| `" + path + "` |")) << path;
     }
     EXPECT_THAT(md, HasSubstr("| `core_radius` | number | `0` | `[0, 1)` |"));
-    EXPECT_THAT(md, HasSubstr("| `spinup.d_omega` | number | `0.0055` | `> 0` |"));
+    EXPECT_THAT(md, HasSubstr("| `spinup.d_omega` | number | `0.0055` | `(0, 0.1]` |"));
     EXPECT_THAT(md, HasSubstr("| `spinup.max_spin` | number | `2` | `> spinup.omega0` |"));
     EXPECT_THAT(
         md, HasSubstr("| `gravity.method` | string | `\"tree\"` | `\"direct\"` or `\"tree\"` |"));

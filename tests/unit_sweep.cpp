@@ -420,13 +420,13 @@ TEST(SweepSpecErrors, NegativeStrengthIsRefusedNamingTheKey) {
     json spec = good_spec();
     spec["zip"]["cohesion.core"] = {0.01, -0.07};
     EXPECT_THAT(expand_error(spec),
-                AllOf(HasSubstr("cohesion.core"), HasSubstr(">= 0"), HasSubstr("-0.07")));
+                AllOf(HasSubstr("cohesion.core"), HasSubstr("[0, 100]"), HasSubstr("-0.07")));
     json base = good_spec();
     base["base"]["cohesion"]["shell"] = -0.1;
-    EXPECT_THAT(expand_error(base), AllOf(HasSubstr("cohesion.shell"), HasSubstr(">= 0")));
+    EXPECT_THAT(expand_error(base), AllOf(HasSubstr("cohesion.shell"), HasSubstr("[0, 100]")));
     json extra = good_spec();
     extra["extra"] = {{{"core_radius", 0.0}, {"cohesion.interface", -1e-3}}};
-    EXPECT_THAT(expand_error(extra), AllOf(HasSubstr("cohesion.interface"), HasSubstr(">= 0")));
+    EXPECT_THAT(expand_error(extra), AllOf(HasSubstr("cohesion.interface"), HasSubstr("[0, 100]")));
 }
 
 TEST(SweepSpecErrors, AxisThatNamesNoSceneKeyIsNamed) {
