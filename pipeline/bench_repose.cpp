@@ -565,12 +565,7 @@ int bench_repose(const ReposeOptions& o) {
     omp_set_num_threads(o.threads);
     const Scene sc = load_scene(o.scene);
     // the scene's grains, drawn as a run draws them
-    GrainSpec gs;
-    gs.count = std::size_t(sc.particles);
-    gs.size_ratio = sc.grains.size_ratio;
-    gs.filling_fraction = sc.grains.filling_fraction;
-    Rng crng(sc.seed);
-    const State cloud = random_cloud(gs, sc.preparation.cloud_radius, crng);
+    const State cloud = scene_cloud(sc);
     GrainPool pool;
     pool.r = cloud.r;
     pool.rho_g = cloud.m[0] / (4.0 / 3.0 * kPi * std::pow(cloud.r[0], 3));

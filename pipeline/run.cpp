@@ -50,6 +50,15 @@ std::string packing_key(const Scene& s) {
     return text_hash(packing_json(s).dump() + "|model " + kModelVersion);
 }
 
+State scene_cloud(const Scene& s) {
+    GrainSpec gs;
+    gs.count = std::size_t(s.particles);
+    gs.size_ratio = s.grains.size_ratio;
+    gs.filling_fraction = s.grains.filling_fraction;
+    Rng rng(s.seed);
+    return random_cloud(gs, s.preparation.cloud_radius, rng);
+}
+
 std::string run_id(const Scene& s) { return text_hash(to_json(s).dump() + "|model " + kModelVersion); }
 
 State obtain_packing(const Scene& s, const std::string& dir, PackingReport& report, bool quiet) {
@@ -70,12 +79,7 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
         return read_packing(path, key, &report);
     }
     make_dirs(dir);
-    GrainSpec gs;
-    gs.count = std::size_t(s.particles);
-    gs.size_ratio = s.grains.size_ratio;
-    gs.filling_fraction = s.grains.filling_fraction;
-    Rng rng(s.seed);
-    State cloud = random_cloud(gs, s.preparation.cloud_radius, rng);
+    State cloud = scene_cloud(s);
     ContactSettings cs = contact_settings(s);
     cs.mu = cs.mu_r = 0.0; // model.md 7.2: frictionless, cohesionless collapse
     cs.sigma_yy = 0.0;
@@ -125,12 +129,7 @@ double gravity_interval(double accuracy, double max_spin) {
 }
 
 RunCost projected_cost(const Scene& s) {
-    GrainSpec gs;
-    gs.count = std::size_t(s.particles);
-    gs.size_ratio = s.grains.size_ratio;
-    gs.filling_fraction = s.grains.filling_fraction;
-    Rng rng(s.seed);
-    const State cloud = random_cloud(gs, s.preparation.cloud_radius, rng);
+    const State cloud = scene_cloud(s);
     const ContactSettings cs = contact_settings(s);
     const double dt = calibrated_time_step(cloud, calibrated_contact(cloud, cs), cs);
     const double critical = std::min(s.spinup.max_spin,

@@ -59,6 +59,10 @@ bool failed_in_first_hold(const CriticalSpin& cs);
 /// peak) and creep_onset_hold (null when no hold kept less than 90 % of its increment).
 nlohmann::json critical_spin_json(const CriticalSpin& cs);
 
+/// The scene's grains at rest in their random cloud, drawn from its seed (docs/model.md 7.1):
+/// where a packing's preparation starts, and what fixes its radii and the time step.
+State scene_cloud(const Scene& s);
+
 /// What a run of a scene is projected to cost on one core of this machine, before it runs.
 struct RunCost {
     double holds = 0.0;          ///< from the start spin to the estimated critical spin, and after

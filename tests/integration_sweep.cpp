@@ -303,7 +303,7 @@ std::vector<BadSpec> bad_specs() {
         {"core_radius negative", spec([](json& s) { s["grid"]["core_radius"] = {-0.2}; }),
          "scene.core_radius: must be in [0, 1)"},
         {"negative strength", spec([](json& s) { s["grid"]["cohesion.core"] = {0.01, -0.01}; }),
-         "scene.cohesion.core: must be >= 0"},
+         "scene.cohesion.core: must be in [0, 100]"},
         {"axis naming no scene key", spec([](json& s) { s["grid"]["cohesion.coer"] = {0.01}; }),
          "grid axis 'cohesion.coer' names no scene key"},
     };
