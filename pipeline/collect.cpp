@@ -2,6 +2,9 @@
 
 #include "pipeline/files.hpp"
 
+#include <algorithm>
+#include <charconv>
+#include <cmath>
 #include <filesystem>
 #include <fstream>
 #include <set>
@@ -10,33 +13,53 @@
 
 namespace rubble {
 
+namespace {
+
+/// The cell as a whole finite number, or throws naming the file, line and cell.
+double cell_number(const std::string& c, const std::string& path, int line, bool integral) {
+    double v = 0.0;
+    const char* b = c.data();
+    const char* e = c.data() + c.size();
+    const auto [p, ec] = std::from_chars(b, e, v);
+    const std::string where = path + ": line " + std::to_string(line) + ": ";
+    if (c.empty() || ec != std::errc() || p != e)
+        throw std::runtime_error(where + "not a number: '" + c + "'");
+    if (!std::isfinite(v))
+        throw std::runtime_error(where + "not a finite number: '" + c + "'");
+    if (integral && std::trunc(v) != v)
+        throw std::runtime_error(where + "not an integer: '" + c + "'");
+    return v;
+}
+
+} // namespace
+
 std::vector<HoldRow> read_holds_csv(const std::string& path) {
     std::vector<HoldRow> rows;
     std::ifstream in(path);
     if (!in)
         throw std::runtime_error(path + ": cannot be read");
     std::string line;
-    std::getline(in, line); // header
+    if (!std::getline(in, line) || line != kHoldsCsvHeader)
+        throw std::runtime_error(path + ": line 1: not the header of holds.csv: '" + line + "'");
     int number = 1;
     while (std::getline(in, line)) {
         ++number;
-        if (line.empty())
-            continue;
+        std::vector<std::string> cells;
         std::stringstream ss(line);
-        std::string c;
+        for (std::string c; std::getline(ss, c, ',');) cells.push_back(c);
+        if (!line.empty() && line.back() == ',') cells.emplace_back();
+        if (cells.size() != 15)
+            throw std::runtime_error(path + ": line " + std::to_string(number) +
+                                     ": a row without 15 columns: '" + line + "'");
         std::vector<double> v;
-        try {
-            while (std::getline(ss, c, ','))
-                v.push_back(std::stod(c));
-        } catch (const std::exception&) {
-            throw std::runtime_error(path + ": line " + std::to_string(number) +
-                                     ": not a number: '" + c + "'");
-        }
-        if (v.size() != 15)
-            throw std::runtime_error(path + ": line " + std::to_string(number) +
-                                     ": a row without 15 columns: " + line);
+        for (std::size_t k = 0; k < cells.size(); ++k)
+            v.push_back(cell_number(cells[k], path, number, k == 0 || k == 9 || k == 14));
         HoldRow h;
         h.hold = int(v[0]);
+        if (h.hold != int(rows.size()))
+            throw std::runtime_error(path + ": line " + std::to_string(number) + ": hold " +
+                                     cells[0] + " where hold " + std::to_string(rows.size()) +
+                                     " comes next");
         h.time = v[1];
         h.imposed_spin = v[2];
         h.measured_spin = v[3];
@@ -53,7 +76,49 @@ std::vector<HoldRow> read_holds_csv(const std::string& path) {
         h.contacts = std::int64_t(v[14]);
         rows.push_back(h);
     }
+    if (rows.empty())
+        throw std::runtime_error(path + ": no holds (a header alone)");
     return rows;
+}
+
+void check_result(const nlohmann::json& result, const std::vector<HoldRow>& holds,
+                  const std::string& path) {
+    auto need = [&](const char* key, auto is, const char* what) -> const nlohmann::json& {
+        const auto it = result.find(key);
+        if (it == result.end())
+            throw std::runtime_error(path + ": " + key + ": missing");
+        if (!is(*it))
+            throw std::runtime_error(path + ": " + key + ": not " + what + ", got " + it->dump());
+        return *it;
+    };
+    const auto number = [](const nlohmann::json& v) {
+        return v.is_number() && std::isfinite(v.get<double>());
+    };
+    const auto integer = [](const nlohmann::json& v) { return v.is_number_integer(); };
+    const auto text = [](const nlohmann::json& v) { return v.is_string(); };
+    const auto boolean = [](const nlohmann::json& v) { return v.is_boolean(); };
+    need("failed", boolean, "true or false");
+    need("failure_mode", text, "a string");
+    need("failure_hold", integer, "an integer");
+    need("final_mass_fraction", number, "a finite number");
+    need("state_digest", text, "a string");
+    need("model_version", text, "a string");
+    const double spin = need("critical_spin", number, "a finite number").get<double>();
+    const double eps = need("eps_at_critical", number, "a finite number").get<double>();
+    const auto critical = need("critical_hold", integer, "an integer").get<std::int64_t>();
+    const auto count = need("holds", integer, "an integer").get<std::int64_t>();
+    if (count != std::int64_t(holds.size()))
+        throw std::runtime_error(path + ": holds: " + std::to_string(count) + ", but holds.csv has " +
+                                 std::to_string(holds.size()) + " rows (cut short?)");
+    if (critical < 0 || critical >= std::int64_t(holds.size()))
+        throw std::runtime_error(path + ": critical_hold: " + std::to_string(critical) +
+                                 " is not one of the " + std::to_string(holds.size()) + " holds");
+    // holds.csv keeps 10 significant digits
+    const HoldRow& h = holds[std::size_t(critical)];
+    auto close = [](double a, double b) { return std::abs(a - b) <= 1e-9 * std::max(1.0, std::abs(b)); };
+    if (!close(spin, h.measured_spin) || !close(eps, h.eps))
+        throw std::runtime_error(path + ": critical_spin / eps_at_critical do not match hold " +
+                                 std::to_string(critical) + " of holds.csv");
 }
 
 CollectReport collect_results(Database& db, const std::vector<std::string>& sweeps,
@@ -84,8 +149,9 @@ CollectReport collect_results(Database& db, const std::vector<std::string>& swee
                                                  ", but the directory is of run " + r.run_id);
                     const std::string status = result["status"];
                     if (status == "completed") {
-                        db.finish_run(r.run_id, collector, result,
-                                      read_holds_csv(r.run_dir + "/holds.csv"));
+                        const auto holds = read_holds_csv(r.run_dir + "/holds.csv");
+                        check_result(result, holds, result_path);
+                        db.finish_run(r.run_id, collector, result, holds);
                         ++rep.collected;
                         continue;
                     }

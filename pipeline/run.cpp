@@ -7,6 +7,7 @@
 #include "engine/h5file.hpp"
 #include "engine/timestep.hpp"
 #include "engine/tree_gravity.hpp"
+#include "pipeline/collect.hpp"
 #include "pipeline/files.hpp"
 #include "pipeline/setup.hpp"
 #include "pipeline/snapshots.hpp"
@@ -220,8 +221,7 @@ namespace {
 std::string holds_csv(const std::vector<HoldRecord>& holds) {
     std::ostringstream o;
     o.precision(10);
-    o << "hold,time,imposed_spin,measured_spin,a1,a2,a3,eps,mass_fraction,fragments,kinetic,"
-         "elastic,gravitational,max_overlap,contacts\n";
+    o << kHoldsCsvHeader << '\n';
     for (const HoldRecord& h : holds)
         o << h.hold << ',' << h.time << ',' << h.imposed_spin << ',' << h.measured_spin << ','
           << h.a1 << ',' << h.a2 << ',' << h.a3 << ',' << h.eps << ',' << h.mass_fraction << ','

@@ -262,8 +262,9 @@ int run_sweep(const RunnerOptions& o) {
                 try {
                     const auto result =
                         nlohmann::json::parse(read_file(w.claim.run_dir + "/result.json"));
-                    db.finish_run(w.claim.run_id, w.id, result,
-                                  read_holds_csv(w.claim.run_dir + "/holds.csv"));
+                    const auto holds = read_holds_csv(w.claim.run_dir + "/holds.csv");
+                    check_result(result, holds, w.claim.run_dir + "/result.json");
+                    db.finish_run(w.claim.run_id, w.id, result, holds);
                     durations.push_back(since(w.started));
                     if (!o.quiet)
                         std::printf("done  %s: critical spin %.5f (hold %d), %s\n",

@@ -16,6 +16,8 @@
 
 #include <cstdlib>
 #include <filesystem>
+#include <map>
+#include <sstream>
 #include <string>
 #include <vector>
 
@@ -233,18 +235,24 @@ struct CollectFixture {
     void write(const std::string& id, const std::string& name, const std::string& text) {
         write_file_atomic(runs + "/" + id + "/" + name, text);
     }
+    /// A completed result.json whose critical hold is hold 1 of its two holds.
+    json result_of(const std::string& id, double spin) const {
+        return json{{"status", "completed"},  {"run_id", id},           {"critical_spin", spin},
+                    {"critical_hold", 1},      {"eps_at_critical", 0.02}, {"failed", true},
+                    {"failure_mode", "spin_stall"}, {"failure_hold", 1},   {"holds", 2},
+                    {"final_mass_fraction", 1.0},   {"state_digest", "d" + id},
+                    {"model_version", "5"}};
+    }
+    std::string holds_csv(double spin) const {
+        std::ostringstream o;
+        o.precision(17);
+        o << kHoldsCsvHeader << "\n0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n"
+          << "1,1.2,1.02," << spin << ",1,1,1,0.02,1,0,0.1,0.01,-1,0.01,890\n";
+        return o.str();
+    }
     void complete(const std::string& id, double spin) {
-        write(id, "result.json",
-              json{{"status", "completed"},
-                   {"run_id", id},
-                   {"critical_spin", spin},
-                   {"state_digest", "d" + id}}
-                  .dump());
-        write(id, "holds.csv",
-              "hold,time,imposed_spin,measured_spin,a1,a2,a3,eps,mass_fraction,fragments,kinetic,"
-              "elastic,gravitational,max_overlap,contacts\n"
-              "0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n"
-              "1,1.2,1.02,1.01,1,1,1,0.02,1,0,0.1,0.01,-1,0.01,890\n");
+        write(id, "result.json", result_of(id, spin).dump());
+        write(id, "holds.csv", holds_csv(spin));
     }
     RunStatus status_of(const std::string& id) {
         for (const auto& r : db.sweep_status("s").runs)
@@ -299,7 +307,7 @@ TEST(Collect, UnreadableResultsAreNamedAndTheOtherRunsStillCollected) {
     f.write("bad_json", "result.json", "{\"status\": \"compl");
     f.write("other_run", "result.json", json{{"status", "completed"}, {"run_id", "zzzz"}}.dump());
     f.complete("bad_holds", 1.1);
-    f.write("bad_holds", "holds.csv", "header\n0,0.6,one\n");
+    f.write("bad_holds", "holds.csv", std::string(kHoldsCsvHeader) + "\n0,0.6,one,1,1,1,1,1,1,1,1,1,1,1,1\n");
     f.complete("good", 1.2);
 
     const CollectReport rep = collect_results(f.db, {}, "collect:test");
@@ -313,6 +321,46 @@ TEST(Collect, UnreadableResultsAreNamedAndTheOtherRunsStillCollected) {
     EXPECT_EQ(f.status_of("good").status, "done");
     for (const char* id : {"bad_json", "other_run", "bad_holds"})
         EXPECT_EQ(f.status_of(id).status, "pending") << id;
+}
+
+TEST(Collect, BrokenRunDirectoriesAreReportedAndLeftForARerunNeverRecorded) {
+    CollectFixture f;
+    const std::vector<std::string> ids = {"cut", "header_only", "trailing_text", "nan_cell",
+                                          "text_spin", "bare", "wrong_spin", "gap", "good"};
+    f.add(ids);
+    for (const auto& id : ids) f.complete(id, 1.01);
+    const std::string header = std::string(kHoldsCsvHeader) + "\n";
+    // holds.csv cut at a row boundary: one of its two holds
+    f.write("cut", "holds.csv", header + "0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n");
+    f.write("header_only", "holds.csv", header);
+    f.write("trailing_text", "holds.csv",
+            header + "0,0.6xyz,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n");
+    f.write("nan_cell", "holds.csv", header + "0,0.6,1,nan,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n");
+    json text = f.result_of("text_spin", 1.01);
+    text["critical_spin"] = "abc";
+    f.write("text_spin", "result.json", text.dump());
+    f.write("bare", "result.json", json{{"status", "completed"}, {"run_id", "bare"}}.dump());
+    f.write("wrong_spin", "result.json", f.result_of("wrong_spin", 1.2).dump());
+    f.write("gap", "holds.csv",
+            header + "0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n"
+                     "2,1.2,1.02,1.01,1,1,1,0.02,1,0,0.1,0.01,-1,0.01,890\n");
+
+    const CollectReport rep = collect_results(f.db, {}, "collect:test");
+    EXPECT_EQ(rep.collected, 1);
+    std::map<std::string, std::string> problem;
+    for (const auto& p : rep.problems) problem[p.substr(4, p.find(':') - 4)] = p;
+    EXPECT_THAT(problem["cut"], HasSubstr("holds: 2, but holds.csv has 1 rows"));
+    EXPECT_THAT(problem["header_only"], HasSubstr("no holds"));
+    EXPECT_THAT(problem["trailing_text"], HasSubstr("not a number: '0.6xyz'"));
+    EXPECT_THAT(problem["nan_cell"], HasSubstr("not a finite number: 'nan'"));
+    EXPECT_THAT(problem["text_spin"], HasSubstr("critical_spin: not a finite number, got \"abc\""));
+    EXPECT_THAT(problem["bare"], HasSubstr("missing"));
+    EXPECT_THAT(problem["wrong_spin"], HasSubstr("do not match hold 1"));
+    EXPECT_THAT(problem["gap"], HasSubstr("hold 2 where hold 1 comes next"));
+    EXPECT_EQ(rep.problems.size(), ids.size() - 1);
+    for (const auto& id : ids)
+        EXPECT_EQ(f.status_of(id).status, id == "good" ? "done" : "pending") << id;
+    EXPECT_EQ(f.db.query("SELECT count(*) FROM results").rows.at(0).at(0), 1);
 }
 
 TEST(Collect, RunUnderALiveLocalLeaseIsNotMarkedFailedFromItsDirectory) {
