@@ -165,6 +165,7 @@ void register_commands(CLI::App& app) {
     actions()[plan] = [] {
         const int jobs = plan_jobs > 0 ? plan_jobs : std::max(1, static_cast<int>(std::thread::hardware_concurrency()));
         std::set<std::string> distinct, packings;
+        std::map<std::string, double> time_steps;
         double run_seconds = 0.0, packing_seconds = 0.0;
         for (const auto& path : plan_specs) {
             const SweepPlan p = load_sweep(path);
@@ -173,7 +174,13 @@ void register_commands(CLI::App& app) {
             for (const auto seed : p.seeds) std::printf(" %llu", static_cast<unsigned long long>(seed));
             std::printf(")\n");
             for (const auto& r : p.runs) {
-                const RunCost c = projected_cost(r.scene);
+                // the time step depends on the grains and the contact settings alone: one
+                // cloud per packing and contact law, not one per run
+                const nlohmann::json sj = to_json(r.scene);
+                const std::string dt_key =
+                    packing_key(r.scene) + sj["contact"].dump() + sj["time"].dump();
+                if (!time_steps.count(dt_key)) time_steps[dt_key] = run_time_step(r.scene);
+                const RunCost c = projected_cost(r.scene, time_steps[dt_key]);
                 if (!plan_brief)
                     std::printf("  %s  N %d  seed %-3llu core_radius %-5g shell %-6g interface %-6g "
                             "core %-6g start %-7.4g ~%4.0f holds ~%6.0f s  %s\n",

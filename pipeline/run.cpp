@@ -129,10 +129,13 @@ double gravity_interval(double accuracy, double max_spin) {
     return std::sqrt(12.0 * accuracy) / omega;
 }
 
-RunCost projected_cost(const Scene& s) {
+double run_time_step(const Scene& s) {
     const State cloud = scene_cloud(s);
     const ContactSettings cs = contact_settings(s);
-    const double dt = calibrated_time_step(cloud, calibrated_contact(cloud, cs), cs);
+    return calibrated_time_step(cloud, calibrated_contact(cloud, cs), cs);
+}
+
+RunCost projected_cost(const Scene& s, double dt) {
     const double critical = std::min(s.spinup.max_spin,
                                      drucker_prager_spin(s.cohesion.shell, s.contact.friction_angle));
     RunCost c;

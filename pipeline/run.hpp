@@ -80,7 +80,11 @@ constexpr double kPackingSeconds3000 = 35.0;
 /// The projection: the critical spin is taken as the Drucker-Prager spin of the shell
 /// cohesion (within 20 % of the measured ones of the study's bodies), capped by
 /// spinup.max_spin; the holds after failure are added. A projection, not a measurement.
-RunCost projected_cost(const Scene& s);
+/// dt is the run's time step (run_time_step).
+RunCost projected_cost(const Scene& s, double dt);
+/// The time step a run of the scene takes, from its grains and contact settings (the
+/// packing's rescaling changes it by a few per cent).
+double run_time_step(const Scene& s);
 
 /// The contact settings of a scene (its contact and time keys).
 ContactSettings contact_settings(const Scene& s);
