@@ -222,6 +222,33 @@ State prepare_packing(State cloud, const ContactParams& contact, double dt,
     return out;
 }
 
+namespace {
+
+/// FNV-1a over what a packing file holds: the key, the description, the grains' x, r, m and
+/// id, and the report's numbers, in the order write_packing writes them.
+std::uint64_t packing_checksum(const State& s, const std::string& key,
+                               const std::string& description, const PackingReport& r) {
+    Hasher h;
+    for (const std::string* t : {&key, &description}) {
+        const std::uint64_t n = t->size();
+        h.add(&n, sizeof n);
+        h.add(t->data(), t->size());
+    }
+    h.add_vector(s.x);
+    h.add_vector(s.r);
+    h.add_vector(s.m);
+    h.add_vector(s.id);
+    for (double v : {r.filling_fraction, r.filling_fraction_outer, r.outer_radius, r.wall_radius,
+                     r.wall_stop_filling, r.wall_stop_pressure, r.dynamical_radius, r.ellipticity,
+                     r.max_overlap, r.kinetic_before_zero})
+        h.add(&v, sizeof v);
+    const std::uint64_t counts[2] = {std::uint64_t(r.contacts), r.steps};
+    h.add(counts, sizeof counts);
+    return h.value();
+}
+
+} // namespace
+
 void write_packing(const std::string& path, const State& s, const std::string& key,
                    const std::string& description, const PackingReport& r) {
     H5File f(path, H5File::Mode::Create);
@@ -244,10 +271,13 @@ void write_packing(const std::string& path, const State& s, const std::string& k
     f.set_attr("kinetic_before_zero", r.kinetic_before_zero);
     f.set_attr("contacts", std::uint64_t(r.contacts));
     f.set_attr("steps", r.steps);
+    f.set_attr("checksum", packing_checksum(s, key, description, r));
     f.flush();
 }
 
-State read_packing(const std::string& path, const std::string& key, PackingReport* r) {
+State read_packing(const std::string& path, const std::string& key, PackingReport* report) {
+    PackingReport own;
+    PackingReport* r = report ? report : &own;
     H5File f(path, H5File::Mode::Read);
     if (f.attr_string("key") != key)
         throw std::runtime_error("packing " + path + ": key " + f.attr_string("key") +
@@ -266,7 +296,7 @@ State read_packing(const std::string& path, const std::string& key, PackingRepor
     s.tau.assign(n, Vec3::Zero());
     s.region.assign(n, 0);
     s.active.assign(n, 1);
-    if (r) {
+    {
         r->filling_fraction = f.attr_double("filling_fraction");
         r->filling_fraction_outer = f.attr_double("filling_fraction_outer");
         r->outer_radius = f.attr_double("outer_radius");
@@ -279,6 +309,14 @@ State read_packing(const std::string& path, const std::string& key, PackingRepor
         r->kinetic_before_zero = f.attr_double("kinetic_before_zero");
         r->contacts = std::size_t(f.attr_u64("contacts"));
         r->steps = f.attr_u64("steps");
+    }
+    // Files written before the packing had a checksum load unverified.
+    if (f.has_attr("checksum")) {
+        const std::uint64_t want = f.attr_u64("checksum");
+        const std::uint64_t got = packing_checksum(s, f.attr_string("key"), f.attr_string("description"), *r);
+        if (want != got)
+            throw PackingDamaged("packing " + path + ": checksum mismatch (stored " + hex_digest(want) +
+                                 ", computed " + hex_digest(got) + "): the file is damaged");
     }
     return s;
 }

@@ -9,6 +9,7 @@
 
 #include <functional>
 #include <memory>
+#include <stdexcept>
 #include <string>
 
 namespace rubble {
@@ -76,7 +77,15 @@ State prepare_packing(State cloud, const ContactParams& contact, double dt,
 /// Writes a packing (positions, radii, masses, ids) with string attributes.
 void write_packing(const std::string& path, const State& s, const std::string& key,
                    const std::string& description, const PackingReport& report);
-/// Reads a packing written by write_packing; the key must match (else throws).
+/// A packing file whose contents do not match its checksum.
+class PackingDamaged : public std::runtime_error {
+public:
+    using std::runtime_error::runtime_error;
+};
+
+/// Reads a packing written by write_packing; the key must match (else throws), and the
+/// contents their checksum (else PackingDamaged; a file written before packings had one
+/// loads unverified).
 State read_packing(const std::string& path, const std::string& key, PackingReport* report = nullptr);
 
 }  // namespace rubble

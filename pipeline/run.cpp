@@ -76,8 +76,17 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
         ~LockGuard() { ::close(fd); }
     } lock_guard{lock_fd};
     if (std::filesystem::exists(path)) {
-        if (!quiet) std::printf("packing: cached %s\n", path.c_str());
-        return read_packing(path, key, &report);
+        // A cache file that cannot be read as it was written (a flipped bit, a cut file) is
+        // prepared again, under the same lock: every run of a sweep shares it.
+        try {
+            State cached = read_packing(path, key, &report);
+            if (!quiet) std::printf("packing: cached %s\n", path.c_str());
+            return cached;
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "packing: the cached file cannot be used (%s); preparing it again\n",
+                         e.what());
+            std::filesystem::remove(path);
+        }
     }
     make_dirs(dir);
     State cloud = scene_cloud(s);

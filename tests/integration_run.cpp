@@ -347,6 +347,46 @@ TEST(CompletedRun, StoppedRunDirectoryOfAnotherSceneIsRefusedUntouched) {
     expect_refused(dir, other_packing, scene);
 }
 
+/// Flips the lowest bit of the first occurrence of the 8 bytes of `value` in the file.
+bool flip_value_in_file(const std::string& path, double value) {
+    std::string bytes = read_file(path);
+    const std::string pattern(reinterpret_cast<const char*>(&value), sizeof value);
+    const std::size_t at = bytes.find(pattern);
+    if (at == std::string::npos) return false;
+    bytes[at] = static_cast<char>(bytes[at] ^ 1);
+    std::ofstream(path, std::ios::binary | std::ios::trunc) << bytes;
+    return true;
+}
+
+TEST(Packing, ADamagedCacheFileIsDetectedAndPreparedAgainTheSame) {
+    Threads threads(1);
+    const Scene scene = small_scene();
+    const std::string cache = fresh_dir("damaged_packing") + "/packings";
+    PackingReport rep;
+    const State fresh = obtain_packing(scene, cache, rep, true);
+    const std::string path = cache + "/packing-" + packing_key(scene) + ".h5";
+    EXPECT_NO_THROW(read_packing(path, packing_key(scene)));
+    // one bit of one grain's position, then one bit of the recorded filling fraction
+    for (const double value : {fresh.x[7].y(), rep.filling_fraction}) {
+        const std::string copy = path + ".damaged";
+        fs::copy_file(path, copy, fs::copy_options::overwrite_existing);
+        ASSERT_TRUE(flip_value_in_file(copy, value));
+        try {
+            read_packing(copy, packing_key(scene));
+            ADD_FAILURE() << "a damaged packing was read";
+        } catch (const PackingDamaged& e) {
+            EXPECT_NE(std::string(e.what()).find("checksum mismatch"), std::string::npos) << e.what();
+        }
+        fs::remove(copy);
+    }
+    // the cache itself damaged: the next run prepares it again, bit for bit the same
+    ASSERT_TRUE(flip_value_in_file(path, fresh.x[7].y()));
+    PackingReport again_report;
+    const State again = obtain_packing(scene, cache, again_report, true);
+    EXPECT_EQ(packing_digest(again), packing_digest(fresh));
+    EXPECT_NO_THROW(read_packing(path, packing_key(scene)));
+}
+
 TEST(Packing, PreparedOnceReusedByEveryRunOfTheSamePreparationAndReproducibleFromTheSeed) {
     Threads threads(1);
     const Scene scene = small_scene();
