@@ -151,10 +151,20 @@ def start_bias(db):
             body = body_name(sel[0][0]) if sel else str(p)
             print("| %s | %s | %d | %s | %s |" % (body, name, len(sel), fmt(*cols[name][0][:2], digits=4),
                                                   fmt(*cols[name][1][:2])))
-        (er, ser, nr), (ef, sef, nf) = cols["from rest"][0], cols["fast (0.75 DP)"][0]
-        if nr and nf:
-            se = math.sqrt((ser if not math.isnan(ser) else 0) ** 2 + (sef if not math.isnan(sef) else 0) ** 2)
-            print("| | rest - fast | | %+.4f +- %.4f | |" % (er - ef, se))
+        # paired by packing: the same seed from rest and from the fast start
+        by_seed = {}
+        for name, runs, frac in (("rest", rest, 0), ("fast", fast, 0.75)):
+            for sc, r, _ in runs.values():
+                if point_of(sc) == p and sc["spinup"]["start_fraction"] == frac:
+                    by_seed.setdefault(sc["seed"], {})[name] = r
+        pairs = [v for v in by_seed.values() if len(v) == 2]
+        if pairs:
+            de = mean_se([v["rest"]["eps_at_critical"] - v["fast"]["eps_at_critical"] for v in pairs])
+            ds = mean_se([(v["rest"]["critical_spin"] - v["fast"]["critical_spin"])
+                          / sel[0][0]["spinup"]["d_omega"] for v in pairs])
+            print("| | rest - fast, paired by packing | %d | %s | %s d_omega |"
+                  % (len(pairs), fmt(de[0], de[1], digits=4).replace("+-", "+-"),
+                     fmt(ds[0], ds[1], digits=2)))
 
 
 def main(argv):
