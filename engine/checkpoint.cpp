@@ -321,6 +321,38 @@ void save_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
     fsync_file(std::filesystem::path(path).parent_path().string());
 }
 
+namespace {
+
+/// The root attributes of an open checkpoint, verified against meta_checksum (files written
+/// before the attributes had their own checksum are read without the check).
+CheckpointMeta checked_meta(const H5File& f, const std::string& path) {
+    CheckpointMeta meta;
+    meta.scene = f.attr_string("scene");
+    meta.run_id = f.attr_string("run_id");
+    meta.version = f.attr_string("version");
+    meta.model_version = f.attr_string("model_version");
+    meta.wall_seconds = f.attr_double("wall_seconds");
+    if (f.has_attr("meta_checksum")) {
+        const std::uint64_t want_meta = f.attr_u64("meta_checksum");
+        const std::uint64_t got_meta = meta_checksum(meta);
+        if (want_meta != got_meta)
+            throw std::runtime_error(
+                "checkpoint " + path + ": meta_checksum mismatch (stored " + hex_digest(want_meta) +
+                ", computed " + hex_digest(got_meta) +
+                "): the scene, run_id, version, model_version or wall_seconds attribute was altered");
+    }
+    return meta;
+}
+
+} // namespace
+
+CheckpointMeta read_checkpoint_meta(const std::string& path) {
+    H5File f(path, H5File::Mode::Read);
+    if (!f.has_attr("format") || f.attr_string("format") != kFormat)
+        throw std::runtime_error("checkpoint " + path + ": not a " + kFormat + " file");
+    return checked_meta(f, path);
+}
+
 void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin,
                      CheckpointMeta& meta) {
     H5File f(path, H5File::Mode::Read);
@@ -335,21 +367,7 @@ void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
     if (want != got)
         throw std::runtime_error("checkpoint " + path + ": checksum mismatch (stored " +
                                  hex_digest(want) + ", computed " + hex_digest(got) + ")");
-    meta.scene = f.attr_string("scene");
-    meta.run_id = f.attr_string("run_id");
-    meta.version = f.attr_string("version");
-    meta.model_version = f.attr_string("model_version");
-    meta.wall_seconds = f.attr_double("wall_seconds");
-    // Files written before the attributes had their own checksum load without the check.
-    if (f.has_attr("meta_checksum")) {
-        const std::uint64_t want_meta = f.attr_u64("meta_checksum");
-        const std::uint64_t got_meta = meta_checksum(meta);
-        if (want_meta != got_meta)
-            throw std::runtime_error(
-                "checkpoint " + path + ": meta_checksum mismatch (stored " + hex_digest(want_meta) +
-                ", computed " + hex_digest(got_meta) +
-                "): the scene, run_id, version, model_version or wall_seconds attribute was altered");
-    }
+    meta = checked_meta(f, path);
     // The gather index is derived: rebuild it exactly as a build makes it.
     NeighborList& nl = sim.neighbors;
     auto has = [&](const char* name) {

@@ -21,6 +21,11 @@ struct CheckpointMeta {
     double wall_seconds = 0.0;  ///< wall time spent on the run so far (not part of the digest)
 };
 
+/// The root attributes of a checkpoint (scene, run id, versions, wall time), verified
+/// against their own checksum; throws naming the file when it cannot be read or the
+/// attributes were altered. The fields are not read.
+CheckpointMeta read_checkpoint_meta(const std::string& path);
+
 /// Writes a checkpoint atomically: a temporary file, flushed and fsynced, then renamed to
 /// path. A checksum over every field is stored with it.
 void save_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin,

@@ -421,11 +421,13 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
     }
     const auto ckpts = list_checkpoints(ckdir);
     if (!ckpts.empty()) {
-        // the scene must match even if the newest file is damaged: check any readable one
+        // the scene must match even if the newest file is damaged: the first checkpoint whose
+        // attributes are intact (their own checksum) decides; a damaged one is skipped here
+        // and falls back at the load like any other damaged file
         for (const auto& path : ckpts) {
             try {
-                H5File f(path, H5File::Mode::Read);
-                refuse_other(f.attr_string("scene"), "checkpoint " + path);
+                const CheckpointMeta m = read_checkpoint_meta(path);
+                refuse_other(m.scene, "checkpoint " + path);
                 break;
             } catch (const std::runtime_error&) {
             }

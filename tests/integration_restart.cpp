@@ -428,6 +428,30 @@ void flip_dataset_bit(const std::string& path, const std::string& name) {
 
 } // namespace
 
+TEST(Restart, AFlippedByteInTheNewestCheckpointsSceneFallsBackInsteadOfRefusingTheRun) {
+    const nlohmann::json ref = reference();
+    const std::string dir = fresh_dir("scene_flip");
+    std::string previous;
+    const std::string newest = stopped_late(dir, ref, previous);
+    // one byte of the scene attribute: still a string, now of a "different scene"
+    std::string bytes = file_bytes(newest);
+    const std::string scene = read_checkpoint_meta(newest).scene;
+    const std::size_t at = bytes.find(scene);
+    ASSERT_NE(at, std::string::npos);
+    const std::size_t k = at + scene.find("\"seed\"") + 1;
+    bytes[k] = char(bytes[k] ^ 0x01);
+    put_file_bytes(newest, bytes);
+    EXPECT_THROW(read_checkpoint_meta(newest), std::runtime_error);
+
+    Child c(run_args(dir, 0), dir + ".resume");
+    const int st = c.wait();
+    ASSERT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0) << "status " << st << "\n" << c.err();
+    EXPECT_EQ(c.err().find("different scene"), std::string::npos) << c.err();
+    EXPECT_NE(c.err().find("meta_checksum mismatch"), std::string::npos) << c.err();
+    EXPECT_NE(c.out().find("resuming from " + previous), std::string::npos) << c.out();
+    expect_as_reference(dir, ref);
+}
+
 TEST(Restart, TruncatedNewestCheckpointFallsBackToThePreviousOne) {
     const nlohmann::json ref = reference();
     const std::string dir = fresh_dir("truncated");
