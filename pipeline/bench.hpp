@@ -29,6 +29,9 @@ void spin_and_settle(Simulation& sim, int settle, int quench = 0);
 /// the figure every bench reports of its repeated timings.
 double median(std::vector<double> v);
 
+/// CPU time of the whole process so far [s] (every thread): the benches' CPU figure.
+double process_cpu_seconds();
+
 /// Adds the `bench` subcommands; `bind` attaches each leaf's action.
 void register_bench_commands(CLI::App& app,
                              const std::function<void(const CLI::App*, std::function<int()>)>& bind);

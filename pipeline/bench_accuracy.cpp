@@ -66,12 +66,6 @@ std::string fmt(double v, int prec = 6) {
     return o.str();
 }
 
-double cpu_seconds() {
-    timespec ts{};
-    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &ts);
-    return double(ts.tv_sec) + 1e-9 * double(ts.tv_nsec);
-}
-
 /// The reference's numerical knobs, each at the accurate end of its scan at once; the
 /// protocol (T_hold) is the study's unless hold_time says otherwise.
 nlohmann::json reference_patch(double omega0, double hold_time) {
@@ -184,12 +178,12 @@ int run_worker(const std::string& case_path) {
     PackingReport rep;
     const State packing = obtain_packing(ps, c.at("packings").get<std::string>(), rep, true);
     const auto t0 = std::chrono::steady_clock::now();
-    const double c0 = cpu_seconds();
+    const double c0 = process_cpu_seconds();
     RunSetup run = setup_run(s, packing);
     SpinUpState st;
     const std::string error = spin_to_end(*run.sim, run.spin, st);
     const double wall = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    const double cpu = cpu_seconds() - c0;
+    const double cpu = process_cpu_seconds() - c0;
     const CriticalSpin cs = analyze_holds(st.holds, run.spin.failure, st.start_mass_fraction);
     nlohmann::json r = c;
     r["status"] = error.empty() ? "completed" : "error";

@@ -519,12 +519,6 @@ SurfaceFit fit_surface(const State& s, const ReposeOptions& o, double bin, std::
     return out;
 }
 
-double process_cpu() {
-    timespec t{};
-    clock_gettime(CLOCK_PROCESS_CPUTIME_ID, &t);
-    return double(t.tv_sec) + 1e-9 * double(t.tv_nsec);
-}
-
 /// One grain of the mean radius dropped 1 % of its radius above the floor: it must come to
 /// rest in its pocket and stay there.
 int single_grain(const ReposeOptions& o, const GrainPool& pool, const Law& law, const Case& c) {
@@ -617,7 +611,7 @@ int bench_repose(const ReposeOptions& o) {
     std::vector<Row> rows;
     for (const Case& c : cases) {
         const auto t0 = std::chrono::steady_clock::now();
-        const double c0 = process_cpu();
+        const double c0 = process_cpu_seconds();
         const Law law = make_law(sc, cloud, c);
         Setup su = build(o, pool, law, c.seed, false, o.floor_radius);
         Simulation& sim = *su.sim;
@@ -687,7 +681,7 @@ int bench_repose(const ReposeOptions& o) {
         }
         Row row{c, fit_surface(sim.state, o, 2.0 * pool.rmean, csv, c), log,
                 std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count(),
-                process_cpu() - c0, su.floor_slots.size()};
+                process_cpu_seconds() - c0, su.floor_slots.size()};
         std::printf("  -> angle %.2f +- %.2f deg (%d sectors: ", row.fit.mean, row.fit.se,
                     row.fit.good);
         for (double a : row.fit.sector_angle) std::printf("%.1f ", a);

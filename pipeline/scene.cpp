@@ -620,14 +620,9 @@ json read_json_file(const std::string& path, const std::string& kind) {
         throw std::runtime_error(path + ": cannot open " + kind + " file");
     try {
         return json::parse(in, DuplicateKeyCheck{kind});
-    } catch (const json::parse_error& e) {
-        // e.what() is "[json.exception.parse_error.101] parse error at line 3, column 1: ..."
-        std::string what = e.what();
-        if (const auto close = what.find("] "); what.starts_with("[json.") && close != what.npos)
-            what = what.substr(close + 2);
-        throw std::invalid_argument(path + ": malformed JSON: " + what);
     } catch (const json::exception& e) {
-        // out_of_range.406 ("number overflow parsing '1e400'") and the like: malformed too
+        // a parse error, or out_of_range.406 ("number overflow parsing '1e400'"): e.what() is
+        // "[json.exception.parse_error.101] parse error at line 3, column 1: ..."
         std::string what = e.what();
         if (const auto close = what.find("] "); what.starts_with("[json.") && close != what.npos)
             what = what.substr(close + 2);
