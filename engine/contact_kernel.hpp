@@ -51,8 +51,7 @@ struct PairSource {
     /// Ask for the pair data kStreamAhead pairs on as each tile is evaluated (a hint: the
     /// same bits), up to pair np: the history tile, the per-pair constants, the slots and
     /// the region pairs. The processor measured does not fetch these sequential streams
-    /// ahead by itself well enough once they come from memory (bench/RESULTS.md at 0bf460c, "Issue 6,
-    /// fifteenth pass").
+    /// ahead by itself well enough once they come from memory (bench/RESULTS.md, "Scaling").
     bool prefetch = false;
     std::size_t np = 0; ///< pairs in the arrays (the hints go no further)
 };

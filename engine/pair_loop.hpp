@@ -52,8 +52,8 @@ struct PairLoopArgs {
 /// blocks ahead of their staging (and, adding directly, for their force and torque sums),
 /// and for the pair data (history, constants, slots) a block ahead of each tile's law
 /// (contact_kernel.hpp, kStreamAhead: at 100 000 grains 0.69-0.71 of the loop's time with
-/// it, at 30 000 0.88; at 3000 and 10 000 it gains nothing measurable; bench/RESULTS.md at 0bf460c,
-/// "Issue 6, fifteenth pass").
+/// it, at 30 000 0.88; at 3000 and 10 000 it gains nothing measurable; bench/RESULTS.md,
+/// "Scaling").
 /// The records (96 bytes a grain) outgrow the L2 cache (1 MB on the machine measured) at
 /// about 10 000 grains: there the records' hints cost 4 %, at 15 000 they gain 4 %, at
 /// 30 000 and 100 000 13-14 % of the contacts' time; with the sums' hints the contacts take

@@ -103,7 +103,7 @@ double gravity_interval(double accuracy, double max_spin);
 /// contact oscillation by the impulse kicks, which makes bodies fail lower the coarser the
 /// kicks: on 300-grain aggregates 2 contact durations (K = 61) fail 2 increments low, 1.2
 /// durations (K = 35) 4 d_omega low, while 1/3 (K = 10) and 1/2 (K = 15) stay within the
-/// run-to-run spread of K = 1 (bench/RESULTS.md "Gravity cadence", docs/defaults.md).
+/// run-to-run spread of K = 1 (bench/RESULTS.md at 0f2a56a, "Gravity cadence", docs/defaults.md).
 int gravity_every(const Scene& s, double dt);
 
 /// The scene's gravity cadence on a simulation whose dt is final: the scheme, K = every

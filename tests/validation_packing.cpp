@@ -1,7 +1,7 @@
 // The prepared packing (docs/model.md section 7, issue 28 part 3): the study's filling fraction
 // 0.63 +- 0.01 in the body's interior, as result.json reports it, and a body as round as
 // its grains allow. Two seeds at N = 1000 prepared afresh (about 12 s each on one thread).
-// The figures printed here are the ones bench/RESULTS.md ("Packing (issue 28)") quotes.
+// The figures printed here are the ones bench/RESULTS.md ("Packing") quotes.
 
 #include "engine/measure.hpp"
 #include "tests/support.hpp"

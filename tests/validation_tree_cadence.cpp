@@ -5,7 +5,7 @@
 //
 // The creep to failure is chaotic: a perturbation at round-off level (gravity every 2
 // steps instead of 1) moves the failure of this aggregate by a hold, about one increment
-// (bench/RESULTS.md, "Gravity cadence"). One run against one run is a coin toss at half an
+// (bench/RESULTS.md at 0f2a56a, "Gravity cadence"). One run against one run is a coin toss at half an
 // increment. So each side is the mean of three runs whose T_hold differs by 1e-4 relative
 // (the noise-floor method of `rubble bench accuracy`), and the means are compared.
 
