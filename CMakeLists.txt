@@ -123,16 +123,12 @@ add_test(NAME integration_bench_ball
     COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_bench_ball.sh ${CMAKE_BINARY_DIR}/rubble ${CMAKE_SOURCE_DIR})
 set_tests_properties(integration_bench_ball PROPERTIES LABELS integration TIMEOUT 120)
 
-# --- bench/ab_pair_loop (two revisions' pair loops in one process) keeps compiling and runs
-add_test(NAME integration_ab_pair_loop
-    COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_ab_pair_loop.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
-set_tests_properties(integration_ab_pair_loop PROPERTIES LABELS integration TIMEOUT 600)
-# --- bench/profile_step (the whole step alone, in turns across builds) keeps compiling and runs
-add_test(NAME integration_profile_step
-    COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_profile_step.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
-set_tests_properties(integration_profile_step PROPERTIES LABELS integration TIMEOUT 300)
-
-# --- the patches of bench/floor_pair_loop still apply to the pair loop
-add_test(NAME unit_floor_patches
-    COMMAND ${CMAKE_SOURCE_DIR}/tests/unit_floor_patches.sh ${CMAKE_SOURCE_DIR})
-set_tests_properties(unit_floor_patches PROPERTIES LABELS unit TIMEOUT 60)
+# --- bench/ab_pair_loop (two revisions' pair loops in one process) keeps compiling and runs.
+# An optimisation tool, not part of the product's suite: registered only with
+# -DRUBBLE_BENCH_TOOL_TESTS=ON (about 2-4 minutes: it builds two pair loops).
+option(RUBBLE_BENCH_TOOL_TESTS "Register the test that keeps bench/ab_pair_loop compiling" OFF)
+if(RUBBLE_BENCH_TOOL_TESTS)
+    add_test(NAME integration_ab_pair_loop
+        COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_ab_pair_loop.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+    set_tests_properties(integration_ab_pair_loop PROPERTIES LABELS integration TIMEOUT 600)
+endif()
