@@ -4,7 +4,7 @@
 /// build targets x86-64-v3, for x86-64-v4 (isa_avx512: eight grains to a vector, the
 /// grains' three components sorted into lanes by permutes). Both give the same bits: per
 /// grain the same multiplications and additions in the same order, without contraction.
-/// The simulation takes the copy of the pair loop's instruction set (select_kick()).
+/// The simulation takes the copy of the pair loop's instruction set (select_kick(), engine/isa.hpp).
 
 #include <array>
 #include <cstddef>
@@ -53,7 +53,5 @@ namespace isa_avx512 {
 KickSums kick(const KickArgs& a);
 }
 
-/// The kick of the pair loop's instruction set (select_pair_loop(), RUBBLE_ISA).
-KickFn select_kick();
 
 } // namespace rubble

@@ -3,7 +3,7 @@
 /// the build's instruction set (isa_base) and, when the build targets x86-64-v3, once
 /// more for x86-64-v4 (isa_avx512: eight pairs per vector instead of four). The
 /// simulation picks the AVX-512 copy at run time when the processor has it
-/// (select_pair_loop). Both copies give the same bits: the law uses only IEEE-exact
+/// (select_pair_loop, engine/isa.hpp). Both copies give the same bits: the law uses only IEEE-exact
 /// operations (add, multiply, divide, sqrt, selects) without contraction
 /// (tests/unit_contact_kernel.cpp compares them).
 
@@ -57,15 +57,9 @@ struct PairLoopArgs {
 /// The records (96 bytes a grain) outgrow the L2 cache (1 MB on the machine measured) at
 /// about 10 000 grains: there the records' hints cost 4 %, at 15 000 they gain 4 %, at
 /// 30 000 and 100 000 13-14 % of the contacts' time; with the sums' hints the contacts take
-/// 0.92 and 0.78 of their time without any (`bench scaling --prefetch`, bench/RESULTS.md at 0bf460c,
-/// "Issue 6, ninth pass").
+/// 0.92 and 0.78 of their time without any (`bench scaling --prefetch`, 2026-12-23).
 inline constexpr std::size_t kPrefetchFrom = 15000;
 
-/// The process-wide default of PairLoopArgs::prefetch (on; pair_loop_args reads it), the
-/// one switch of both hints above (the partners' records and sums, the pair data's
-/// streams): `bench scaling --prefetch` times the contacts with it off and on, in turns.
-void set_pair_loop_hints(bool on);
-bool pair_loop_hints();
 
 /// Doubles per slot of the pair loop's packed grain records (contact_kernel.hpp,
 /// pack_grains).
@@ -95,7 +89,7 @@ inline int law_terms(const ContactParams& p) {
 }
 
 /// The arrays of a state and its list, for the pair loop (direct, with f and tau unset).
-PairLoopArgs pair_loop_args(const State& s, NeighborList& nl);
+PairLoopArgs pair_loop_args(const State& s, NeighborList& nl, bool hints = true);
 
 using PairLoopFn = PairLoopResult (*)(const PairLoopArgs&, const ContactParams&, double dt,
                                       int terms);
@@ -108,17 +102,5 @@ namespace isa_avx512 {
 PairLoopResult pair_loop(const PairLoopArgs& a, const ContactParams& p, double dt, int terms);
 }
 
-/// The copy for this processor: isa_avx512 when it was built and the processor has
-/// AVX-512 (F, DQ, VL, BW), else isa_base. The environment variable RUBBLE_ISA = base or
-/// avx512 asks for one copy (any other value, or avx512 where there is none, throws
-/// std::invalid_argument naming it).
-PairLoopFn select_pair_loop();
-/// "avx512" or "base": the copy select_pair_loop() returns.
-const char* pair_loop_isa();
-/// Makes select_pair_loop() return fn from now on (nullptr: the processor's choice again).
-/// For tests that compare the copies on whole runs.
-void force_pair_loop(PairLoopFn fn);
-/// The AVX-512 copy if it was built and this processor can run it, else nullptr.
-PairLoopFn avx512_pair_loop();
 
 } // namespace rubble

@@ -1,7 +1,6 @@
 #include "engine/simulation.hpp"
 
-#include "engine/kick.hpp"
-#include "engine/pair_loop.hpp"
+#include "engine/isa.hpp"
 #include "engine/measure.hpp"
 #include "engine/timestep.hpp"
 
@@ -44,65 +43,13 @@ void Simulation::check_time_step() const {
     }
 }
 
-namespace {
-PairLoopFn g_forced_pair_loop = nullptr;
-} // namespace
-
-PairLoopFn avx512_pair_loop() {
-#ifdef RUBBLE_AVX512_PAIR_LOOP
-    if (__builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512dq") &&
-        __builtin_cpu_supports("avx512vl") && __builtin_cpu_supports("avx512bw"))
-        return &isa_avx512::pair_loop;
-#endif
-    return nullptr;
-}
-
-PairLoopFn select_pair_loop() {
-    if (g_forced_pair_loop) return g_forced_pair_loop;
-    static const PairLoopFn fn = [] {
-        const char* env = std::getenv("RUBBLE_ISA");
-        const std::string want = env ? env : "";
-        const PairLoopFn wide = avx512_pair_loop();
-        if (want.empty()) return wide ? wide : &isa_base::pair_loop;
-        if (want == "base") return &isa_base::pair_loop;
-        if (want == "avx512" && wide) return wide;
-        throw std::invalid_argument(
-            want == "avx512" ? "RUBBLE_ISA: avx512, but this build or processor has no AVX-512 pair loop"
-                             : "RUBBLE_ISA: must be base or avx512 (or unset), got '" + want + "'");
-    }();
-    return fn;
-}
-
-KickFn select_kick() {
-#ifdef RUBBLE_AVX512_PAIR_LOOP
-    if (select_pair_loop() != &isa_base::pair_loop) return &isa_avx512::kick;
-#endif
-    return &isa_base::kick;
-}
-
-const char* pair_loop_isa() {
-    return select_pair_loop() == &isa_base::pair_loop ? "base" : "avx512";
-}
-
-void force_pair_loop(PairLoopFn fn) {
-    g_forced_pair_loop = fn;
-}
-
-namespace {
-bool g_pair_loop_hints = true;
-} // namespace
-
-void set_pair_loop_hints(bool on) { g_pair_loop_hints = on; }
-
-bool pair_loop_hints() { return g_pair_loop_hints; }
-
 double* PackBuffer::get(std::size_t n) {
     m_store.resize(kPackDoubles * n + 8);
     const std::uintptr_t at = reinterpret_cast<std::uintptr_t>(m_store.data());
     return m_store.data() + ((64 - at % 64) % 64) / sizeof(double);
 }
 
-PairLoopArgs pair_loop_args(const State& s, NeighborList& nl) {
+PairLoopArgs pair_loop_args(const State& s, NeighborList& nl, bool hints) {
     static_assert(sizeof(Vec3) == 3 * sizeof(double), "Vec3 must be 3 packed doubles");
     PairLoopArgs a;
     a.x = reinterpret_cast<const double*>(s.x.data());
@@ -110,7 +57,7 @@ PairLoopArgs pair_loop_args(const State& s, NeighborList& nl) {
     a.w = reinterpret_cast<const double*>(s.w.data());
     a.r = s.r.data();
     a.n = s.size();
-    a.prefetch = g_pair_loop_hints;
+    a.prefetch = hints;
     a.pi = nl.pi.data();
     a.pj = nl.pj.data();
     a.rp = nl.regions.data();
@@ -127,7 +74,7 @@ void Simulation::contact_forces(double spring_dt) {
     NeighborList& nl = neighbors;
     const std::size_t np = nl.near;
     static_assert(sizeof(PairForce) == 9 * sizeof(double), "PairForce must be 9 packed doubles");
-    PairLoopArgs a = pair_loop_args(s, nl);
+    PairLoopArgs a = pair_loop_args(s, nl, pair_loop_hints);
     // Serial below 20 000 pairs: the study's N = 3000 aggregate (13 657 pairs) gains
     // nothing from a second thread in the pair loop, and its whole step lost 15 % to it
     // (0.50-0.56 ms against 0.43-0.44 serial, bench step --threads 2); 30 000 balls
@@ -394,6 +341,7 @@ void Simulation::step_once(bool may_defer) {
     // Impulse multiple time stepping: gravity kicks K dt / 2 at both ends of a block of
     // K contact steps (Tuckerman, Berne & Martyna 1992); K = 1 is plain leapfrog.
     const double tau_g = 0.5 * dt * double(gravity_every);
+    // 0. at a gravity block's start, the gravity impulse
     if (gravity && gravity_phase() == 0) gravity_impulse(s, f_grav, tau_g);
     // 1. half kick with the forces of the last step; 2. drift (the largest speed bounds
     // how far any grain moved, for the list's test).
@@ -419,11 +367,12 @@ void Simulation::step_once(bool may_defer) {
     }
     ++step_count;
     time += dt;
+    // 6. at a gravity block's end, gravity at the new positions and its impulse
     if (gravity && gravity_phase() == 0) {
         compute_gravity();
         gravity_impulse(s, f_grav, tau_g);
     }
-    // 6. guards.
+    // 7. guards.
     if (guards.check_every > 0 && step_count % std::uint64_t(guards.check_every) == 0)
         check_state();
 }
@@ -475,26 +424,45 @@ bool Simulation::sound_after_kick(bool kicked_sound) const {
 }
 
 void Simulation::step_corotating(bool may_defer) {
-    State& s = state;
-    const std::size_t n = s.size();
     // Is this step's end a guard check, a gravity evaluation? Nothing before them moves
     // step_count, gravity_next or the guards.
     const std::uint64_t next = step_count + 1;
     const bool check = guards.check_every > 0 && next % std::uint64_t(guards.check_every) == 0;
     const bool evaluate = next >= gravity_next;
-    // Half kick with the contact forces and the turned gravity, then (if asked) the drift;
-    // twice: the last step's second half kick, put off, and this step's first (the same
-    // forces, and the same rotation: nothing turns it between), in one pass.
-    // The kicked velocities are held in registers and stored once (v + dv + dv rounds
-    // as the two passes would; engine/kick.cpp, compiled flags per call). The factors h/m
-    // and h/I come from kick_factors() inside advance() (the same divisions, made once a
-    // call). With probe the pass also sums the magnitudes of what sound_after_kick()
-    // would read of x, v, w (as written) and f_grav (as read): it returns nonzero unless
-    // the sum is below 2^250 (then every one of them is; a NaN or an overflow fails).
     if (!m_kick_cached) fill_kick_factors(); // step(): this step's own factors
-    // With drift the pass also takes the largest |v - Omega x|^2 (x before the drift) against
-    // the frame turning at the body's spin Omega (drifted()).
-    double u2max = 0.0;
+    // 1-2. half kick (fused with the last step's second when that was put off), drift; the
+    // probe when this step's second kick may be put off past a check
+    const KickSums first = corotating_kick(true, m_kick_pending, may_defer && check && !evaluate);
+    m_kick_pending = false;
+    // 3. the body's frame turns by its spin over dt, the list's drift bound with it
+    turn_frame(first.u2);
+    // 4-5. neighbours if stale, then the contact forces at the new positions
+    evaluate_forces(dt);
+    ++step_count;
+    time += dt;
+    // 6. at the end of an interval, gravity anew and the next interval
+    if (evaluate) renew_gravity();
+    // 7. second half kick, or put off to the next step's first when nothing reads the
+    // velocities before it (advance()); the body's spin anew after an evaluation
+    if (may_defer && !evaluate && (!check || sound_after_kick(first.sum < 0x1p250))) {
+        m_kick_pending = true;
+        return;
+    }
+    corotating_kick(false, false, false);
+    if (evaluate) spin_frame();
+    // 8. guards
+    if (check) check_state();
+}
+
+KickSums Simulation::corotating_kick(bool drift, bool twice, bool probe) {
+    // The kicked velocities are held in registers and stored once (v + dv + dv rounds as
+    // two passes would; engine/kick.cpp). The factors h/m and h/I are m_kick_v, m_kick_w.
+    // With drift the pass also takes the largest |v - Omega x|^2 (x before the drift)
+    // against the frame turning at the body's spin Omega (drifted()). With probe it sums
+    // the magnitudes of what sound_after_kick() would read of x, v, w (as written) and
+    // f_grav (as read): the sum is below 2^250 only if every one of them is (a NaN or an
+    // overflow fails).
+    State& s = state;
     KickArgs ka;
     ka.x = s.x.data()->data();
     ka.v = s.v.data()->data();
@@ -505,75 +473,52 @@ void Simulation::step_corotating(bool may_defer) {
     ka.active = s.active.data();
     ka.kv = m_kick_v.data();
     ka.kw = m_kick_w.data();
-    ka.n = n;
+    ka.n = s.size();
     ka.dt = dt;
-    const KickFn kick = select_kick();
-    auto half_kick = [&](bool drift, bool twice, bool probe) -> std::uint64_t {
-        ka.rot = gravity_rotation; // as it is at this kick (the second comes after the turn)
-        ka.spin = gravity_spin;
-        ka.drift = drift;
-        ka.twice = twice;
-        ka.probe = probe;
-        const KickSums k = kick(ka);
-        if (drift) u2max = k.u2;
-        return std::uint64_t(!(k.sum < 0x1p250));
-    };
-    // 1. half kick with the forces of the current positions (after the last step's second,
-    // if it was put off); 2. drift. The probe when the kick may be put off past a check.
-    const bool probe = may_defer && check && !evaluate;
-    const std::uint64_t kicked_bad = half_kick(true, m_kick_pending, probe);
-    m_kick_pending = false;
-    // The body has turned by its spin over dt; the list's frame with it.
-    {
-        const RowMat3 Q = turn(Vec3(gravity_spin[0], gravity_spin[1], gravity_spin[2]), dt);
-        const RowMat3 R = Q * as_matrix(gravity_rotation);
-        std::copy(R.data(), R.data() + 9, gravity_rotation.begin());
-        std::array<double, 9> q;
-        std::copy(Q.data(), Q.data() + 9, q.begin());
-        drifted(u2max, q, gravity_spin);
+    ka.rot = gravity_rotation; // as it is at this kick (the second comes after the turn)
+    ka.spin = gravity_spin;
+    ka.drift = drift;
+    ka.twice = twice;
+    ka.probe = probe;
+    return select_kick()(ka);
+}
+
+void Simulation::turn_frame(double u2max) {
+    const RowMat3 Q = turn(Vec3(gravity_spin[0], gravity_spin[1], gravity_spin[2]), dt);
+    const RowMat3 R = Q * as_matrix(gravity_rotation);
+    std::copy(R.data(), R.data() + 9, gravity_rotation.begin());
+    std::array<double, 9> q;
+    std::copy(Q.data(), Q.data() + 9, q.begin());
+    drifted(u2max, q, gravity_spin);
+}
+
+void Simulation::renew_gravity() {
+    // The change from the held force it replaces is the error the hold had reached (one
+    // serial pass: the same on any thread count); with a tolerance it sets the next interval.
+    State& s = state;
+    const std::size_t n = s.size();
+    std::vector<Vec3> held(n);
+    const RowMat3 R = as_matrix(gravity_rotation);
+    for (std::size_t i = 0; i < n; ++i) held[i] = R * f_grav[i];
+    gravity->forces(s, f_grav);
+    gravity_valid = true;
+    gravity_rotation = {1, 0, 0, 0, 1, 0, 0, 0, 1};
+    double num = 0.0, den = 0.0;
+    for (std::size_t i = 0; i < n; ++i) {
+        if (!s.active[i]) continue;
+        num += (f_grav[i] - held[i]).squaredNorm();
+        den += f_grav[i].squaredNorm();
     }
-    // 3-4. neighbours if stale, then contact forces at the new positions.
-    evaluate_forces(dt);
-    ++step_count;
-    time += dt;
-    // 5. at the end of an interval of K steps, gravity anew; the change from the held force
-    // it replaces is the error the hold had reached (one serial pass: the same on any
-    // thread count), and with a tolerance it sets the next interval.
-    if (evaluate) { // step_count >= gravity_next
-        std::vector<Vec3> held(n);
-        const RowMat3 R = as_matrix(gravity_rotation);
-        for (std::size_t i = 0; i < n; ++i) held[i] = R * f_grav[i];
-        gravity->forces(s, f_grav);
-        gravity_valid = true;
-        gravity_rotation = {1, 0, 0, 0, 1, 0, 0, 0, 1};
-        double num = 0.0, den = 0.0;
-        for (std::size_t i = 0; i < n; ++i) {
-            if (!s.active[i]) continue;
-            num += (f_grav[i] - held[i]).squaredNorm();
-            den += f_grav[i].squaredNorm();
-        }
-        gravity_change = den > 0.0 ? std::sqrt(num / den) : 0.0;
-        if (gravity_tolerance > 0.0) {
-            // the change grows with the interval: aim the next one at the tolerance, moving
-            // by at most a factor 2 per evaluation
-            double f = gravity_change > 0.0 ? gravity_tolerance / gravity_change : 2.0;
-            f = std::clamp(f, 0.5, 2.0);
-            const double k = std::floor(double(gravity_every) * f);
-            gravity_every = int(std::clamp(k, 1.0, double(std::max(1, gravity_max_every))));
-        }
-        gravity_next = step_count + std::uint64_t(gravity_every);
+    gravity_change = den > 0.0 ? std::sqrt(num / den) : 0.0;
+    if (gravity_tolerance > 0.0) {
+        // the change grows with the interval: aim the next one at the tolerance, moving by
+        // at most a factor 2 per evaluation
+        double f = gravity_change > 0.0 ? gravity_tolerance / gravity_change : 2.0;
+        f = std::clamp(f, 0.5, 2.0);
+        const double k = std::floor(double(gravity_every) * f);
+        gravity_every = int(std::clamp(k, 1.0, double(std::max(1, gravity_max_every))));
     }
-    // 6. second half kick, put off to the next step's first when nothing reads the
-    // velocities before it (advance()).
-    if (may_defer && !evaluate && (!check || sound_after_kick(kicked_bad == 0))) {
-        m_kick_pending = true;
-        return;
-    }
-    half_kick(false, false, false);
-    // The body's spin for the next interval, from the full-step velocities.
-    if (evaluate) spin_frame();
-    // 7. guards.
-    if (check) check_state();
+    gravity_next = step_count + std::uint64_t(gravity_every);
 }
 
 void Simulation::advance(std::uint64_t nsteps) {

@@ -4,6 +4,7 @@
 
 #include "engine/contact_law.hpp"
 #include "engine/gravity.hpp"
+#include "engine/kick.hpp"
 #include "engine/neighbor.hpp"
 #include "engine/pair_loop.hpp"
 #include "engine/state.hpp"
@@ -158,9 +159,25 @@ public:
     /// Checks that the time step is below the stability limit; throws with the limit.
     void check_time_step() const;
 
+    /// The pair loop's prefetch hints (pair_loop.hpp, kPrefetchFrom: the partners' records
+    /// and sums, the pair data's streams), on by default. They change no value: `bench
+    /// scaling --prefetch` times the contacts with them off and on, in turns.
+    bool pair_loop_hints = true;
+
 private:
     void step_once(bool may_defer);
+    /// One step of the corotating scheme, as ARCHITECTURE.md "The step" lists its phases.
     void step_corotating(bool may_defer);
+    /// The corotating half kick of every active grain (phases 1 and 7): with drift, the
+    /// drift after it; with twice, two half kicks in one pass (the last step's put-off
+    /// second and this step's first); with probe, the sum sound_after_kick() builds on.
+    KickSums corotating_kick(bool drift, bool twice, bool probe);
+    /// Phase 3: the frame R turned by the body's spin over dt, and the list's drift bound
+    /// with the same rotation (u2max: the drift's largest |v - Omega x|^2).
+    void turn_frame(double u2max);
+    /// Phase 6: gravity at the new positions, its change from the held force
+    /// (gravity_change) and, with a tolerance, the next interval.
+    void renew_gravity();
     /// Would check_state() pass once the second half kick is done? Read-only; sufficient
     /// only, and only when kick_factors_bounded().
     /// kicked_sound: the step's first half kick has tested x, v, w and f_grav already.

@@ -1,5 +1,7 @@
 #include "pipeline/bench.hpp"
 
+#include "engine/isa.hpp"
+
 #include "engine/analytic.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/gravity.hpp"
@@ -296,7 +298,6 @@ struct ScalingBenchOptions {
 /// apply from kPrefetchFrom grains on; below it both blocks run the same code.
 int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const ScalingBenchOptions& o) {
     const std::size_t nb = sims.size();
-    const bool was = pair_loop_hints();
     std::vector<std::vector<double>> ratio(nb);
     std::printf("%6s %9s %12s %12s %9s\n", "round", "grains", "off_ms", "on_ms", "on/off");
     for (int r = 0; r < o.rounds; ++r)
@@ -307,7 +308,7 @@ int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const Scaling
             double t[2];
             for (int u = 0; u < 2; ++u) {
                 const int v = (r + u) % 2; // 0: off, 1: on; each first in every other round
-                set_pair_loop_hints(v == 1);
+                s.pair_loop_hints = v == 1;
                 const double c0 = process_cpu_seconds();
                 for (std::uint64_t q = 0; q < calls; ++q) s.refresh_forces();
                 t[v] = (process_cpu_seconds() - c0) / double(calls);
@@ -317,7 +318,7 @@ int prefetch_turns(std::vector<std::unique_ptr<Simulation>>& sims, const Scaling
                         1e3 * t[1], t[1] / t[0]);
             std::fflush(stdout);
         }
-    set_pair_loop_hints(was);
+    for (auto& s : sims) s->pair_loop_hints = true;
     std::printf("%9s %14s %12s %12s\n", "grains", "on/off(med)", "on/off(min)", "on/off(max)");
     for (std::size_t b = 0; b < nb; ++b) {
         const auto [lo, hi] = std::minmax_element(ratio[b].begin(), ratio[b].end());

@@ -29,13 +29,7 @@ namespace {
 
 /// The packing of integration_run's small scene (300 grains, a short preparation), from the
 /// cache the integration tests share.
-Scene small_scene() {
-    return parse_scene(nlohmann::json::parse(R"({
-      "particles": 300,
-      "spinup": {"omega0": 1.16, "hold_time": 0.5, "d_omega": 0.02},
-      "preparation": {"collapse_time": 6, "compaction_time": 2, "relax_time": 1}
-    })"));
-}
+using rubble::test::small_scene;
 
 /// model.md 3.4, written out: sigma_t = sigma_c / tan(35 deg), sigma_yy = sigma_t sqrt(3) /
 /// (0.63 cos 45 deg).

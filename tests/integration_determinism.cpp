@@ -1,6 +1,7 @@
 // The determinism contract (ARCHITECTURE.md): the same run gives the same bits on any
 // number of threads, and particle order is not part of the physics.
 
+#include "engine/isa.hpp"
 #include "engine/checkpoint.hpp"
 #include "tests/support.hpp"
 #include "engine/diagnostics.hpp"

@@ -43,15 +43,8 @@ namespace {
 
 /// The scene of tests/integration_run.cpp: 300 grains; at this writing it fails at hold 6 and
 /// stops after 10 holds of 2100 steps.
-const char* const kSmallScene = R"({
-  "particles": 300,
-  "spinup": {"omega0": 1.16, "hold_time": 0.5, "d_omega": 0.02},
-  "preparation": {"collapse_time": 6, "compaction_time": 2, "relax_time": 1}
-})";
-
-Scene small_scene() {
-    return parse_scene(nlohmann::json::parse(kSmallScene));
-}
+using rubble::test::kSmallScene;
+using rubble::test::small_scene;
 
 std::string root() {
     return std::string(RUBBLE_BINARY) + "-test-runs/restart";

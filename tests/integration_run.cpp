@@ -34,19 +34,9 @@ namespace fs = std::filesystem;
 
 namespace {
 
-/// 300 grains, a short preparation, spin-up from 1.16 in steps of 0.02: at this writing it
-/// fails by spin deficit at hold 6 and stops after hold 9 (21000 steps, a few seconds).
-const char* const kSmallScene = R"({
-  "particles": 300,
-  "spinup": {"omega0": 1.16, "hold_time": 0.5, "d_omega": 0.02},
-  "preparation": {"collapse_time": 6, "compaction_time": 2, "relax_time": 1}
-})";
+using rubble::test::kSmallScene;
+using rubble::test::small_scene;
 
-Scene small_scene() {
-    return parse_scene(nlohmann::json::parse(kSmallScene));
-}
-
-/// The packing cache shared by the tests of this file (prepared by whichever test comes first).
 /// A fresh directory in the build tree for one test.
 std::string fresh_dir(const std::string& name) {
     const std::string d = std::string(RUBBLE_BINARY) + "-test-runs/run/" + name;

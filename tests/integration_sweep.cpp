@@ -64,21 +64,7 @@ json longer_base() {
     return b;
 }
 
-/// A fresh directory for one test, removed at the end unless the test failed.
-struct TempDir {
-    fs::path dir;
-    TempDir() {
-        const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-        dir = fs::path(::testing::TempDir()) / (std::string("rubble_sweep_") + info->test_suite_name() + "_" +
-                                                info->name() + "_" + std::to_string(::getpid()));
-        fs::remove_all(dir);
-        fs::create_directories(dir);
-    }
-    ~TempDir() {
-        if (!::testing::Test::HasFailure()) fs::remove_all(dir);
-    }
-    std::string file(const std::string& name) const { return (dir / name).string(); }
-};
+using rubble::test::TempDir;
 
 std::string read_text(const std::string& path) {
     std::ifstream in(path);

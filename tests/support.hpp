@@ -1,9 +1,16 @@
 #pragma once
-/// Test support shared by the test files: the OpenMP thread count for a scope, the packing
-/// cache the tests of one build share, and a CSV line's cells.
+/// Test support shared by the test files: the OpenMP thread count for a scope, a fresh
+/// directory for one test, the packing cache the tests of one build share, the small scene
+/// of the run tests, and a CSV line's cells.
 
+#include "pipeline/scene.hpp"
+
+#include <gtest/gtest.h>
+#include <nlohmann/json.hpp>
 #include <omp.h>
+#include <unistd.h>
 
+#include <filesystem>
 #include <string>
 #include <vector>
 
@@ -20,6 +27,36 @@ struct Threads {
 struct OneThread : Threads {
     OneThread() : Threads(1) {}
 };
+
+/// A fresh, empty directory for one test, named after its suite, its name and the process:
+/// removed at the end unless the test failed (then it is kept to be looked at).
+struct TempDir {
+    std::filesystem::path dir;
+    TempDir() {
+        const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
+        dir = std::filesystem::path(::testing::TempDir()) /
+              (std::string("rubble_") + info->test_suite_name() + "_" + info->name() + "_" +
+               std::to_string(::getpid()));
+        std::filesystem::remove_all(dir);
+        std::filesystem::create_directories(dir);
+    }
+    ~TempDir() {
+        if (!::testing::Test::HasFailure()) std::filesystem::remove_all(dir);
+    }
+    TempDir(const TempDir&) = delete;
+    TempDir& operator=(const TempDir&) = delete;
+    std::string file(const std::string& name) const { return (dir / name).string(); }
+};
+
+/// The small scene of the run, restart and spin-up tests: 300 grains, a short preparation,
+/// started close to its critical spin with a coarse increment, so that a run is seconds.
+inline constexpr const char* kSmallScene = R"({
+  "particles": 300,
+  "spinup": {"omega0": 1.16, "hold_time": 0.5, "d_omega": 0.02},
+  "preparation": {"collapse_time": 6, "compaction_time": 2, "relax_time": 1}
+})";
+
+inline Scene small_scene() { return parse_scene(nlohmann::json::parse(kSmallScene)); }
 
 /// The packing cache the tests of this build share (prepared once, then read).
 inline std::string shared_packings() {

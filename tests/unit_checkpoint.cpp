@@ -377,6 +377,7 @@ TEST(CheckpointFields, EveryPublicDataMemberOfSimulationAndNeighborListIsCovered
         int gravity_max_every;
         double skin_min;
         double skin_max;
+        bool pair_loop_hints;          // not saved: a hint that changes no value (bench scaling --prefetch)
         std::vector<PairForce> m_pair; // scratch of the pair loop
         PackBuffer m_pack;             // scratch of the pair loop (packed grain records)
         bool m_kick_pending;           // never true between calls (advance())

@@ -8,6 +8,7 @@
 // with every compiled copy of the loop (base and AVX-512 instruction sets), each both
 // adding forces to the grains directly and through per-pair records and the gather.
 
+#include "engine/isa.hpp"
 #include "engine/contact_kernel.hpp"
 #include "engine/contact_law.hpp"
 #include "engine/neighbor.hpp"
@@ -451,12 +452,12 @@ std::vector<std::pair<const char*, PairLoopFn>> runnable_pair_loops() {
 /// torques.
 void run_pair_loop(PairLoopFn fn, bool direct, PackBuffer* pack, const State& s, NeighborList& nl,
                    const ContactParams& p, double dt, std::vector<Vec3>& f, std::vector<Vec3>& tau,
-                   PairLoopResult& res) {
+                   PairLoopResult& res, bool hints = true) {
     const std::size_t n = s.size(), np = nl.size();
     f.assign(n, Vec3::Constant(7.0)); // the direct loop must zero them itself
     tau.assign(n, Vec3::Constant(7.0));
     std::vector<double> rec(9 * np, 3.0); // records of open pairs must be zeroed too
-    PairLoopArgs a = pair_loop_args(s, nl);
+    PairLoopArgs a = pair_loop_args(s, nl, hints);
     a.direct = direct;
     a.f = reinterpret_cast<double*>(f.data());
     a.tau = reinterpret_cast<double*>(tau.data());
@@ -610,10 +611,8 @@ TEST(ContactKernel, PairLoopHintsChangeNoBit) {
                 NeighborList off = nl, on = nl;
                 std::vector<Vec3> f0, t0, f1, t1;
                 PairLoopResult r0, r1;
-                set_pair_loop_hints(false);
-                run_pair_loop(fn, direct, packed ? &buffer : nullptr, s, off, p, 1e-4, f0, t0, r0);
-                set_pair_loop_hints(true);
-                run_pair_loop(fn, direct, packed ? &buffer : nullptr, s, on, p, 1e-4, f1, t1, r1);
+                run_pair_loop(fn, direct, packed ? &buffer : nullptr, s, off, p, 1e-4, f0, t0, r0, false);
+                run_pair_loop(fn, direct, packed ? &buffer : nullptr, s, on, p, 1e-4, f1, t1, r1, true);
                 ASSERT_GT(r0.contacts, n);
                 ASSERT_EQ(r0.contacts, contacts);
                 ASSERT_EQ(r0.contacts, r1.contacts);

@@ -1,4 +1,5 @@
 #include "db/database.hpp"
+#include "tests/support.hpp"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -26,20 +27,7 @@ using nlohmann::json;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 
-/// A fresh directory for one test, removed at the end.
-struct TempDir {
-    fs::path dir;
-    TempDir() {
-        const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-        dir = fs::path(::testing::TempDir()) /
-              (std::string("rubble_unit_db_") + info->test_suite_name() + "_" + info->name() + "_" +
-               std::to_string(::getpid()));
-        fs::remove_all(dir);
-        fs::create_directories(dir);
-    }
-    ~TempDir() { fs::remove_all(dir); }
-    std::string file(const std::string& name) const { return (dir / name).string(); }
-};
+using rubble::test::TempDir;
 
 /// A planned run with distinct parameters from its index.
 PlannedRun planned(const std::string& id, double core_radius = 0.5, double core = 0.01) {

@@ -2,6 +2,7 @@
 // recorded result.json, Database::holds the per-hold time series in hold order with every
 // column as stored; unknown runs give nothing.
 #include "db/database.hpp"
+#include "tests/support.hpp"
 
 #include <gtest/gtest.h>
 
@@ -17,17 +18,7 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
-struct TempDir {
-    fs::path dir;
-    TempDir() {
-        const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-        dir = fs::path(::testing::TempDir()) / (std::string("rubble_unit_db_read_") + info->name() +
-                                                "_" + std::to_string(::getpid()));
-        fs::remove_all(dir);
-        fs::create_directories(dir);
-    }
-    ~TempDir() { fs::remove_all(dir); }
-};
+using rubble::test::TempDir;
 
 PlannedRun planned(const std::string& id) {
     PlannedRun r;

@@ -5,6 +5,7 @@
 // grain counts that leave every remainder of eight, with every compiled copy (base and
 // AVX-512).
 
+#include "engine/isa.hpp"
 #include "engine/kick.hpp"
 #include "engine/pair_loop.hpp"
 #include "engine/random.hpp"

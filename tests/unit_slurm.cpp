@@ -8,6 +8,7 @@
 #include "pipeline/collect.hpp"
 #include "pipeline/files.hpp"
 #include "pipeline/slurm.hpp"
+#include "tests/support.hpp"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
@@ -29,19 +30,7 @@ using nlohmann::json;
 using ::testing::HasSubstr;
 using ::testing::Not;
 
-struct TempDir {
-    fs::path dir;
-    TempDir() {
-        const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-        dir = fs::path(::testing::TempDir()) /
-              (std::string("rubble_unit_slurm_") + info->test_suite_name() + "_" + info->name() +
-               "_" + std::to_string(::getpid()));
-        fs::remove_all(dir);
-        fs::create_directories(dir);
-    }
-    ~TempDir() { fs::remove_all(dir); }
-    std::string file(const std::string& name) const { return (dir / name).string(); }
-};
+using rubble::test::TempDir;
 
 SlurmScriptSettings settings() {
     SlurmScriptSettings s;

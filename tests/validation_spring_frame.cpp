@@ -4,6 +4,7 @@
 // seen from the body stays what it was. The sliding and rolling limits of a cohesive
 // contact, on the net normal force or on its repulsive part, against their closed forms.
 
+#include "engine/isa.hpp"
 #include "engine/contact_law.hpp"
 #include "tests/support.hpp"
 #include "engine/pair_loop.hpp"
