@@ -6,6 +6,8 @@
 #include <cctype>
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
+#include <cstring>
 #include <limits>
 #include <set>
 #include <thread>
@@ -15,7 +17,16 @@ namespace rubble {
 
 namespace {
 
-constexpr int kBusyTimeoutMs = 30000; ///< how long a statement waits for another writer
+/// How long a statement waits for another writer: 30 s, or RUBBLE_DB_BUSY_TIMEOUT_MS (for
+/// tests of a lock held past it).
+int busy_timeout_ms() {
+    static const int ms = [] {
+        const char* e = std::getenv("RUBBLE_DB_BUSY_TIMEOUT_MS");
+        const long v = e ? std::strtol(e, nullptr, 10) : 0;
+        return v > 0 && v < 3600000 ? int(v) : 30000;
+    }();
+    return ms;
+}
 
 // Version 1: everything. A later version is one more entry of the list below, whose SQL
 // changes a version-1 database into a version-2 one (ALTER TABLE ..., CREATE ..., and
@@ -388,6 +399,17 @@ struct detail::DatabaseImpl {
             sqlite3_close_v2(db);
     }
 
+    /// The kind of error of an SQLite result code.
+    static DatabaseError::Kind error_kind(int rc) {
+        switch (rc & 0xff) {
+        case SQLITE_BUSY:
+        case SQLITE_LOCKED: return DatabaseError::Kind::Busy;
+        case SQLITE_FULL:
+        case SQLITE_IOERR: return DatabaseError::Kind::Full;
+        default: return DatabaseError::Kind::Other;
+        }
+    }
+
     /// Throws a DatabaseError naming the file, what was being done and SQLite's message.
     [[noreturn]] void fail(sqlite3* c, const std::string& what) const {
         std::string msg = "database " + path + ": " + what;
@@ -395,17 +417,22 @@ struct detail::DatabaseImpl {
             msg += ": ";
             msg += sqlite3_errmsg(c);
             msg += " (sqlite code " + std::to_string(sqlite3_extended_errcode(c)) + ")";
+            // the system's word for a storage fault ("No space left on device")
+            if (error_kind(sqlite3_errcode(c)) == DatabaseError::Kind::Full && sqlite3_system_errno(c) != 0)
+                msg += std::string(": ") + std::strerror(sqlite3_system_errno(c));
         }
-        throw DatabaseError(msg);
+        throw DatabaseError(msg, c ? error_kind(sqlite3_errcode(c)) : DatabaseError::Kind::Other);
     }
 
     /// Runs statements that return nothing.
     void exec(const std::string& sql, const std::string& what) const {
         char* err = nullptr;
-        if (sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &err) != SQLITE_OK) {
-            const std::string m = err ? err : sqlite3_errmsg(db);
+        if (const int rc = sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &err); rc != SQLITE_OK) {
+            std::string m = err ? err : sqlite3_errmsg(db);
             sqlite3_free(err);
-            throw DatabaseError("database " + path + ": " + what + ": " + m);
+            if (error_kind(rc) == DatabaseError::Kind::Full && sqlite3_system_errno(db) != 0)
+                m += std::string(": ") + std::strerror(sqlite3_system_errno(db));
+            throw DatabaseError("database " + path + ": " + what + ": " + m, error_kind(rc));
         }
     }
 };
@@ -624,6 +651,23 @@ bool in_memory(const std::string& path) {
 
 Database::Database(const std::string& path) : Database(path, schema_migrations()) {}
 
+Database::Database(const std::string& path, ReadOnly)
+    : m_impl(std::make_unique<detail::DatabaseImpl>()) {
+    Impl& d = *m_impl;
+    d.path = path;
+    if (sqlite3_open_v2(path.c_str(), &d.db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK)
+        d.fail(d.db, "opening read-only");
+    sqlite3_extended_result_codes(d.db, 1);
+    sqlite3_busy_timeout(d.db, busy_timeout_ms());
+    const int v = read_user_version(d), latest = schema_migrations().back().version;
+    if (v != latest)
+        throw DatabaseError("database " + path + ": schema version " + std::to_string(v) +
+                            (v > latest ? " is newer than this rubble knows (" + std::to_string(latest) +
+                                              "); use a newer rubble"
+                                        : ", this rubble reads version " + std::to_string(latest) +
+                                              ": a writing command (rubble sweep collect) upgrades it"));
+}
+
 Database::Database(const std::string& path, const std::vector<Migration>& migrations)
     : m_impl(std::make_unique<detail::DatabaseImpl>()) {
     Impl& d = *m_impl;
@@ -632,13 +676,13 @@ Database::Database(const std::string& path, const std::vector<Migration>& migrat
         SQLITE_OK)
         d.fail(d.db, "opening");
     sqlite3_extended_result_codes(d.db, 1);
-    sqlite3_busy_timeout(d.db, kBusyTimeoutMs);
+    sqlite3_busy_timeout(d.db, busy_timeout_ms());
     // WAL: readers never block the writer and the writer never blocks readers. Switching a
     // new file to WAL needs a moment of exclusive access; another process doing the same at
     // that instant can make it report busy, so it is retried within the busy timeout.
     if (!in_memory(path)) {
         const auto give_up =
-            std::chrono::steady_clock::now() + std::chrono::milliseconds(kBusyTimeoutMs);
+            std::chrono::steady_clock::now() + std::chrono::milliseconds(busy_timeout_ms());
         for (;;) {
             sqlite3_stmt* st = nullptr;
             int rc = sqlite3_prepare_v2(d.db, "PRAGMA journal_mode = WAL", -1, &st, nullptr);
@@ -826,7 +870,8 @@ std::optional<std::string> Database::sweep_spec(const std::string& name) const {
 // --- claims and leases ---------------------------------------------------------------------
 
 std::optional<Claim> Database::claim_run(const std::string& sweep, const std::string& worker,
-                                         double lease_seconds, int max_attempts) {
+                                         double lease_seconds, int max_attempts,
+                                         const std::vector<std::string>& skip) {
     const Impl& d = *m_impl;
     if (worker.empty())
         throw std::invalid_argument("claim_run: empty worker name");
@@ -860,15 +905,23 @@ std::optional<Claim> Database::claim_run(const std::string& sweep, const std::st
     }
     std::optional<Claim> c;
     {
-        Stmt s(d,
-               "SELECT r.run_id, r.scene, r.run_dir, r.attempts FROM sweep_runs AS l "
-               "JOIN runs AS r ON r.run_id = l.run_id WHERE l.sweep = ?1 AND ("
-               "(r.status = 'running' AND r.lease_expiry <= ?2) OR r.status = 'pending' OR "
-               "(r.status = 'failed' AND r.attempts < ?3)) "
-               "ORDER BY CASE r.status WHEN 'running' THEN 0 WHEN 'pending' THEN 1 ELSE 2 END, "
-               "l.position LIMIT 1",
-               what + ": choosing a run");
+        std::string skipped;
+        for (std::size_t k = 0; k < skip.size(); ++k)
+            skipped += (k ? ", ?" : " AND r.run_id NOT IN (?") + std::to_string(k + 4);
+        if (!skip.empty())
+            skipped += ")";
+        const std::string sql =
+            "SELECT r.run_id, r.scene, r.run_dir, r.attempts FROM sweep_runs AS l "
+            "JOIN runs AS r ON r.run_id = l.run_id WHERE l.sweep = ?1 AND ("
+            "(r.status = 'running' AND r.lease_expiry <= ?2) OR r.status = 'pending' OR "
+            "(r.status = 'failed' AND r.attempts < ?3))" +
+            skipped +
+            " ORDER BY CASE r.status WHEN 'running' THEN 0 WHEN 'pending' THEN 1 ELSE 2 END, "
+            "l.position LIMIT 1";
+        Stmt s(d, sql.c_str(), what + ": choosing a run");
         s.bind(1, sweep).bind(2, now).bind(3, max_attempts);
+        for (std::size_t k = 0; k < skip.size(); ++k)
+            s.bind(static_cast<int>(k) + 4, skip[k]);
         if (s.step())
             c = Claim{s.text(0), s.text(1), s.text(2), s.integer(3) + 1};
     }
@@ -1022,16 +1075,18 @@ bool Database::record_failure(const std::string& run_id, const std::string& by,
     return changed;
 }
 
-bool Database::release_run(const std::string& run_id, const std::string& worker) {
+bool Database::release_run(const std::string& run_id, const std::string& worker,
+                           const std::string& note) {
     const Impl& d = *m_impl;
     const std::string what = "releasing run " + run_id + " by " + worker;
     Transaction tx(d, what);
     Stmt s(d,
            "UPDATE runs SET status = 'pending', attempts = max(attempts - 1, 0), "
-           "lease_holder = NULL, lease_expiry = NULL "
+           "lease_holder = NULL, lease_expiry = NULL, "
+           "error = CASE WHEN ?3 = '' THEN error ELSE ?3 END "
            "WHERE run_id = ?1 AND status = 'running' AND lease_holder = ?2",
            what);
-    s.bind(1, run_id).bind(2, worker).run();
+    s.bind(1, run_id).bind(2, worker).bind(3, note).run();
     const bool held = s.changes() == 1;
     tx.commit();
     return held;
@@ -1164,7 +1219,7 @@ QueryResult Database::query(const std::string& sql) const {
                 sqlite3_close_v2(bad);
                 throw DatabaseError("database " + d.path + ": opening read-only: " + m);
             }
-            sqlite3_busy_timeout(d.ro, kBusyTimeoutMs);
+            sqlite3_busy_timeout(d.ro, busy_timeout_ms());
         }
         c = d.ro;
     }

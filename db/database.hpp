@@ -22,7 +22,17 @@ namespace rubble {
 /// A database error: what was being done, on which file, and SQLite's message.
 class DatabaseError : public std::runtime_error {
 public:
-    using std::runtime_error::runtime_error;
+    /// Busy: another connection held the lock past the busy timeout (try again later);
+    /// Full: the storage refused a write (SQLITE_FULL, SQLITE_IOERR: a full disk).
+    enum class Kind { Other, Busy, Full };
+    explicit DatabaseError(const std::string& what, Kind kind = Kind::Other)
+        : std::runtime_error(what), m_kind(kind) {}
+    Kind kind() const { return m_kind; }
+    bool busy() const { return m_kind == Kind::Busy; }
+    bool full() const { return m_kind == Kind::Full; }
+
+private:
+    Kind m_kind;
 };
 
 /// One step of the schema: applied to a database whose user_version is below `version`,
@@ -120,6 +130,13 @@ public:
     /// Opens (or creates) the file, sets WAL mode, a 30 s busy timeout and foreign keys,
     /// and brings the schema up to date by applying the steps of schema_migrations().
     explicit Database(const std::string& path);
+    /// Tag of the read-only constructor.
+    struct ReadOnly {};
+    /// Opens the file to read only (status, query, report): nothing is written, not even the
+    /// journal mode or a schema upgrade, and no write lock is waited for (a writer holding
+    /// the lock does not block a reader in WAL mode). A missing file, or one of another
+    /// schema version, is an error naming it; every writing method fails.
+    Database(const std::string& path, ReadOnly);
     /// Same, with another list of schema steps (for testing the upgrade mechanism).
     Database(const std::string& path, const std::vector<Migration>& migrations);
     ~Database();
@@ -155,9 +172,11 @@ public:
     /// failed run with attempts < max_attempts; each kind in sweep order. The run becomes
     /// running under a lease of lease_seconds, attempts + 1. A run whose lease expired
     /// with attempts >= max_attempts is marked failed (it keeps killing its workers)
-    /// instead. Nothing to claim: nullopt.
+    /// instead. Runs listed in `skip` are not handed out (the runner's runs whose workers
+    /// were killed by a signal). Nothing to claim: nullopt.
     std::optional<Claim> claim_run(const std::string& sweep, const std::string& worker,
-                                   double lease_seconds, int max_attempts);
+                                   double lease_seconds, int max_attempts,
+                                   const std::vector<std::string>& skip = {});
     /// Extends the lease to now + lease_seconds if `worker` still holds it; false if the
     /// run was taken over, finished or released (the worker should stop).
     bool heartbeat(const std::string& run_id, const std::string& worker, double lease_seconds);
@@ -178,8 +197,11 @@ public:
     bool record_failure(const std::string& run_id, const std::string& by,
                         const std::string& error_text);
     /// Gives the run back (pending, lease cleared, this attempt not counted), if `worker`
-    /// holds it: for a worker that checkpointed and stopped on a signal. False otherwise.
-    bool release_run(const std::string& run_id, const std::string& worker);
+    /// holds it: for a worker that checkpointed and stopped on a signal, or one stopped by
+    /// what is no error of the run (killed by a signal, a full disk). A non-empty `note`
+    /// replaces the run's error text (what stopped it). False if `worker` does not hold it.
+    bool release_run(const std::string& run_id, const std::string& worker,
+                     const std::string& note = "");
 
     /// Counts and per-run rows of a sweep; error if the sweep is unknown.
     SweepStatus sweep_status(const std::string& name) const;

@@ -1,9 +1,14 @@
 #include "engine/h5file.hpp"
 
+#include "engine/io.hpp"
+
 #include <hdf5.h>
 
 #include <algorithm>
+#include <cstdio>
+#include <exception>
 #include <stdexcept>
+#include <vector>
 
 namespace rubble {
 
@@ -81,14 +86,34 @@ void read_vec(hid_t f, const std::string& p, const std::string& n, std::vector<T
 
 } // namespace
 
-H5File::H5File(const std::string& path, Mode mode) : m_path(path) {
-    hid_t id = mode == Mode::Read ? H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT)
-                                  : H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, H5P_DEFAULT);
+H5File::H5File(const std::string& path, Mode mode)
+    : m_path(path), m_create(mode == Mode::Create), m_uncaught(std::uncaught_exceptions()) {
+    hid_t id = -1;
+    if (mode == Mode::Read) {
+        id = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+    } else {
+        // Built in memory (the core driver without a backing store): HDF5 itself never writes
+        // to the disk, so a full disk cannot leave it a half-closed file (which it would try
+        // to flush again in its exit handlers, and crash); flush() writes the image.
+        const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+        H5Pset_fapl_core(fapl, 1 << 20, 0);
+        id = H5Fcreate(path.c_str(), H5F_ACC_TRUNC, H5P_DEFAULT, fapl);
+        H5Pclose(fapl);
+    }
     if (id < 0) fail(path, mode == Mode::Read ? "cannot open (missing or not HDF5)" : "cannot create");
     m_id = id;
 }
 
 H5File::~H5File() {
+    // A file created and never written (flush) is written now, unless an exception is on
+    // its way (the file is then left unwritten, as a half-built one must be).
+    if (m_create && !m_written && std::uncaught_exceptions() == m_uncaught) {
+        try {
+            flush();
+        } catch (const std::exception& e) {
+            std::fprintf(stderr, "rubble: %s\n", e.what());
+        }
+    }
     if (m_id >= 0) H5Fclose(hid_t(m_id));
 }
 
@@ -220,7 +245,15 @@ std::uint64_t H5File::attr_u64(const std::string& name) const {
 bool H5File::has_attr(const std::string& name) const { return H5Aexists(hid_t(m_id), name.c_str()) > 0; }
 
 void H5File::flush() {
+    if (!m_create) return;
     if (H5Fflush(hid_t(m_id), H5F_SCOPE_GLOBAL) < 0) fail(m_path, "flush failed");
+    const ssize_t n = H5Fget_file_image(hid_t(m_id), nullptr, 0);
+    if (n < 0) fail(m_path, "cannot build the file image");
+    std::vector<char> image(static_cast<std::size_t>(n));
+    if (H5Fget_file_image(hid_t(m_id), image.data(), image.size()) != n)
+        fail(m_path, "cannot build the file image");
+    m_written = true; // written or failed: not written again by the destructor
+    write_whole_file(m_path, image.data(), image.size());
 }
 
 }  // namespace rubble

@@ -15,7 +15,9 @@ namespace rubble {
 class H5File {
 public:
     enum class Mode { Read, Create };
-    /// Opens (Read) or creates, truncating (Create), the file at path.
+    /// Opens (Read) or creates (Create) the file at path. A created file is built in memory
+    /// and written to path, truncating it, by flush() (or by the destructor when flush was
+    /// not called and no exception is unwinding).
     H5File(const std::string& path, Mode mode);
     ~H5File();
     H5File(const H5File&) = delete;
@@ -57,7 +59,9 @@ public:
     std::uint64_t attr_u64(const std::string& name) const;
     bool has_attr(const std::string& name) const;
 
-    /// Flushes the file's buffers to the operating system.
+    /// A created file: writes it to path and fsyncs it (IoError naming the path and the
+    /// cause when the storage refuses, e.g. "No space left on device"). Nothing for a file
+    /// opened to read.
     void flush();
     /// Path of the file.
     const std::string& path() const { return m_path; }
@@ -65,6 +69,9 @@ public:
 private:
     long long m_id = -1;
     std::string m_path;
+    bool m_create = false;
+    bool m_written = false;
+    int m_uncaught = 0;
 };
 
 }  // namespace rubble

@@ -2,6 +2,7 @@
 
 #include "engine/diagnostics.hpp"
 #include "pipeline/bench.hpp"
+#include "pipeline/collect.hpp"
 #include "pipeline/commands_slurm.hpp"
 #include "pipeline/files.hpp"
 #include "pipeline/report.hpp"
@@ -228,23 +229,37 @@ void register_commands(CLI::App& app) {
     sst->add_option("--db", status_db, "results database")->required();
     sst->add_option("--sweep", status_sweep, "one sweep (default: all)");
     actions()[sst] = [] {
-        // results batch tasks left in run directories first (they never write the database)
-        const int problems = collect_and_report(status_db, status_sweep, true);
-        Database db(status_db);
+        // Reads only (issue 31, item 11): a writer holding the lock neither blocks nor fails
+        // it. Results that batch tasks left in run directories are counted, not recorded:
+        // `sweep collect` records them.
+        if (!std::filesystem::exists(status_db))
+            throw std::invalid_argument("--db: no database at " + status_db);
+        const Database db(status_db, Database::ReadOnly{});
+        if (!status_sweep.empty() && !db.sweep_spec(status_sweep))
+            throw std::invalid_argument("--sweep: no sweep '" + status_sweep + "' in " + status_db);
         std::vector<std::string> names = status_sweep.empty() ? db.sweeps() : std::vector<std::string>{status_sweep};
+        int uncollected = 0;
         for (const auto& n : names) {
             const SweepStatus s = db.sweep_status(n);
             std::printf("sweep %s: %zu runs: done %d, running %d, failed %d, pending %d\n", n.c_str(),
                         s.runs.size(), s.done, s.running, s.failed, s.pending);
-            std::printf("%s", batch_jobs_text(status_db, n).c_str());
+            std::printf("%s", batch_jobs_text(db, n).c_str());
             for (const auto& r : s.runs) {
-                std::printf("  %s  %-8s attempts %d%s%s\n", r.run_id.c_str(), r.status.c_str(), r.attempts,
+                const bool left = r.status != "done" &&
+                                  (std::filesystem::exists(r.run_dir + "/result.json") ||
+                                   std::filesystem::exists(r.run_dir + "/" + kTaskFailureFile));
+                uncollected += left;
+                std::printf("  %s  %-8s attempts %d%s%s%s\n", r.run_id.c_str(), r.status.c_str(), r.attempts,
                             r.lease_holder.empty() ? "" : ("  lease " + r.lease_holder).c_str(),
+                            left ? "  (finished in its directory, not collected)" : "",
                             r.error.empty() ? "" : ("  error: " + r.error.substr(0, r.error.find('\n'))).c_str());
             }
         }
         if (names.empty()) std::printf("no sweeps in %s\n", status_db.c_str());
-        return problems == 0 ? 0 : 1;
+        if (uncollected > 0)
+            std::printf("%d run(s) finished in their directories but not collected: rubble sweep "
+                        "collect --db %s\n", uncollected, status_db.c_str());
+        return 0;
     };
 
     static std::string q_db, q_sweep, q_sql, q_format = "table";
@@ -260,7 +275,7 @@ void register_commands(CLI::App& app) {
     actions()[q] = [] {
         if (!std::filesystem::exists(q_db)) throw std::invalid_argument("--db: no database at " + q_db);
         if (!q_sql.empty() && q_stats) throw std::invalid_argument("--stats: not with --sql");
-        Database db(q_db);
+        const Database db(q_db, Database::ReadOnly{});
         QueryResult res;
         if (!q_sql.empty()) {
             res = db.query(q_sql);

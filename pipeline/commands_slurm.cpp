@@ -36,8 +36,7 @@ int collect_and_report(const std::string& db_path, const std::string& sweep, boo
     return int(rep.problems.size());
 }
 
-std::string batch_jobs_text(const std::string& db_path, const std::string& sweep) {
-    Database db(db_path);
+std::string batch_jobs_text(const Database& db, const std::string& sweep) {
     std::string quoted;
     for (char c : sweep)
         quoted += c == '\'' ? std::string("''") : std::string(1, c);

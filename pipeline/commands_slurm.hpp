@@ -1,6 +1,8 @@
 #pragma once
 /// `rubble sweep submit` and `rubble sweep collect` (pipeline/commands_slurm.cpp).
 
+#include "db/database.hpp"
+
 #include <CLI/CLI.hpp>
 
 #include <functional>
@@ -18,6 +20,6 @@ int collect_and_report(const std::string& db_path, const std::string& sweep, boo
 
 /// "  batch jobs: slurm 12, 15 (watch: squeue -j 12,15)\n" for the jobs recorded for a
 /// sweep, "" if none.
-std::string batch_jobs_text(const std::string& db_path, const std::string& sweep);
+std::string batch_jobs_text(const Database& db, const std::string& sweep);
 
 } // namespace rubble

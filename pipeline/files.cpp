@@ -1,6 +1,7 @@
 #include "pipeline/files.hpp"
 
 #include "engine/diagnostics.hpp"
+#include "engine/io.hpp"
 
 #include <fcntl.h>
 #include <unistd.h>
@@ -8,11 +9,13 @@
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <sstream>
 #include <stdexcept>
+#include <vector>
 
 namespace rubble {
 
@@ -26,27 +29,35 @@ void sync_path(const std::string& path) {
 
 void write_file_atomic(const std::string& path, const std::string& content) {
     const std::string tmp = path + ".tmp." + std::to_string(::getpid());
-    const int fd = ::open(tmp.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-    if (fd < 0) throw std::runtime_error("cannot write " + tmp + ": " + std::strerror(errno));
-    const char* p = content.data();
-    std::size_t left = content.size();
-    while (left > 0) {
-        const ssize_t w = ::write(fd, p, left);
-        if (w < 0) {
-            if (errno == EINTR) continue;
-            const std::string err = std::strerror(errno);
-            ::close(fd);
-            throw std::runtime_error("cannot write " + tmp + ": " + err);
-        }
-        p += w;
-        left -= std::size_t(w);
-    }
-    if (::fsync(fd) != 0 || ::close(fd) != 0)
-        throw std::runtime_error("cannot sync " + tmp + ": " + std::strerror(errno));
+    write_whole_file(tmp, content.data(), content.size()); // IoError, nothing left, if refused
     std::filesystem::rename(tmp, path);
     sync_path(std::filesystem::path(path).parent_path().empty()
                   ? "."
                   : std::filesystem::path(path).parent_path().string());
+}
+
+int remove_stale_temporaries(const std::string& dir, bool owned) {
+    std::error_code ec;
+    if (!std::filesystem::is_directory(dir, ec)) return 0;
+    std::vector<std::filesystem::path> stale;
+    for (const auto& e : std::filesystem::directory_iterator(dir, ec)) {
+        if (!e.is_regular_file(ec)) continue;
+        const std::string name = e.path().filename().string();
+        const std::size_t at = name.rfind(".tmp");
+        if (at == std::string::npos || at == 0) continue;
+        const std::string rest = name.substr(at + 4); // "" or ".<pid>"
+        if (rest.empty()) {
+            if (owned) stale.push_back(e.path());
+            continue;
+        }
+        if (rest.size() < 2 || rest[0] != '.' ||
+            rest.find_first_not_of("0123456789", 1) != std::string::npos)
+            continue;
+        if (owned || !process_alive(std::atol(rest.c_str() + 1))) stale.push_back(e.path());
+    }
+    int removed = 0;
+    for (const auto& p : stale) removed += std::filesystem::remove(p, ec) ? 1 : 0;
+    return removed;
 }
 
 std::string read_file(const std::string& path) {

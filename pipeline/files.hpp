@@ -16,6 +16,12 @@ std::string text_hash(const std::string& text);
 void make_dirs(const std::string& path);
 /// Seconds as hh:mm:ss ("--:--:--" when not finite or negative).
 std::string format_hms(double seconds);
+/// Removes the temporaries that atomic writes of killed processes left in dir (not below
+/// it): files named `<name>.tmp.<pid>`, and `<name>.tmp` (checkpoints, holds.h5). In a
+/// directory the caller owns (`owned`: the run directory under its lock) every one is
+/// stale and removed; elsewhere (the shared packing cache) only those whose pid is no live
+/// process, and no `.tmp` without a pid. Returns how many were removed.
+int remove_stale_temporaries(const std::string& dir, bool owned);
 /// fsyncs a file or directory by path (best effort for directories).
 void sync_path(const std::string& path);
 

@@ -612,7 +612,7 @@ std::vector<std::string> write_report(const ReportOptions& o) {
     if (o.out_dir.empty())
         throw std::invalid_argument("--out: an output directory is needed");
     const std::string script = find_tool("plot_report.py");
-    Database db(o.db_path);
+    const Database db(o.db_path, Database::ReadOnly{});
     std::vector<std::string> names = db.sweeps();
     if (!o.sweep.empty()) {
         if (std::find(names.begin(), names.end(), o.sweep) == names.end())

@@ -75,6 +75,7 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
         int fd;
         ~LockGuard() { ::close(fd); }
     } lock_guard{lock_fd};
+    remove_stale_temporaries(dir, false); // packings of dead processes (other keys' included)
     if (std::filesystem::exists(path)) {
         // A cache file that cannot be read as it was written (a flipped bit, a cut file) is
         // prepared again, under the same lock: every run of a sweep shares it.
@@ -288,7 +289,7 @@ public:
         struct sigaction sa {};
         sa.sa_handler = on_signal;
         sigemptyset(&sa.sa_mask);
-        for (int k = 0; k < 3; ++k) sigaction(kSignals[k], &sa, &m_old[k]);
+        for (int k = 0; k < kCount; ++k) sigaction(kSignals[k], &sa, &m_old[k]);
     }
     ~SignalGuard() {
         // After a stop signal the handlers stay: the same request often comes twice (Slurm's
@@ -296,13 +297,16 @@ public:
         // must not kill the run on its way out with its checkpoint written (status 143
         // instead of 75).
         if (m_on && g_signal == 0)
-            for (int k = 0; k < 3; ++k) sigaction(kSignals[k], &m_old[k], nullptr);
+            for (int k = 0; k < kCount; ++k) sigaction(kSignals[k], &m_old[k], nullptr);
     }
 
 private:
-    static constexpr int kSignals[3] = {SIGINT, SIGTERM, SIGUSR1};
+    // SIGHUP (the terminal or its ssh session gone), SIGQUIT and SIGPIPE (progress lines to
+    // a closed pipe) stop the run as SIGTERM does, instead of ending it without a checkpoint.
+    static constexpr int kCount = 6;
+    static constexpr int kSignals[kCount] = {SIGINT, SIGTERM, SIGUSR1, SIGHUP, SIGQUIT, SIGPIPE};
     bool m_on;
-    struct sigaction m_old[3];
+    struct sigaction m_old[kCount];
 };
 
 } // namespace
@@ -411,6 +415,9 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
         int fd;
         ~LockGuard() { ::close(fd); }
     } lock_guard{lock_fd};
+    // what atomic writes of a killed process left (under the lock the directory is ours)
+    remove_stale_temporaries(o.out_dir, true);
+    remove_stale_temporaries(ckdir, true);
     if (std::filesystem::exists(result_path)) {
         const nlohmann::json old = nlohmann::json::parse(read_file(result_path));
         refuse_other(old.at("scene").dump(), "result.json");

@@ -29,7 +29,7 @@ struct RunOptions {
     std::uint64_t checkpoint_steps = 0;  ///< steps between checkpoints (0: off)
     int keep_checkpoints = 3;            ///< newest checkpoints kept
     std::uint64_t stop_at_step = 0;      ///< checkpoint and stop at this step (0: never), for tests
-    bool handle_signals = true;          ///< SIGINT, SIGTERM, SIGUSR1: checkpoint and stop
+    bool handle_signals = true;          ///< SIGINT, SIGTERM, SIGUSR1, SIGHUP, SIGQUIT, SIGPIPE: checkpoint and stop
 };
 
 /// Exit status of a run that checkpointed and stopped before its end (resumable).

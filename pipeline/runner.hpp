@@ -34,8 +34,14 @@ std::string resolve_runs_dir(const std::string& db_path, const std::string& runs
 std::vector<PlannedRun> planned_runs(const SweepPlan& plan, const std::string& runs_dir);
 
 /// Runs every unfinished run of the sweeps, as one queue in the order given; returns the
-/// exit status (0 all done, 75 stopped by a signal with the runs checkpointed, 1 some
-/// runs failed). Every spec is loaded and validated before anything is written.
+/// exit status: 0 all done; 1 some runs failed (engine errors, each counted as an attempt;
+/// the advice names the --max-attempts that retries them); 74 stopped by a storage fault
+/// (the runs directory or the database full: no run is failed or left under a lease, no
+/// result is lost; free space and run again); 75 stopped by a signal with the runs
+/// checkpointed, or runs given back because a signal killed their workers (not counted as
+/// attempts, not started again by this runner; run again to resume them). A database lock
+/// held past the busy timeout is waited for. Every spec is loaded and validated before
+/// anything is written.
 int run_sweep(const RunnerOptions& o);
 
 }  // namespace rubble
