@@ -1,6 +1,7 @@
 #include "db/database.hpp"
 
 #include <sqlite3.h>
+#include <sys/statvfs.h>
 
 #include <algorithm>
 #include <cctype>
@@ -399,6 +400,20 @@ struct detail::DatabaseImpl {
             sqlite3_close_v2(db);
     }
 
+    /// The system's word for a storage fault: the errno of SQLite's failed call, or, when it
+    /// kept none, "No space left on device" if the database's filesystem is full.
+    std::string storage_cause(sqlite3* c) const {
+        if (const int e = sqlite3_system_errno(c); e != 0)
+            return std::string(": ") + std::strerror(e);
+        std::string dir = path.substr(0, path.find_last_of('/') == std::string::npos ? 0 : path.find_last_of('/'));
+        struct statvfs v {};
+        if (::statvfs(dir.empty() ? "." : dir.c_str(), &v) == 0 &&
+            static_cast<unsigned long long>(v.f_bavail) * v.f_frsize < 65536)
+            return ": No space left on device (" + std::to_string(static_cast<unsigned long long>(v.f_bavail) * v.f_frsize) +
+                   " bytes free on the filesystem of " + (dir.empty() ? "." : dir) + ")";
+        return "";
+    }
+
     /// The kind of error of an SQLite result code.
     static DatabaseError::Kind error_kind(int rc) {
         switch (rc & 0xff) {
@@ -417,9 +432,8 @@ struct detail::DatabaseImpl {
             msg += ": ";
             msg += sqlite3_errmsg(c);
             msg += " (sqlite code " + std::to_string(sqlite3_extended_errcode(c)) + ")";
-            // the system's word for a storage fault ("No space left on device")
-            if (error_kind(sqlite3_errcode(c)) == DatabaseError::Kind::Full && sqlite3_system_errno(c) != 0)
-                msg += std::string(": ") + std::strerror(sqlite3_system_errno(c));
+            if (error_kind(sqlite3_errcode(c)) == DatabaseError::Kind::Full)
+                msg += storage_cause(c);
         }
         throw DatabaseError(msg, c ? error_kind(sqlite3_errcode(c)) : DatabaseError::Kind::Other);
     }
@@ -430,8 +444,8 @@ struct detail::DatabaseImpl {
         if (const int rc = sqlite3_exec(db, sql.c_str(), nullptr, nullptr, &err); rc != SQLITE_OK) {
             std::string m = err ? err : sqlite3_errmsg(db);
             sqlite3_free(err);
-            if (error_kind(rc) == DatabaseError::Kind::Full && sqlite3_system_errno(db) != 0)
-                m += std::string(": ") + std::strerror(sqlite3_system_errno(db));
+            if (error_kind(rc) == DatabaseError::Kind::Full)
+                m += storage_cause(db);
             throw DatabaseError("database " + path + ": " + what + ": " + m, error_kind(rc));
         }
     }

@@ -1,7 +1,8 @@
 // A signal that comes while `rubble run` prepares its packing (issue 9: Slurm's USR1 before
 // the time limit can come at any time, the first task of a sweep prepares the packing):
 // the run is not killed (SIGUSR1's default action); it finishes the preparation, caches
-// the packing, stops at its first chunk with a checkpoint and exits 75.
+// the packing, stops at its first chunk with a checkpoint and exits 75. SIGHUP, SIGQUIT and
+// SIGPIPE stop a run as SIGTERM does (issue 31, item 13).
 #include "engine/checkpoint.hpp"
 
 #include <gtest/gtest.h>
@@ -154,6 +155,44 @@ TEST(RunSignals, TermRepeatedUntilTheRunExitsStillEndsWithStatus75AndItsCheckpoi
     EXPECT_FALSE(list_checkpoints(out + "/checkpoints").empty()) << text;
     if (!::testing::Test::HasFailure())
         fs::remove_all(dir);
+}
+
+TEST(RunSignals, HupQuitAndPipeCheckpointAndExit75AsTermDoesAndTheRunResumesToTheSameBits) {
+    const RunFiles f = run_files("hup");
+    // the uninterrupted run
+    int status = 0;
+    pid_t pid = start_run(f.scene, f.out + "-whole", f.packings, f.log + "-whole");
+    ASSERT_GE(pid, 0);
+    ::waitpid(pid, &status, 0);
+    ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << read_all(f.log + "-whole");
+    const std::string whole = read_all(f.out + "-whole/result.json");
+    const std::string digest = whole.substr(whole.find("\"state_digest\""), 40);
+    for (const int sig : {SIGHUP, SIGQUIT, SIGPIPE}) {
+        SCOPED_TRACE("signal " + std::to_string(sig));
+        const std::string out = f.out + "-" + std::to_string(sig);
+        pid = start_run(f.scene, out, f.packings, f.log);
+        ASSERT_GE(pid, 0);
+        const auto t0 = std::chrono::steady_clock::now();
+        while (read_all(f.log).find("hold    0") == std::string::npos &&
+               std::chrono::steady_clock::now() - t0 < std::chrono::seconds(60))
+            std::this_thread::sleep_for(std::chrono::milliseconds(2));
+        ::kill(pid, sig);
+        ::waitpid(pid, &status, 0);
+        const std::string text = read_all(f.log);
+        ASSERT_TRUE(WIFEXITED(status)) << "killed, wait status " << status << "\n" << text;
+        EXPECT_EQ(WEXITSTATUS(status), 75) << text;
+        EXPECT_NE(text.find("signal at step"), std::string::npos) << text;
+        EXPECT_FALSE(list_checkpoints(out + "/checkpoints").empty()) << text;
+        EXPECT_FALSE(fs::exists(out + "/result.json"));
+        pid = start_run(f.scene, out, f.packings, f.log);
+        ::waitpid(pid, &status, 0);
+        ASSERT_TRUE(WIFEXITED(status) && WEXITSTATUS(status) == 0) << read_all(f.log);
+        EXPECT_NE(read_all(f.log).find("resuming from"), std::string::npos);
+        const std::string r = read_all(out + "/result.json");
+        EXPECT_EQ(r.substr(r.find("\"state_digest\""), 40), digest);
+    }
+    if (!::testing::Test::HasFailure())
+        fs::remove_all(f.dir);
 }
 
 } // namespace

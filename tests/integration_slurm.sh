@@ -99,7 +99,7 @@ grep -q -- '--signal=B:USR1@59' "$work/slurm/sweeps/time_limit/job-$long_job.sba
     fail "the script asks for no USR1 before the time limit"
 
 # A task whose run fails without a result: submitted held (--sbatch-option), its scene
-# broken, released; collect (by status) records the run as failed with the task's text.
+# broken, released; collect records the run as failed with the task's text.
 sed -e 's/"time_limit"/"broken"/' -e 's/"core_radius": \[0.5\]/"core_radius": [0.6]/' \
     "$work/long.json" > "$work/broken.json"
 out=$("$rubble" sweep submit "$work/broken.json" --db "$slurm_db" --slurm --time 5 \
@@ -110,6 +110,7 @@ broken_dir=$(head -n 1 "$work/slurm/sweeps/broken/job-$broken_job.runs")
 echo '{"particles": ' > "$broken_dir/scene.json"
 scontrol release "$broken_job"
 wait_until 60 "the broken task" job_gone "$broken_job"
+"$rubble" sweep collect --db "$slurm_db" --sweep broken --quiet
 status=$("$rubble" sweep status --db "$slurm_db" --sweep broken)
 echo "$status"
 grep -q "done 0, running 0, failed 1, pending 0" <<< "$status" &&
@@ -170,6 +171,7 @@ stop_ckpt=$(ls "$victim_dir"/checkpoints/ckpt-*.h5 | sort | tail -n 1)
 say "cancelled run stopped with checkpoint $(basename "$stop_ckpt")"
 
 wait_until 240 "the rest of the demo job" job_gone "$demo_job"
+"$rubble" sweep collect --db "$slurm_db" --sweep demo --quiet
 status=$("$rubble" sweep status --db "$slurm_db" --sweep demo)
 echo "$status"
 grep -q "done 4, running 0, failed 0, pending 1" <<< "$status" ||
@@ -189,6 +191,7 @@ grep -q "resuming from $stop_ckpt" "$victim_dir/run.log" ||
 out=$("$rubble" sweep submit "$src/sweeps/demo.json" --db "$slurm_db" --slurm)
 grep -q "nothing to submit (5 of 5 runs done)" <<< "$out" || fail "a finished sweep submitted again: $out"
 
+"$rubble" sweep collect --db "$slurm_db" --sweep demo --quiet
 status=$("$rubble" sweep status --db "$slurm_db" --sweep demo)
 grep -q "done 5, running 0, failed 0, pending 0" <<< "$status" || fail "demo not all done: $status"
 local_results=$(results "$work/local/results.db" demo)
@@ -210,6 +213,7 @@ grep -q "checkpointed before the time limit; requeueing" "$long_dir/run.log" ||
 grep -q "restart 1" "$long_dir/run.log" || fail "the requeued task did not start again"
 grep -q "resuming from" "$long_dir/run.log" || fail "the requeued run did not resume from a checkpoint"
 grep -q '"status": "completed"' "$long_dir/result.json" || fail "the time-limited run did not complete"
+"$rubble" sweep collect --db "$slurm_db" --sweep time_limit --quiet
 status=$("$rubble" sweep status --db "$slurm_db" --sweep time_limit)
 echo "$status"
 grep -q "done 1, running 0, failed 0, pending 0" <<< "$status" || fail "time_limit not done: $status"

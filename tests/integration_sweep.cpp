@@ -10,6 +10,8 @@
 #include "engine/checkpoint.hpp"
 #include "pipeline/runner.hpp"
 #include "pipeline/sweep.hpp"
+#include "tests/process.hpp"
+#include "tests/sweep_support.hpp"
 #include "tests/support.hpp"
 
 #include <gmock/gmock.h>
@@ -43,195 +45,30 @@ using nlohmann::json;
 using ::testing::AllOf;
 using ::testing::HasSubstr;
 using ::testing::Not;
+using test::Child;
+using test::Ran;
+using test::read_text;
+using test::run;
+using test::spawn;
+using test::wait_for;
 
-const std::string kBinary = RUBBLE_BINARY;
+using test::host_name;
+using test::kBinary;
+using test::kFastBase;
+using test::longer_base;
+using test::line_count;
+using test::occurrences;
+using test::run_ids;
+using test::runs_table;
+using test::RunRow;
+using test::scalar;
+using test::started;
+using test::sweep_run_args;
+using test::TempDir;
+using test::worker_starts;
+using test::write_spec;
+
 const std::string kSweeps = std::string(RUBBLE_SOURCE_DIR) + "/sweeps/";
-
-/// 200 grains, a short preparation (about a second), spin-up from 1.2 in steps of 0.03:
-/// fails at hold 1 and stops after hold 2 (a fraction of a second per run).
-const json kFastBase = json::parse(R"({
-    "particles": 200,
-    "cohesion": {"shell": 0.1, "interface": 0.05, "core": 0.01},
-    "spinup": {"omega0": 1.2, "d_omega": 0.03, "hold_time": 0.4},
-    "stop": {"holds_after_failure": 1},
-    "preparation": {"collapse_time": 5, "compaction_time": 1.5, "relax_time": 0.5}
-})");
-
-/// The same from spin 0.9: about 10 holds, two seconds a run (long enough to be killed in).
-json longer_base() {
-    json b = kFastBase;
-    b["spinup"]["omega0"] = 0.9;
-    return b;
-}
-
-/// A fresh directory for one test, removed at the end unless the test failed.
-struct TempDir {
-    fs::path dir;
-    TempDir() {
-        const auto* info = ::testing::UnitTest::GetInstance()->current_test_info();
-        dir = fs::path(::testing::TempDir()) / (std::string("rubble_sweep_") + info->test_suite_name() + "_" +
-                                                info->name() + "_" + std::to_string(::getpid()));
-        fs::remove_all(dir);
-        fs::create_directories(dir);
-    }
-    ~TempDir() {
-        if (!::testing::Test::HasFailure()) fs::remove_all(dir);
-    }
-    std::string file(const std::string& name) const { return (dir / name).string(); }
-};
-
-std::string read_text(const std::string& path) {
-    std::ifstream in(path);
-    std::stringstream ss;
-    ss << in.rdbuf();
-    return ss.str();
-}
-
-std::size_t occurrences(const std::string& text, const std::string& what) {
-    std::size_t n = 0;
-    for (std::size_t p = text.find(what); p != std::string::npos; p = text.find(what, p + what.size())) ++n;
-    return n;
-}
-
-std::size_t line_count(const std::string& path) { return occurrences(read_text(path), "\n"); }
-
-/// A sweep spec written to a file.
-std::string write_spec(const TempDir& tmp, const std::string& name, const json& base, const json& grid,
-                       const json& zip = nullptr) {
-    json spec{{"name", name}, {"base", base}, {"grid", grid}};
-    if (!zip.is_null()) spec["zip"] = zip;
-    const std::string path = tmp.file(name + ".json");
-    std::ofstream(path) << spec.dump(2) << "\n";
-    return path;
-}
-
-/// A child process with stdout and stderr in files.
-struct Child {
-    pid_t pid = -1;
-    std::string out_path, err_path;
-    std::string out() const { return read_text(out_path); }
-    std::string err() const { return read_text(err_path); }
-};
-
-Child spawn(const std::vector<std::string>& args, const std::string& log_stem) {
-    Child c;
-    c.out_path = log_stem + ".out";
-    c.err_path = log_stem + ".err";
-    c.pid = ::fork();
-    if (c.pid == 0) {
-        const int o = ::open(c.out_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-        const int e = ::open(c.err_path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
-        ::dup2(o, 1);
-        ::dup2(e, 2);
-        std::vector<char*> argv;
-        for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
-        argv.push_back(nullptr);
-        ::execv(argv[0], argv.data());
-        ::_exit(127);
-    }
-    return c;
-}
-
-/// Waits for the child; past the timeout it is killed and -1 returned.
-int wait_for(const Child& c, double timeout_seconds = 120.0) {
-    const auto t0 = std::chrono::steady_clock::now();
-    int status = 0;
-    while (::waitpid(c.pid, &status, WNOHANG) == 0) {
-        if (std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() > timeout_seconds) {
-            ::kill(c.pid, SIGKILL);
-            ::waitpid(c.pid, &status, 0);
-            ADD_FAILURE() << "timed out after " << timeout_seconds << " s; killed";
-            return -1;
-        }
-        std::this_thread::sleep_for(std::chrono::milliseconds(20));
-    }
-    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
-}
-
-struct Ran {
-    int code;
-    std::string out, err;
-};
-
-Ran run(const std::vector<std::string>& args, const std::string& log_stem, double timeout = 120.0) {
-    const Child c = spawn(args, log_stem);
-    const int code = wait_for(c, timeout);
-    return {code, c.out(), c.err()};
-}
-
-std::vector<std::string> sweep_run_args(const std::string& spec, const std::string& db,
-                                        std::vector<std::string> more = {}) {
-    std::vector<std::string> a{kBinary, "sweep", "run", spec, "--db", db, "--jobs", "1", "--threads", "1"};
-    a.insert(a.end(), more.begin(), more.end());
-    return a;
-}
-
-std::vector<std::string> run_ids(const std::string& spec) {
-    std::vector<std::string> out;
-    for (const auto& r : load_sweep(spec).runs) out.push_back(r.run_id);
-    return out;
-}
-
-/// Lines "start <id> (attempt k)" of a runner's output, as ids.
-std::vector<std::string> started(const std::string& runner_out) {
-    std::vector<std::string> ids;
-    std::istringstream in(runner_out);
-    std::string line;
-    while (std::getline(in, line))
-        if (line.rfind("start ", 0) == 0) ids.push_back(line.substr(6, line.find(' ', 6) - 6));
-    return ids;
-}
-
-/// How many `rubble run` processes started on the run (each prints "run <id>: N ...").
-std::size_t worker_starts(const std::string& run_dir, const std::string& id) {
-    return occurrences(read_text(run_dir + "/run.log"), "run " + id + ": N ");
-}
-
-/// One run's row of the runs table joined with its result.
-struct RunRow {
-    std::string status;
-    int attempts = 0;
-    std::string error, finished_by, run_dir;
-    int results = 0;            ///< rows in results
-    json critical_spin, state_digest, steps, critical_hold, recorded;
-};
-
-std::map<std::string, RunRow> runs_table(const std::string& db_path) {
-    Database db(db_path);
-    const QueryResult q = db.query(
-        "SELECT r.run_id, r.status, r.attempts, coalesce(r.error, ''), coalesce(r.finished_by, ''), "
-        "r.run_dir, (SELECT count(*) FROM results AS x WHERE x.run_id = r.run_id), s.critical_spin, "
-        "s.state_digest, s.steps, s.critical_hold, s.recorded "
-        "FROM runs AS r LEFT JOIN results AS s ON s.run_id = r.run_id ORDER BY r.run_id");
-    std::map<std::string, RunRow> out;
-    for (const auto& row : q.rows) {
-        RunRow r;
-        r.status = row[1].get<std::string>();
-        r.attempts = row[2].get<int>();
-        r.error = row[3].get<std::string>();
-        r.finished_by = row[4].get<std::string>();
-        r.run_dir = row[5].get<std::string>();
-        r.results = row[6].get<int>();
-        r.critical_spin = row[7];
-        r.state_digest = row[8];
-        r.steps = row[9];
-        r.critical_hold = row[10];
-        r.recorded = row[11];
-        out[row[0].get<std::string>()] = r;
-    }
-    return out;
-}
-
-std::int64_t scalar(const std::string& db_path, const std::string& sql) {
-    Database db(db_path);
-    return db.query(sql).rows.at(0).at(0).get<std::int64_t>();
-}
-
-std::string host_name() {
-    char buf[256] = {0};
-    ::gethostname(buf, sizeof buf - 1);
-    return buf;
-}
 
 // --- sweep plan (issue 5, item 1) ----------------------------------------------------------
 
