@@ -129,6 +129,13 @@ TEST(Chaos, RandomKill9sOfTheRunnerItsWorkersAndItsGroupLoseNoRunDuplicateNoneAn
     EXPECT_EQ(test::integrity(db), "ok");
     for (const auto& e : fs::recursive_directory_iterator(tmp.dir / "chaos"))
         EXPECT_EQ(e.path().filename().string().find(".tmp"), std::string::npos) << "left behind: " << e.path();
+    std::printf("chaos: %lld of %d runs done, %lld results, %lld holds (uninterrupted: %lld), %s\n",
+                static_cast<long long>(count(db, "SELECT count(*) FROM runs WHERE status = 'done'")), runs,
+                static_cast<long long>(count(db, "SELECT count(*) FROM results")),
+                static_cast<long long>(count(db, "SELECT count(*) FROM holds")),
+                static_cast<long long>(count(whole_db, "SELECT count(*) FROM holds")),
+                results_text(db) == reference ? "every digest, spin, step count and hold equal"
+                                              : "RESULTS DIFFER");
 }
 
 } // namespace

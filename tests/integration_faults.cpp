@@ -127,10 +127,12 @@ struct Points {
 /// Starts the command, fills the disk of `dir` after `delay` seconds leaving `leave` bytes,
 /// and waits for the command: it must end by itself (no signal), either finished (0) or
 /// stopped by the full disk (74, naming "No space left on device" and how to resume);
-/// counted in `stopped` or `finished`. Its output, for more checks.
+/// counted in the tally. Its output, for more checks.
+struct Tally {
+    int stopped = 0, finished = 0, crashed = 0, other = 0;
+};
 Ran fill_while_running(const std::vector<std::string>& args, const std::string& log_stem,
-                       const std::string& dir, double delay, std::size_t leave, int& stopped,
-                       int& finished) {
+                       const std::string& dir, double delay, std::size_t leave, Tally& tally) {
     const Child c = spawn(args, log_stem);
     std::this_thread::sleep_for(std::chrono::duration<double>(delay));
     fill(dir, leave);
@@ -138,11 +140,12 @@ Ran fill_while_running(const std::vector<std::string>& args, const std::string& 
     EXPECT_LT(r.code, 128) << "killed by signal " << r.code - 128 << "\n" << r.out << r.err;
     EXPECT_THAT(r.code, AnyOf(0, kIoError)) << r.out << r.err;
     if (r.code == kIoError) {
-        ++stopped;
+        ++tally.stopped;
         EXPECT_THAT(r.err, AllOf(HasSubstr("No space left on device"), HasSubstr("run the same command")));
-    } else {
-        ++finished;
     }
+    tally.finished += r.code == 0;
+    tally.crashed += r.code >= 128;
+    tally.other += r.code != 0 && r.code != kIoError && r.code < 128;
     return r;
 }
 
@@ -178,7 +181,7 @@ TEST(DiskFull, ARunFilledAtRandomPointsExits74NamingTheCauseNeverCrashesAndResum
     Tmpfs disk(tmp.file("disk"), 8192);
     SKIP_UNLESS_MOUNTED(disk);
     Points points;
-    int stopped = 0, finished = 0;
+    Tally tally;
     for (int p = 0; p < points.count; ++p) {
         const std::string out = disk.dir + "/run-" + std::to_string(p);
         const std::string packings = disk.dir + "/packings";
@@ -188,7 +191,7 @@ TEST(DiskFull, ARunFilledAtRandomPointsExits74NamingTheCauseNeverCrashesAndResum
         SCOPED_TRACE("point " + std::to_string(p) + ": fill after " + std::to_string(delay) +
                      " s leaving " + std::to_string(leave) + " bytes");
         fill_while_running(run_args(scene, out, packings), tmp.file("cut" + std::to_string(p)), disk.dir,
-                           delay, leave, stopped, finished);
+                           delay, leave, tally);
         unfill(disk.dir);
         const Ran again = run(run_args(scene, out, packings), tmp.file("again" + std::to_string(p)));
         ASSERT_EQ(again.code, 0) << again.out << again.err;
@@ -199,9 +202,10 @@ TEST(DiskFull, ARunFilledAtRandomPointsExits74NamingTheCauseNeverCrashesAndResum
         EXPECT_EQ(read_text(out + "/holds.csv"), reference_holds);
         fs::remove_all(out);
     }
-    std::printf("%d points: %d stopped with status 74, %d finished before the disk filled, 0 "
-                "crashes, every run resumed to the uninterrupted digest\n",
-                points.count, stopped, finished);
+    std::printf("%d points: %d stopped with status 74, %d finished before the disk filled, %d "
+                "crashed, %d other statuses; every run resumed to the uninterrupted digest unless "
+                "said above\n",
+                points.count, tally.stopped, tally.finished, tally.crashed, tally.other);
 }
 
 // --- item 11: a full disk during a sweep ------------------------------------------------------
@@ -220,7 +224,7 @@ TEST(DiskFull, ASweepFilledAtRandomPointsExits74LosesNothingKeepsTheDatabaseInta
     Tmpfs disk(tmp.file("disk"), 8192);
     SKIP_UNLESS_MOUNTED(disk);
     Points points;
-    int stopped = 0, finished = 0;
+    Tally tally;
     for (int p = 0; p < points.count; ++p) {
         const std::string dir = disk.dir + "/sweep-" + std::to_string(p);
         fs::create_directories(dir);
@@ -230,12 +234,12 @@ TEST(DiskFull, ASweepFilledAtRandomPointsExits74LosesNothingKeepsTheDatabaseInta
         SCOPED_TRACE("point " + std::to_string(p) + ": fill after " + std::to_string(delay) +
                      " s leaving " + std::to_string(leave) + " bytes");
         fill_while_running(sweep_run_args(spec, db), tmp.file("cut" + std::to_string(p)), disk.dir, delay,
-                           leave, stopped, finished);
+                           leave, tally);
+        unfill(disk.dir); // (a reader may need room for the database's shared-memory file)
         if (fs::exists(db)) {
             EXPECT_EQ(integrity(db), "ok");
             for (const auto& [id, row] : runs_table(db)) EXPECT_NE(row.status, "failed") << id << ": " << row.error;
         }
-        unfill(disk.dir);
         const Ran again = run(sweep_run_args(spec, db), tmp.file("again" + std::to_string(p)));
         ASSERT_EQ(again.code, 0) << again.out << again.err;
         EXPECT_EQ(integrity(db), "ok");
@@ -243,9 +247,9 @@ TEST(DiskFull, ASweepFilledAtRandomPointsExits74LosesNothingKeepsTheDatabaseInta
         fs::remove_all(dir);
     }
     std::printf("%d points: %d sweeps stopped with status 74, %d finished before the disk "
-                "filled, 0 crashes, 0 runs failed, every integrity check ok, every sweep "
-                "resumed to the uninterrupted results\n",
-                points.count, stopped, finished);
+                "filled, %d crashed, %d other statuses; no run failed, every integrity check ok "
+                "and every sweep resumed to the uninterrupted results unless said above\n",
+                points.count, tally.stopped, tally.finished, tally.crashed, tally.other);
 }
 
 TEST(DiskFull, ARunsDirectoryFullBeforeAWorkerStartsGivesTheRunBackAndExits74) {
