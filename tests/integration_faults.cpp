@@ -122,6 +122,14 @@ struct Points {
         std::printf("disk full at %d random points, RUBBLE_DISKFULL_SEED=%u\n", count, seed);
     }
     double uniform(double a, double b) { return std::uniform_real_distribution<double>(a, b)(rng); }
+    /// The next point: a fill after up to max_delay seconds leaving 0-128 KiB (less than
+    /// one checkpoint); its description, for a trace.
+    std::string next(int p, double max_delay, double& delay, std::size_t& leave) {
+        delay = uniform(0.0, max_delay);
+        leave = std::size_t(uniform(0.0, 128.0 * 1024.0));
+        return "point " + std::to_string(p) + ": fill after " + std::to_string(delay) + " s leaving " +
+               std::to_string(leave) + " bytes";
+    }
 };
 
 /// Starts the command, fills the disk of `dir` after `delay` seconds leaving `leave` bytes,
@@ -130,6 +138,12 @@ struct Points {
 /// counted in the tally. Its output, for more checks.
 struct Tally {
     int stopped = 0, finished = 0, crashed = 0, other = 0;
+    /// The summary line of `points` fills of `what`s; `rest`: what every one also showed.
+    void print(int points, const char* what, const char* rest) const {
+        std::printf("%d points: %d %ss stopped with status 74, %d finished before the disk filled, "
+                    "%d crashed, %d other statuses; %s unless said above\n",
+                    points, stopped, what, finished, crashed, other, rest);
+    }
 };
 Ran fill_while_running(const std::vector<std::string>& args, const std::string& log_stem,
                        const std::string& dir, double delay, std::size_t leave, Tally& tally) {
@@ -186,10 +200,9 @@ TEST(DiskFull, ARunFilledAtRandomPointsExits74NamingTheCauseNeverCrashesAndResum
         const std::string out = disk.dir + "/run-" + std::to_string(p);
         const std::string packings = disk.dir + "/packings";
         if (p % 3 == 0) fs::remove_all(packings); // so that a fill can hit the preparation too
-        const double delay = points.uniform(0.0, 0.6 * wall); // the reference prepared the packing
-        const auto leave = std::size_t(points.uniform(0.0, 128.0 * 1024.0)); // below a checkpoint
-        SCOPED_TRACE("point " + std::to_string(p) + ": fill after " + std::to_string(delay) +
-                     " s leaving " + std::to_string(leave) + " bytes");
+        double delay = 0.0;
+        std::size_t leave = 0;
+        SCOPED_TRACE(points.next(p, 0.6 * wall, delay, leave)); // the reference prepared the packing
         fill_while_running(run_args(scene, out, packings), tmp.file("cut" + std::to_string(p)), disk.dir,
                            delay, leave, tally);
         unfill(disk.dir);
@@ -202,10 +215,7 @@ TEST(DiskFull, ARunFilledAtRandomPointsExits74NamingTheCauseNeverCrashesAndResum
         EXPECT_EQ(read_text(out + "/holds.csv"), reference_holds);
         fs::remove_all(out);
     }
-    std::printf("%d points: %d stopped with status 74, %d finished before the disk filled, %d "
-                "crashed, %d other statuses; every run resumed to the uninterrupted digest unless "
-                "said above\n",
-                points.count, tally.stopped, tally.finished, tally.crashed, tally.other);
+    tally.print(points.count, "run", "every run resumed to the uninterrupted digest");
 }
 
 // --- item 11: a full disk during a sweep ------------------------------------------------------
@@ -229,10 +239,9 @@ TEST(DiskFull, ASweepFilledAtRandomPointsExits74LosesNothingKeepsTheDatabaseInta
         const std::string dir = disk.dir + "/sweep-" + std::to_string(p);
         fs::create_directories(dir);
         const std::string db = dir + "/results.db";
-        const double delay = points.uniform(0.0, 0.8 * wall);
-        const auto leave = std::size_t(points.uniform(0.0, 128.0 * 1024.0));
-        SCOPED_TRACE("point " + std::to_string(p) + ": fill after " + std::to_string(delay) +
-                     " s leaving " + std::to_string(leave) + " bytes");
+        double delay = 0.0;
+        std::size_t leave = 0;
+        SCOPED_TRACE(points.next(p, 0.8 * wall, delay, leave));
         fill_while_running(sweep_run_args(spec, db), tmp.file("cut" + std::to_string(p)), disk.dir, delay,
                            leave, tally);
         unfill(disk.dir); // (a reader may need room for the database's shared-memory file)
@@ -246,10 +255,9 @@ TEST(DiskFull, ASweepFilledAtRandomPointsExits74LosesNothingKeepsTheDatabaseInta
         EXPECT_EQ(results_text(db), reference);
         fs::remove_all(dir);
     }
-    std::printf("%d points: %d sweeps stopped with status 74, %d finished before the disk "
-                "filled, %d crashed, %d other statuses; no run failed, every integrity check ok "
-                "and every sweep resumed to the uninterrupted results unless said above\n",
-                points.count, tally.stopped, tally.finished, tally.crashed, tally.other);
+    tally.print(points.count, "sweep",
+                "no run failed, every integrity check ok and every sweep resumed to the "
+                "uninterrupted results");
 }
 
 TEST(DiskFull, ARunsDirectoryFullBeforeAWorkerStartsGivesTheRunBackAndExits74) {
