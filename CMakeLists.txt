@@ -28,6 +28,19 @@ endif()
 # can be vectorized.
 add_compile_options(-ffp-contract=off -fno-math-errno)
 
+# The libFuzzer build (fuzz/README.md, `make fuzz`): clang, every library instrumented for
+# coverage and built with AddressSanitizer and UndefinedBehaviorSanitizer (which abort on
+# their first report), so that the fuzz targets see the same code the command line runs.
+option(RUBBLE_FUZZ "build the libFuzzer targets (fuzz_<target>; needs clang)" OFF)
+if(RUBBLE_FUZZ)
+    if(NOT CMAKE_CXX_COMPILER_ID MATCHES "Clang")
+        message(FATAL_ERROR "RUBBLE_FUZZ needs clang (CXX=clang++ CC=clang)")
+    endif()
+    add_compile_options(-fsanitize=fuzzer-no-link,address,undefined -fno-sanitize-recover=all
+                        -fno-omit-frame-pointer -g)
+    add_link_options(-fsanitize=address,undefined)
+endif()
+
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C)
@@ -110,6 +123,33 @@ foreach(label unit integration validation)
         gtest_discover_tests(test_${label}
             PROPERTIES LABELS ${label}
             DISCOVERY_TIMEOUT 60)
+    endif()
+endforeach()
+
+# --- fuzz targets (fuzz/README.md): one fuzz/fuzz_<target>.cpp per parser of outside data.
+# Every build replays each target's committed corpus and regression inputs through it
+# (unit_fuzz_replay_<target>, fuzz/replay_main.cpp: a crash or an input over a second
+# fails); -DRUBBLE_FUZZ=ON (clang) also builds the libFuzzer binaries, target `fuzz`.
+file(GLOB RUBBLE_FUZZ_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/fuzz/fuzz_*.cpp)
+if(RUBBLE_FUZZ)
+    add_custom_target(fuzz)
+endif()
+foreach(source ${RUBBLE_FUZZ_SOURCES})
+    get_filename_component(name ${source} NAME_WE)
+    string(REGEX REPLACE "^fuzz_" "" target ${name})
+    add_executable(fuzz_replay_${target} ${source} ${CMAKE_SOURCE_DIR}/fuzz/replay_main.cpp)
+    target_link_libraries(fuzz_replay_${target} PRIVATE rubble_pipeline)
+    set_target_properties(fuzz_replay_${target} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
+    add_test(NAME unit_fuzz_replay_${target}
+        COMMAND fuzz_replay_${target} --max-seconds 1
+            ${CMAKE_SOURCE_DIR}/fuzz/corpus/${target} ${CMAKE_SOURCE_DIR}/fuzz/regressions/${target})
+    set_tests_properties(unit_fuzz_replay_${target} PROPERTIES LABELS unit TIMEOUT 120)
+    if(RUBBLE_FUZZ)
+        add_executable(fuzz_${target} ${source})
+        target_link_libraries(fuzz_${target} PRIVATE rubble_pipeline)
+        target_link_options(fuzz_${target} PRIVATE -fsanitize=fuzzer)
+        set_target_properties(fuzz_${target} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
+        add_dependencies(fuzz fuzz_${target})
     endif()
 endforeach()
 

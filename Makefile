@@ -4,7 +4,7 @@ BUILD ?= build
 JOBS ?= $(shell nproc)
 CMAKE_FLAGS ?=
 
-.PHONY: deps configure build demo study test bench clean format
+.PHONY: deps configure build demo study test bench fuzz clean format
 
 deps:
 	@./tools/install-deps
@@ -38,6 +38,16 @@ test: build
 
 bench: build
 	@./bench/run
+
+# The libFuzzer targets (fuzz/README.md): clang with AddressSanitizer and UBSan in their own
+# build directory, then each target run for FUZZ_SECONDS on a copy of its committed corpus
+# (bench/fuzz/README.md has the long run). `make test` replays the corpus in any build.
+FUZZ_BUILD ?= build-fuzz
+FUZZ_SECONDS ?= 30
+fuzz: deps
+	@CC=clang CXX=clang++ cmake -S . -B $(FUZZ_BUILD) -DCMAKE_BUILD_TYPE=Release -DRUBBLE_FUZZ=ON $(CMAKE_FLAGS) > /dev/null
+	@cmake --build $(FUZZ_BUILD) -j $(JOBS) --target fuzz
+	@./fuzz/run $(FUZZ_BUILD) $(FUZZ_SECONDS)
 
 format:
 	@clang-format -i engine/*.hpp engine/*.cpp pipeline/*.hpp pipeline/*.cpp tests/*.cpp

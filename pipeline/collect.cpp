@@ -121,6 +121,46 @@ void check_result(const nlohmann::json& result, const std::vector<HoldRow>& hold
                                  std::to_string(critical) + " of holds.csv");
 }
 
+RunDirectory read_run_directory(const std::string& run_dir, const std::string& run_id) {
+    RunDirectory out;
+    const std::string result_path = run_dir + "/result.json";
+    const std::string failure_path = run_dir + "/" + kTaskFailureFile;
+    if (std::filesystem::exists(result_path)) {
+        nlohmann::json& result = out.result;
+        try {
+            result = nlohmann::json::parse(read_file(result_path));
+        } catch (const nlohmann::json::exception& e) {
+            throw std::runtime_error(result_path + ": not JSON: " + e.what());
+        }
+        if (!result.is_object() || !result.contains("status") || !result["status"].is_string())
+            throw std::runtime_error(result_path + ": status: missing or not a string");
+        if (result.value("run_id", std::string()) != run_id)
+            throw std::runtime_error(result_path + ": run_id: " +
+                                     result.value("run_id", std::string("(missing)")) +
+                                     ", but the directory is of run " + run_id);
+        const std::string status = result["status"];
+        if (status == "completed") {
+            out.holds = read_holds_csv(run_dir + "/holds.csv");
+            check_result(result, out.holds, result_path);
+            out.kind = RunDirectory::Kind::Completed;
+            return out;
+        }
+        if (status == "error") {
+            out.kind = RunDirectory::Kind::Error;
+            out.failure = "the engine stopped the run (" + result_path +
+                          "): " + result.value("error", std::string("no error text"));
+            return out;
+        }
+        throw std::runtime_error(result_path + ": status: '" + status +
+                                 "' is neither completed nor error");
+    }
+    if (std::filesystem::exists(failure_path)) {
+        out.kind = RunDirectory::Kind::TaskFailure;
+        out.failure = read_file(failure_path);
+    }
+    return out;
+}
+
 CollectReport collect_results(Database& db, const std::vector<std::string>& sweeps,
                               const std::string& collector) {
     CollectReport rep;
@@ -130,50 +170,22 @@ CollectReport collect_results(Database& db, const std::vector<std::string>& swee
         for (const RunStatus& r : db.sweep_status(name).runs) {
             if (r.status == "done" || !seen.insert(r.run_id).second)
                 continue;
-            const std::string result_path = r.run_dir + "/result.json";
-            const std::string failure_path = r.run_dir + "/" + kTaskFailureFile;
             try {
-                if (std::filesystem::exists(result_path)) {
-                    nlohmann::json result;
-                    try {
-                        result = nlohmann::json::parse(read_file(result_path));
-                    } catch (const nlohmann::json::exception& e) {
-                        throw std::runtime_error(result_path + ": not JSON: " + e.what());
-                    }
-                    if (!result.is_object() || !result.contains("status") ||
-                        !result["status"].is_string())
-                        throw std::runtime_error(result_path + ": status: missing or not a string");
-                    if (result.value("run_id", std::string()) != r.run_id)
-                        throw std::runtime_error(result_path + ": run_id: " +
-                                                 result.value("run_id", std::string("(missing)")) +
-                                                 ", but the directory is of run " + r.run_id);
-                    const std::string status = result["status"];
-                    if (status == "completed") {
-                        const auto holds = read_holds_csv(r.run_dir + "/holds.csv");
-                        check_result(result, holds, result_path);
-                        db.finish_run(r.run_id, collector, result, holds);
-                        ++rep.collected;
-                        continue;
-                    }
-                    if (status == "error") {
-                        if (db.record_failure(
-                                r.run_id, collector,
-                                "the engine stopped the run (" + result_path +
-                                    "): " + result.value("error", std::string("no error text"))) &&
-                            r.status != "failed")
-                            ++rep.failed;
-                        continue;
-                    }
-                    throw std::runtime_error(result_path + ": status: '" + status +
-                                             "' is neither completed nor error");
-                }
-                if (std::filesystem::exists(failure_path)) {
-                    if (db.record_failure(r.run_id, collector, read_file(failure_path)) &&
-                        r.status != "failed")
+                const RunDirectory o = read_run_directory(r.run_dir, r.run_id);
+                switch (o.kind) {
+                case RunDirectory::Kind::Completed:
+                    db.finish_run(r.run_id, collector, o.result, o.holds);
+                    ++rep.collected;
+                    break;
+                case RunDirectory::Kind::Error:
+                case RunDirectory::Kind::TaskFailure:
+                    if (db.record_failure(r.run_id, collector, o.failure) && r.status != "failed")
                         ++rep.failed;
-                    continue;
+                    break;
+                case RunDirectory::Kind::Unfinished:
+                    ++rep.unfinished;
+                    break;
                 }
-                ++rep.unfinished;
             } catch (const std::exception& e) {
                 rep.problems.push_back(std::string("run ") + r.run_id + ": " + e.what());
             }

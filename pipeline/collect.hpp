@@ -40,6 +40,24 @@ struct CollectReport {
 /// error and wrote no result (the task's exit status and the end of run.log).
 inline constexpr const char* kTaskFailureFile = "task-failure.txt";
 
+/// What a run directory holds, as collect reads it.
+struct RunDirectory {
+    enum class Kind {
+        Unfinished,  ///< neither result.json nor a task-failure file
+        Completed,   ///< a completed result.json, checked against its holds.csv
+        Error,       ///< a result.json of an engine error
+        TaskFailure, ///< a task-failure file and no result.json
+    };
+    Kind kind = Kind::Unfinished;
+    nlohmann::json result;      ///< result.json (Completed, Error)
+    std::vector<HoldRow> holds; ///< holds.csv (Completed)
+    std::string failure;        ///< what failed (Error, TaskFailure)
+};
+
+/// Reads a run directory of run `run_id` strictly (result.json of that run, holds.csv by
+/// read_holds_csv and check_result); throws naming the file and the field.
+RunDirectory read_run_directory(const std::string& run_dir, const std::string& run_id);
+
 /// Records every finished run directory of the sweeps (all sweeps of the database if
 /// `sweeps` is empty) that the database does not hold as done yet: a completed result.json
 /// becomes its results row and holds (the run done); a result.json of an engine error, or

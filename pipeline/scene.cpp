@@ -614,22 +614,37 @@ double start_spin(const Scene& s) {
     return s.spinup.start_fraction * drucker_prager_spin(weakest, s.contact.friction_angle);
 }
 
-json read_json_file(const std::string& path, const std::string& kind) {
-    std::ifstream in(path);
-    if (!in)
-        throw std::runtime_error(path + ": cannot open " + kind + " file");
+namespace {
+
+/// The strict parse of read_json_file and parse_json_text; errors name `where` (a path, or
+/// nothing).
+template <class Input> json parse_strict(Input&& in, const std::string& kind, const std::string& where) {
+    const std::string prefix = where.empty() ? "" : where + ": ";
     try {
-        return json::parse(in, DuplicateKeyCheck{kind});
+        return json::parse(std::forward<Input>(in), DuplicateKeyCheck{kind});
     } catch (const json::exception& e) {
         // a parse error, or out_of_range.406 ("number overflow parsing '1e400'"): e.what() is
         // "[json.exception.parse_error.101] parse error at line 3, column 1: ..."
         std::string what = e.what();
         if (const auto close = what.find("] "); what.starts_with("[json.") && close != what.npos)
             what = what.substr(close + 2);
-        throw std::invalid_argument(path + ": malformed JSON: " + what);
+        throw std::invalid_argument(prefix + "malformed JSON: " + what);
     } catch (const std::invalid_argument& e) {
-        throw std::invalid_argument(path + ": " + e.what());
+        throw std::invalid_argument(prefix + e.what());
     }
+}
+
+} // namespace
+
+json read_json_file(const std::string& path, const std::string& kind) {
+    std::ifstream in(path);
+    if (!in)
+        throw std::runtime_error(path + ": cannot open " + kind + " file");
+    return parse_strict(in, kind, path);
+}
+
+json parse_json_text(std::string_view text, const std::string& kind) {
+    return parse_strict(text, kind, "");
 }
 
 Scene load_scene(const std::string& path) {

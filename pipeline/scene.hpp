@@ -8,6 +8,7 @@
 
 #include <cstdint>
 #include <string>
+#include <string_view>
 
 namespace rubble {
 
@@ -156,6 +157,8 @@ double start_spin(const Scene& s);
 /// Reads a JSON file strictly: a key given twice in one object is refused ("<kind>: duplicate
 /// key 'a.b'"); malformed JSON gives the parser's position; every error names the path.
 nlohmann::json read_json_file(const std::string& path, const std::string& kind);
+/// The same strict reading of JSON text held in memory (errors name no file).
+nlohmann::json parse_json_text(std::string_view text, const std::string& kind);
 /// Reads a scene file (JSON); errors name the file.
 Scene load_scene(const std::string& path);
 /// The resolved scene: every key with its value.

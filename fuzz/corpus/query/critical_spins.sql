@@ -1,0 +1,1 @@
+SELECT * FROM critical_spins WHERE sweep = 'fuzz' ORDER BY core_radius

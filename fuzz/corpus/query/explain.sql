@@ -1,0 +1,1 @@
+EXPLAIN QUERY PLAN SELECT * FROM runs JOIN sweep_runs USING (run_id)

@@ -1,0 +1,1 @@
+SELECT run_id, critical_spin FROM results

@@ -1,0 +1,1 @@
+SELECT * FROM critical_spin_stats

@@ -1,0 +1,1 @@
+WITH h AS (SELECT hold, measured_spin FROM holds) SELECT max(measured_spin), count(*) FROM h GROUP BY hold HAVING hold > 0
