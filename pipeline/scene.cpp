@@ -509,7 +509,10 @@ std::optional<std::string> suggestion(std::string_view path) {
 }
 
 void read_object(const json& obj, const std::string& prefix, Scene& s) {
-    for (const auto& [name, v] : obj.items()) {
+    for (const auto& item : obj.items()) {
+        // not a structured binding: the lambda below captures v (clang 14 refuses that)
+        const std::string& name = item.key();
+        const json& v = item.value();
         if (name.find('.') != std::string::npos)
             throw std::invalid_argument("scene: key '" + (prefix.empty() ? "" : prefix + ".") +
                                         name + "' contains '.'; write sections as nested objects");

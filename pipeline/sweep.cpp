@@ -105,6 +105,45 @@ std::vector<std::uint64_t> replicate_seeds(const json& spec, const json& base,
     return seeds;
 }
 
+/// Refuses a spec that expands into more than kMaxSweepRuns runs (points x replicates, before
+/// duplicates are removed), before anything is expanded: a few short axes cross into millions
+/// of points, each a scene to validate and hash (a 400-byte spec took minutes).
+void refuse_too_many_runs(const json& spec, const std::vector<std::pair<std::string, json>>& grid,
+                          const std::vector<std::pair<std::string, json>>& zip,
+                          const std::string& name) {
+    // in double: the product of the axis lengths may not fit an integer, and it only needs
+    // to be compared with the limit
+    double points = !grid.empty() || !zip.empty() || !spec.contains("extra") ? 1.0 : 0.0;
+    std::string shape;
+    for (const auto& [k, v] : grid) {
+        points *= double(v.size());
+        shape += (shape.empty() ? "" : " x ") + std::to_string(v.size());
+    }
+    if (!zip.empty()) {
+        points *= double(zip.front().second.size());
+        shape += (shape.empty() ? "" : " x ") + std::to_string(zip.front().second.size()) + " (zip)";
+    }
+    if (spec.contains("extra") && spec["extra"].is_array()) {
+        points += double(spec["extra"].size());
+        shape += (shape.empty() ? "" : " + ") + std::to_string(spec["extra"].size()) + " extra";
+    }
+    std::uint64_t replicates = 1; // a count out of range is refused later, by replicate_seeds
+    if (spec.contains("replicates")) {
+        const json& r = spec["replicates"];
+        if (r.is_number_unsigned())
+            replicates = r.get<std::uint64_t>();
+        else if (r.is_array())
+            replicates = r.size();
+    }
+    if (points * double(replicates) > double(kMaxSweepRuns)) {
+        std::ostringstream msg;
+        msg << "sweep " << name << ": " << points << " points (" << shape << ") x " << replicates
+            << " replicates is more than the " << kMaxSweepRuns
+            << " runs a sweep may have (split it into several sweeps)";
+        bad(msg.str());
+    }
+}
+
 } // namespace
 
 std::string point_text(const json& point) {
@@ -147,6 +186,8 @@ SweepPlan expand_sweep(const json& spec) {
         for (const auto& [k, v] : *list)
             if (!seen_axes.insert(k).second)
                 bad("sweep " + name + ": axis '" + k + "' appears in both grid and zip");
+
+    refuse_too_many_runs(spec, grid, zip, name);
 
     // Points: the grid crossed (first axis slowest, in key order), each crossed with the zip
     // tuples. A spec of extra points only runs just those, not the base as well.
