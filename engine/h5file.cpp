@@ -45,6 +45,14 @@ void write_raw(hid_t file, const std::string& path, const std::string& name, hid
     if (st < 0) fail(path, "cannot write dataset " + name);
 }
 
+/// The size of the file, an upper bound of the bytes any of its objects can hold (a file's
+/// dimensions are read from the file itself and may claim anything).
+hsize_t file_size(hid_t file, const std::string& path) {
+    hsize_t n = 0;
+    if (H5Fget_filesize(file, &n) < 0) fail(path, "cannot get the file's size");
+    return n;
+}
+
 // Reads a dataset of `cols` columns (0: one-dimensional) into a buffer sized by the caller.
 template <class F>
 void read_raw(hid_t file, const std::string& path, const std::string& name, hid_t type,
@@ -54,11 +62,24 @@ void read_raw(hid_t file, const std::string& path, const std::string& name, hid_
     const hid_t space = H5Dget_space(ds);
     const int rank = H5Sget_simple_extent_ndims(space);
     hsize_t dims[2] = {0, 0};
-    H5Sget_simple_extent_dims(space, dims, nullptr);
+    // the rank first: the dimensions are written for every axis the file claims
+    const bool shaped = rank == (cols == 0 ? 1 : 2) && H5Sget_simple_extent_dims(space, dims, nullptr) == rank &&
+                        (cols == 0 || dims[1] == cols);
     H5Sclose(space);
-    if ((cols == 0 && rank != 1) || (cols > 0 && (rank != 2 || dims[1] != cols))) {
+    if (!shaped) {
         H5Dclose(ds);
         fail(path, "dataset " + name + " has an unexpected shape");
+    }
+    // Every value must be in the file (we write no compressed or unwritten datasets), so a
+    // dataset that claims more than the file could hold is refused before its buffer is made.
+    const hid_t stored = H5Dget_type(ds);
+    const std::size_t value_bytes = stored < 0 ? 0 : H5Tget_size(stored);
+    if (stored >= 0) H5Tclose(stored);
+    const hsize_t limit = file_size(file, path);
+    if (value_bytes == 0 || dims[0] > limit / value_bytes / (cols ? cols : 1)) {
+        H5Dclose(ds);
+        fail(path, "dataset " + name + " claims " + std::to_string(dims[0]) +
+                       " rows, more than the file's " + std::to_string(limit) + " bytes hold");
     }
     void* buf = resize(std::size_t(dims[0]));
     herr_t st = 0;
@@ -170,9 +191,21 @@ void put_attr(hid_t file, const std::string& path, const std::string& name, hid_
     H5Aclose(a);
     if (st < 0) fail(path, "cannot write attribute " + name);
 }
-void get_attr(hid_t file, const std::string& path, const std::string& name, hid_t type, void* data) {
+/// Opens an attribute of one value (H5Aread writes every value the file claims).
+hid_t open_single_attr(hid_t file, const std::string& path, const std::string& name) {
     const hid_t a = H5Aopen(file, name.c_str(), H5P_DEFAULT);
     if (a < 0) fail(path, "no attribute " + name);
+    const hid_t space = H5Aget_space(a);
+    const hssize_t values = space < 0 ? -1 : H5Sget_simple_extent_npoints(space);
+    if (space >= 0) H5Sclose(space);
+    if (values != 1) {
+        H5Aclose(a);
+        fail(path, "attribute " + name + " holds " + std::to_string(values) + " values, not one");
+    }
+    return a;
+}
+void get_attr(hid_t file, const std::string& path, const std::string& name, hid_t type, void* data) {
+    const hid_t a = open_single_attr(file, path, name);
     const herr_t st = H5Aread(a, type, data);
     H5Aclose(a);
     if (st < 0) fail(path, "cannot read attribute " + name);
@@ -192,11 +225,15 @@ void H5File::set_attr(const std::string& name, std::uint64_t value) {
     put_attr(hid_t(m_id), m_path, name, H5T_NATIVE_UINT64, &value);
 }
 std::string H5File::attr_string(const std::string& name) const {
-    const hid_t a = H5Aopen(hid_t(m_id), name.c_str(), H5P_DEFAULT);
-    if (a < 0) fail(m_path, "no attribute " + name);
+    const hid_t a = open_single_attr(hid_t(m_id), m_path, name);
     const hid_t ft = H5Aget_type(a);
-    const std::size_t n = H5Tget_size(ft);
-    H5Tclose(ft);
+    const bool fixed_string = ft >= 0 && H5Tget_class(ft) == H5T_STRING && H5Tis_variable_str(ft) == 0;
+    const std::size_t n = ft >= 0 ? H5Tget_size(ft) : 0;
+    if (ft >= 0) H5Tclose(ft);
+    if (!fixed_string || n == 0 || n > file_size(hid_t(m_id), m_path)) {
+        H5Aclose(a);
+        fail(m_path, "attribute " + name + " is not a string of fixed length");
+    }
     std::string out(n, '\0');
     const hid_t t = H5Tcopy(H5T_C_S1);
     H5Tset_size(t, n);
