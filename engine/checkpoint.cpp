@@ -13,6 +13,7 @@
 #include <initializer_list>
 #include <limits>
 #include <stdexcept>
+#include <string_view>
 #include <type_traits>
 
 namespace rubble {
@@ -368,6 +369,23 @@ void load_checkpoint(const std::string& path, Simulation& sim, SpinUpState& spin
         throw std::runtime_error("checkpoint " + path + ": checksum mismatch (stored " +
                                  hex_digest(want) + ", computed " + hex_digest(got) + ")");
     meta = checked_meta(f, path);
+    // The checksum shows that the file is as it was written, not that this code wrote it:
+    // every per-grain array must have one value per grain before one is indexed by another.
+    {
+        const State& s = sim.state;
+        const std::size_t n = s.x.size();
+        const std::pair<const char*, std::size_t> lengths[] = {
+            {"state/v", s.v.size()},     {"state/w", s.w.size()},         {"state/f", s.f.size()},
+            {"state/tau", s.tau.size()}, {"state/r", s.r.size()},         {"state/m", s.m.size()},
+            {"state/region", s.region.size()}, {"state/active", s.active.size()},
+            {"state/id", s.id.size()},   {"sim/f_grav", sim.f_grav.size()}};
+        for (const auto& [name, m] : lengths)
+            // gravity not evaluated yet: no forces of it to hold
+            if (m != n && !(m == 0 && !sim.gravity_valid && std::string_view(name) == "sim/f_grav"))
+                throw std::runtime_error("checkpoint " + path + ": " + name + " holds " +
+                                         std::to_string(m) + " values, state/x " +
+                                         std::to_string(n));
+    }
     // The gather index is derived: rebuild it exactly as a build makes it.
     NeighborList& nl = sim.neighbors;
     auto has = [&](const char* name) {

@@ -28,6 +28,10 @@ double cell_number(const std::string& c, const std::string& path, int line, bool
         throw std::runtime_error(where + "not a finite number: '" + c + "'");
     if (integral && std::trunc(v) != v)
         throw std::runtime_error(where + "not an integer: '" + c + "'");
+    // beyond 2^53 a double holds no longer every integer, and beyond 2^63 the integer columns
+    // could not take it
+    if (integral && std::abs(v) > 9007199254740992.0)
+        throw std::runtime_error(where + "an integer beyond 2^53: '" + c + "'");
     return v;
 }
 
@@ -55,11 +59,11 @@ std::vector<HoldRow> read_holds_csv(const std::string& path) {
         for (std::size_t k = 0; k < cells.size(); ++k)
             v.push_back(cell_number(cells[k], path, number, k == 0 || k == 9 || k == 14));
         HoldRow h;
-        h.hold = int(v[0]);
-        if (h.hold != int(rows.size()))
+        if (v[0] != double(rows.size())) // compared as read: an int may not hold the cell
             throw std::runtime_error(path + ": line " + std::to_string(number) + ": hold " +
                                      cells[0] + " where hold " + std::to_string(rows.size()) +
                                      " comes next");
+        h.hold = int(rows.size());
         h.time = v[1];
         h.imposed_spin = v[2];
         h.measured_spin = v[3];
