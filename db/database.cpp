@@ -6,6 +6,7 @@
 #include <cctype>
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <limits>
 #include <set>
 #include <thread>
@@ -521,13 +522,16 @@ public:
             return text(c);
         }
     }
-    /// Every remaining row, with the column names.
-    QueryResult table() {
+    /// Every remaining row, with the column names; more than max_rows is an error.
+    QueryResult table(std::size_t max_rows = std::numeric_limits<std::size_t>::max()) {
         QueryResult q;
         const int n = sqlite3_column_count(m_st);
         for (int c = 0; c < n; ++c)
             q.columns.emplace_back(sqlite3_column_name(m_st, c));
         while (step()) {
+            if (q.rows.size() == max_rows)
+                throw DatabaseError("database " + m_d.path + ": " + m_what + ": more than " +
+                                    std::to_string(max_rows) + " rows");
             auto& row = q.rows.emplace_back();
             for (int c = 0; c < n; ++c)
                 row.push_back(value(c));
@@ -1141,7 +1145,7 @@ QueryResult Database::critical_spin_stats(const std::string& sweep) const {
     return s.table();
 }
 
-QueryResult Database::query(const std::string& sql) const {
+QueryResult Database::query(const std::string& sql, const QueryLimits& limits) const {
     const Impl& d = *m_impl;
     auto refuse = [&](const std::string& why) -> DatabaseError {
         return DatabaseError("database " + d.path + ": query refused: " + why + ": " + sql);
@@ -1181,7 +1185,37 @@ QueryResult Database::query(const std::string& sql) const {
     Stmt s(d, c, sql.c_str(), "running the query: " + sql);
     if (!sqlite3_stmt_readonly(s.handle()))
         throw refuse("the statement would write");
-    return s.table();
+    // A statement reads without end (an endless recursive WITH) or makes values of any size
+    // (randomblob(1e9)): it is stopped at limits.seconds, a value is at most
+    // limits.value_bytes long and the result at most limits.rows rows.
+    using Clock = std::chrono::steady_clock;
+    const Clock::time_point deadline =
+        Clock::now() + std::chrono::duration_cast<Clock::duration>(
+                           std::chrono::duration<double>(limits.seconds));
+    const auto past_deadline = [](void* end) -> int {
+        return Clock::now() > *static_cast<const Clock::time_point*>(end) ? 1 : 0;
+    };
+    sqlite3_progress_handler(c, 1000, past_deadline,
+                             const_cast<void*>(static_cast<const void*>(&deadline)));
+    const int old_length = sqlite3_limit(c, SQLITE_LIMIT_LENGTH, limits.value_bytes);
+    struct Restore {
+        sqlite3* c;
+        int length;
+        ~Restore() {
+            sqlite3_progress_handler(c, 0, nullptr, nullptr);
+            sqlite3_limit(c, SQLITE_LIMIT_LENGTH, length);
+        }
+    } restore{c, old_length};
+    try {
+        return s.table(limits.rows);
+    } catch (const DatabaseError&) {
+        if (Clock::now() > deadline) {
+            char took[32];
+            std::snprintf(took, sizeof took, "%g", limits.seconds);
+            throw refuse(std::string("stopped after ") + took + " s");
+        }
+        throw;
+    }
 }
 
 void Database::record_job(const std::string& sweep, const std::string& scheduler,

@@ -110,6 +110,13 @@ struct QueryResult {
     std::vector<std::vector<nlohmann::json>> rows; ///< one vector per row, one value per column
 };
 
+/// Bounds of Database::query (a statement from the command line may read without end).
+struct QueryLimits {
+    double seconds = 60.0;           ///< the statement is stopped after this
+    int value_bytes = 16 << 20;      ///< the longest string or blob it may make (SQLITE_LIMIT_LENGTH)
+    std::size_t rows = 1000000;      ///< the most rows of its result
+};
+
 namespace detail {
 struct DatabaseImpl; ///< the SQLite connections (db/database.cpp)
 }
@@ -198,8 +205,8 @@ public:
     QueryResult critical_spin_stats(const std::string& sweep) const;
     /// Runs one read-only statement (SELECT, WITH, VALUES, EXPLAIN or a reading PRAGMA) on
     /// a read-only connection; anything that could write, or more than one statement, is
-    /// refused with an error.
-    QueryResult query(const std::string& sql) const;
+    /// refused with an error, and so is a statement that runs past the limits.
+    QueryResult query(const std::string& sql, const QueryLimits& limits = {}) const;
     /// Records a batch job submitted for a sweep (e.g. a Slurm job array); repeated
     /// (scheduler, job_id) pairs are stored once.
     void record_job(const std::string& sweep, const std::string& scheduler,

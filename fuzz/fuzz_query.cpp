@@ -41,7 +41,12 @@ const rubble::Database& database() {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     try {
-        const rubble::QueryResult res = database().query(std::string(rubble::fuzz::text(data, size)));
+        // the command line's limits but the time: a statement is stopped at a quarter of the
+        // fuzzer's one-second timeout (the limit is what is tested, not its value)
+        rubble::QueryLimits limits;
+        limits.seconds = 0.25;
+        const rubble::QueryResult res =
+            database().query(std::string(rubble::fuzz::text(data, size)), limits);
         std::size_t chars = 0;
         for (const char* format : {"table", "csv", "json"})
             chars += rubble::format_result(res, format).size();

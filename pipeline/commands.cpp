@@ -255,7 +255,9 @@ void register_commands(CLI::App& app) {
     q->add_flag("--stats", q_stats,
                 "the statistics of each point over its replicates (critical_spin_stats) "
                 "instead of one row per run");
-    q->add_option("--sql", q_sql, "a read-only SQL statement instead");
+    q->add_option("--sql", q_sql,
+                  "a read-only SQL statement instead (stopped after 60 s; values up to 16 MB, "
+                  "results up to a million rows)");
     q->add_option("--format", q_format, "table, csv or json")->capture_default_str();
     actions()[q] = [] {
         if (!std::filesystem::exists(q_db)) throw std::invalid_argument("--db: no database at " + q_db);

@@ -1,0 +1,1 @@
+SELECT length(hex(randomblob(400000000)))

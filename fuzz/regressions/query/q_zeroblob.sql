@@ -1,0 +1,1 @@
+SELECT zeroblob(300000000)
