@@ -81,6 +81,18 @@ void read_raw(hid_t file, const std::string& path, const std::string& name, hid_
         fail(path, "dataset " + name + " claims " + std::to_string(dims[0]) +
                        " rows, more than the file's " + std::to_string(limit) + " bytes hold");
     }
+    // Stored as H5File writes it: contiguous, exactly the bytes of its values. HDF5 1.10 itself
+    // crashes on some other claims of a damaged header (a contiguous storage larger than the
+    // file: the buffer it then fails to allocate is used unchecked).
+    const hid_t dcpl = H5Dget_create_plist(ds);
+    const H5D_layout_t layout = dcpl < 0 ? H5D_LAYOUT_ERROR : H5Pget_layout(dcpl);
+    if (dcpl >= 0) H5Pclose(dcpl);
+    if (layout != H5D_CONTIGUOUS ||
+        H5Dget_storage_size(ds) != dims[0] * (cols ? cols : 1) * value_bytes) {
+        H5Dclose(ds);
+        fail(path, "dataset " + name + " is not stored as written (contiguous, " +
+                       std::to_string(dims[0] * (cols ? cols : 1) * value_bytes) + " bytes)");
+    }
     void* buf = resize(std::size_t(dims[0]));
     herr_t st = 0;
     if (dims[0] > 0) st = H5Dread(ds, type, H5S_ALL, H5S_ALL, H5P_DEFAULT, buf);
