@@ -471,10 +471,12 @@ int step_against_the_bound(std::uint64_t seed, const Vec3& omega, double U, int 
         }
         by_bound += turned;
         EXPECT_LE(nl.reach, 0.5 * skin) << "seed " << seed << " step " << step;
-        for (std::size_t i = 0; i < s.size(); ++i)
-            if (s.active[i])
+        for (std::size_t i = 0; i < s.size(); ++i) {
+            if (s.active[i]) {
                 EXPECT_LE((s.x[i] - claimed(nl, i)).norm(), nl.reach)
                     << "seed " << seed << " step " << step << ": grain " << i << " outside the reach";
+            }
+        }
         std::set<std::pair<std::uint32_t, std::uint32_t>> listed;
         for (std::size_t p = 0; p < nl.size(); ++p) listed.insert({s.id[nl.pi[p]], s.id[nl.pj[p]]});
         for (const auto& pr : brute_force(s, 0.0))
