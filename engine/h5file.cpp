@@ -1,12 +1,16 @@
 #include "engine/h5file.hpp"
 
+#include "engine/diagnostics.hpp"
 #include "engine/io.hpp"
 
 #include <hdf5.h>
 
 #include <algorithm>
 #include <cstdio>
+#include <cstring>
 #include <exception>
+#include <fstream>
+#include <iterator>
 #include <stdexcept>
 #include <vector>
 
@@ -117,13 +121,80 @@ void read_vec(hid_t f, const std::string& p, const std::string& n, std::vector<T
     });
 }
 
+// The seal: every file rubble writes starts with kSealBytes of its own (kSealMagic, the
+// length of the rest and its FNV-1a) and then the HDF5 file, which HDF5's own tools find at
+// that offset (they look for its signature at 0, 512, 1024, ...). Every byte is covered: a
+// flip in the rest changes its hash (FNV-1a's step is a bijection of the state for a given
+// byte, so one changed byte changes the result), a flip in the seal breaks the magic, the
+// length or the hash. Files written before the seal start with HDF5's signature and are
+// read unverified.
+constexpr std::size_t kSealBytes = 512;
+constexpr char kSealMagic[16] = "rubble-seal-v1\n";
+constexpr unsigned char kHdf5Signature[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a, '\n'};
+
+std::uint64_t seal_hash(const char* data, std::size_t n) {
+    Hasher h;
+    h.add(data, n);
+    return h.value();
+}
+
+/// The seal of an HDF5 image: the kSealBytes that go before it in the file.
+std::vector<char> seal_of(const std::vector<char>& image) {
+    const std::uint64_t n = image.size();
+    const std::uint64_t hash = seal_hash(image.data(), image.size());
+    std::vector<char> head(kSealBytes, '\0');
+    std::memcpy(head.data(), kSealMagic, sizeof kSealMagic);
+    std::memcpy(head.data() + 16, &n, sizeof n);
+    std::memcpy(head.data() + 24, &hash, sizeof hash);
+    return head;
+}
+
+[[noreturn]] void damaged(const std::string& path, const std::string& what) {
+    throw H5Damaged("HDF5 file " + path + ": damaged: " + what);
+}
+
+/// The HDF5 image of the file at path, its seal verified (or an unsealed file of an older
+/// version, whole).
+std::vector<char> read_sealed(const std::string& path) {
+    std::ifstream in(path, std::ios::binary);
+    if (!in) fail(path, "cannot open (missing or not readable)");
+    std::vector<char> image((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+    if (in.bad()) fail(path, "cannot read");
+    if (image.size() >= sizeof kHdf5Signature &&
+        std::memcmp(image.data(), kHdf5Signature, sizeof kHdf5Signature) == 0)
+        return image; // written before the seal
+    if (image.size() < kSealBytes || std::memcmp(image.data(), kSealMagic, sizeof kSealMagic) != 0)
+        damaged(path, "neither a sealed rubble file nor HDF5 (its first bytes are wrong)");
+    std::uint64_t n = 0, hash = 0;
+    std::memcpy(&n, image.data() + 16, sizeof n);
+    std::memcpy(&hash, image.data() + 24, sizeof hash);
+    if (n != image.size() - kSealBytes)
+        damaged(path, std::to_string(image.size()) + " bytes, its seal says " +
+                       std::to_string(n + kSealBytes));
+    const std::uint64_t got = seal_hash(image.data() + kSealBytes, n);
+    if (got != hash)
+        damaged(path, "checksum of the file " + hex_digest(got) + ", its seal says " +
+                       hex_digest(hash));
+    image.erase(image.begin(), image.begin() + std::ptrdiff_t(kSealBytes));
+    return image;
+}
+
 } // namespace
 
 H5File::H5File(const std::string& path, Mode mode)
     : m_path(path), m_create(mode == Mode::Create), m_uncaught(std::uncaught_exceptions()) {
     hid_t id = -1;
     if (mode == Mode::Read) {
-        id = H5Fopen(path.c_str(), H5F_ACC_RDONLY, H5P_DEFAULT);
+        // verified whole, then opened from the verified bytes (the core driver on a copy)
+        std::vector<char> image = read_sealed(path);
+        const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
+        H5Pset_fapl_core(fapl, 1 << 20, 0);
+        H5Pset_file_image(fapl, image.data(), image.size());
+        // the name is only the image's label: the core driver refuses a file image under
+        // the name of a file that exists ("file already exists", HDF5 1.10)
+        const std::string label = "rubble-file-image:" + path;
+        id = H5Fopen(label.c_str(), H5F_ACC_RDONLY, fapl);
+        H5Pclose(fapl);
     } else {
         // Built in memory (the core driver without a backing store): HDF5 itself never writes
         // to the disk, so a full disk cannot leave it a half-closed file (which it would try
@@ -302,7 +373,9 @@ void H5File::flush() {
     if (H5Fget_file_image(hid_t(m_id), image.data(), image.size()) != n)
         fail(m_path, "cannot build the file image");
     m_written = true; // written or failed: not written again by the destructor
-    write_whole_file(m_path, image.data(), image.size());
+    std::vector<char> file = seal_of(image);
+    file.insert(file.end(), image.begin(), image.end());
+    write_whole_file(m_path, file.data(), file.size());
 }
 
 }  // namespace rubble

@@ -11,7 +11,17 @@
 
 namespace rubble {
 
+/// A file whose bytes are not those written (its seal does not verify).
+class H5Damaged : public std::runtime_error {
+public:
+    using std::runtime_error::runtime_error;
+};
+
 /// An open HDF5 file. Errors throw std::runtime_error naming the file and the object.
+/// Every file written is sealed: 512 bytes before the HDF5 file hold its length and its
+/// FNV-1a checksum, and a file opened to read is verified whole first (a
+/// damaged one throws "damaged: ..."; files of versions before the seal are read as they
+/// are). HDF5 then reads the verified bytes from memory.
 class H5File {
 public:
     enum class Mode { Read, Create };

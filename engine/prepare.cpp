@@ -278,7 +278,13 @@ void write_packing(const std::string& path, const State& s, const std::string& k
 State read_packing(const std::string& path, const std::string& key, PackingReport* report) {
     PackingReport own;
     PackingReport* r = report ? report : &own;
-    H5File f(path, H5File::Mode::Read);
+    const H5File f = [&] {
+        try {
+            return H5File(path, H5File::Mode::Read);
+        } catch (const H5Damaged& e) {
+            throw PackingDamaged(e.what());
+        }
+    }();
     if (f.attr_string("key") != key)
         throw std::runtime_error("packing " + path + ": key " + f.attr_string("key") +
                                  " does not match the scene's packing key " + key);

@@ -34,6 +34,8 @@
 extern char** environ;
 
 using namespace rubble;
+using rubble::test::file_bytes;
+using rubble::test::put_file_bytes;
 using rubble::test::OneThread;
 using rubble::test::Threads;
 using rubble::test::shared_packings;
@@ -104,16 +106,6 @@ nlohmann::json science(nlohmann::json r) {
     r.erase("checkpoint_seconds");
     r.erase("checkpoints_written");
     return r;
-}
-
-std::string file_bytes(const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
-void put_file_bytes(const std::string& path, const std::string& bytes) {
-    std::ofstream out(path, std::ios::binary | std::ios::trunc);
-    out.write(bytes.data(), std::streamsize(bytes.size()));
 }
 
 /// The time series of a finished run match the reference's: holds.csv byte for byte,
@@ -440,7 +432,7 @@ TEST(Restart, AFlippedByteInTheNewestCheckpointsSceneFallsBackInsteadOfRefusingT
     const int st = c.wait();
     ASSERT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0) << "status " << st << "\n" << c.err();
     EXPECT_EQ(c.err().find("different scene"), std::string::npos) << c.err();
-    EXPECT_NE(c.err().find("meta_checksum mismatch"), std::string::npos) << c.err();
+    EXPECT_NE(c.err().find("damaged: checksum of the file"), std::string::npos) << c.err();
     EXPECT_NE(c.out().find("resuming from " + previous), std::string::npos) << c.out();
     expect_as_reference(dir, ref);
 }
@@ -478,7 +470,7 @@ TEST(Restart, AlteredNewestCheckpointFailsItsChecksumAndIsSkipped) {
             load_checkpoint(newest, *probe.sim, sp, m);
             ADD_FAILURE() << "the altered checkpoint loaded";
         } catch (const std::runtime_error& e) {
-            EXPECT_NE(std::string(e.what()).find("checksum mismatch"), std::string::npos)
+            EXPECT_NE(std::string(e.what()).find("damaged: checksum of the file"), std::string::npos)
                 << e.what();
         }
     }
@@ -487,7 +479,7 @@ TEST(Restart, AlteredNewestCheckpointFailsItsChecksumAndIsSkipped) {
     const int st = c.wait();
     ASSERT_TRUE(WIFEXITED(st) && WEXITSTATUS(st) == 0) << "status " << st << "\n" << c.err();
     EXPECT_NE(c.err().find("checkpoint " + newest + " is unusable"), std::string::npos) << c.err();
-    EXPECT_NE(c.err().find("checksum mismatch"), std::string::npos) << c.err();
+    EXPECT_NE(c.err().find("damaged: checksum of the file"), std::string::npos) << c.err();
     EXPECT_NE(c.out().find("resuming from " + previous), std::string::npos) << c.out();
     expect_as_reference(dir, ref);
 }

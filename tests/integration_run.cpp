@@ -27,6 +27,8 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::file_bytes;
+using rubble::test::put_file_bytes;
 using rubble::test::OneThread;
 using rubble::test::Threads;
 using rubble::test::shared_packings;
@@ -356,18 +358,24 @@ TEST(Packing, ADamagedCacheFileIsDetectedAndPreparedAgainTheSame) {
     const State fresh = obtain_packing(scene, cache, rep, true);
     const std::string path = cache + "/packing-" + packing_key(scene) + ".h5";
     EXPECT_NO_THROW(read_packing(path, packing_key(scene)));
-    // one bit of one grain's position, then one bit of the recorded filling fraction
+    // one bit of one grain's position, then one bit of the recorded filling fraction: the
+    // file's seal refuses it; under the seal (the HDF5 file alone, as a packing of a version
+    // before the seal) the packing's own checksum does
     for (const double value : {fresh.x[7].y(), rep.filling_fraction}) {
-        const std::string copy = path + ".damaged";
-        fs::copy_file(path, copy, fs::copy_options::overwrite_existing);
-        ASSERT_TRUE(flip_value_in_file(copy, value));
-        try {
-            read_packing(copy, packing_key(scene));
-            ADD_FAILURE() << "a damaged packing was read";
-        } catch (const PackingDamaged& e) {
-            EXPECT_NE(std::string(e.what()).find("checksum mismatch"), std::string::npos) << e.what();
+        for (const bool sealed : {true, false}) {
+            const std::string copy = path + ".damaged";
+            put_file_bytes(copy, sealed ? file_bytes(path) : file_bytes(path).substr(512));
+            EXPECT_NO_THROW(read_packing(copy, packing_key(scene))) << (sealed ? "sealed" : "unsealed");
+            ASSERT_TRUE(flip_value_in_file(copy, value));
+            try {
+                read_packing(copy, packing_key(scene));
+                ADD_FAILURE() << "a damaged packing was read";
+            } catch (const PackingDamaged& e) {
+                const char* why = sealed ? "damaged: checksum of the file" : "checksum mismatch";
+                EXPECT_NE(std::string(e.what()).find(why), std::string::npos) << e.what();
+            }
+            fs::remove(copy);
         }
-        fs::remove(copy);
     }
     // the cache itself damaged: the next run prepares it again, bit for bit the same
     ASSERT_TRUE(flip_value_in_file(path, fresh.x[7].y()));

@@ -29,6 +29,8 @@
 #include <vector>
 
 using namespace rubble;
+using rubble::test::file_bytes;
+using rubble::test::put_file_bytes;
 using rubble::test::OneThread;
 using rubble::test::Threads;
 using rubble::test::shared_packings;
@@ -129,16 +131,6 @@ SpinUpState poisoned_protocol() {
     st.stop_reason = "poison";
     st.holds.resize(1);
     return st;
-}
-
-std::string file_bytes(const std::string& path) {
-    std::ifstream in(path, std::ios::binary);
-    return std::string(std::istreambuf_iterator<char>(in), {});
-}
-
-void put_file_bytes(const std::string& path, const std::string& bytes) {
-    std::ofstream out(path, std::ios::binary | std::ios::trunc);
-    out.write(bytes.data(), std::streamsize(bytes.size()));
 }
 
 /// Flips one bit in the middle of the raw bytes of dataset `name` (stored contiguously and
@@ -451,18 +443,41 @@ TEST(CheckpointFiles, TruncatedAlteredAndForeignFilesAreRefused) {
     put_file_bytes(short_tail, bytes.substr(0, bytes.size() - 100));
     expect_refused(short_tail, "");
 
+    // the seal (H5File) covers every byte: a flipped value, a flipped seal byte
     const std::string flipped = dir + "/flipped.h5";
     put_file_bytes(flipped, bytes);
     flip_dataset_bit(flipped, "state/x");
-    expect_refused(flipped, "checksum mismatch");
+    expect_refused(flipped, "damaged: checksum of the file");
+    for (const std::size_t at : {std::size_t(3), std::size_t(17), std::size_t(30)}) {
+        std::string b = bytes;
+        b[at] = char(b[at] ^ 0x10);
+        const std::string path = dir + "/seal-" + std::to_string(at) + ".h5";
+        put_file_bytes(path, b);
+        expect_refused(path, "damaged: ");
+    }
 
-    // the attributes have their own checksum: one byte of the scene or the run id changed
-    // (the same length, so the file stays well-formed HDF5) is refused
+    // Under the seal, the checkpoint's own checksums (as in a file of a version before the
+    // seal: the HDF5 file alone): a flipped value is refused by the data checksum ...
+    const std::string unsealed_bytes = bytes.substr(512);
+    ASSERT_EQ(unsealed_bytes.substr(1, 3), "HDF");
+    const std::string unsealed = dir + "/unsealed.h5";
+    put_file_bytes(unsealed, unsealed_bytes);
+    {
+        auto b = poisoned_simulation();
+        SpinUpState sb;
+        CheckpointMeta mb;
+        EXPECT_NO_THROW(load_checkpoint(unsealed, *b, sb, mb));
+    }
+    flip_dataset_bit(unsealed, "state/x");
+    expect_refused(unsealed, "checksum mismatch");
+
+    // ... and the attributes by theirs: one byte of the scene or the run id changed (the
+    // same length, so the file stays well-formed HDF5) is refused
     {
         CheckpointMeta named{"{\"particles\": 3000}", "run-0123456789ab", "v", "m", 12.5};
         const std::string src = dir + "/named.h5";
         save_checkpoint(src, *a, sa, named);
-        const std::string named_bytes = file_bytes(src);
+        const std::string named_bytes = file_bytes(src).substr(512);
         for (const auto& [from, to] : {std::pair<std::string, std::string>{"3000}", "3001}"},
                                        {"run-0123456789ab", "run-0123456789ac"}}) {
             std::string altered = named_bytes;
