@@ -324,6 +324,77 @@ LEFT JOIN moments AS m ON m.sweep = g.sweep AND m.point = g.point
 LEFT JOIN squares AS q ON q.sweep = g.sweep AND q.point = g.point;
 )sql";
 
+// Version 4: results and holds are STRICT tables, so the database itself refuses a value of
+// the wrong type (TEXT in a REAL column: a result.json's "critical_spin": "abc" was once
+// stored as text), as collect's strict reading does before it. SQLite cannot make a table
+// STRICT in place: each is made anew, filled, the old one dropped and the new one renamed
+// (legacy_alter_table keeps the views, which name the table, as they are). A value of the
+// wrong type recorded before (by a collect of version 2) stops this step, naming the column
+// (db/README.md says how to remove that run's result).
+const char* const kSchemaV4 = R"sql(
+PRAGMA legacy_alter_table = ON;
+CREATE TABLE results_strict (
+    run_id                    TEXT PRIMARY KEY REFERENCES runs (run_id),
+    status                    TEXT,
+    stop_reason               TEXT,
+    failed                    INTEGER,
+    failure_mode              TEXT,
+    critical_spin             REAL,
+    critical_hold             INTEGER,
+    eps_at_critical           REAL,
+    failure_hold              INTEGER,
+    final_mass_fraction       REAL,
+    fragments                 INTEGER,
+    escaped                   INTEGER,
+    steps                     INTEGER,
+    wall_seconds              REAL,
+    state_digest              TEXT,
+    version                   TEXT,
+    model_version             TEXT,
+    result                    TEXT NOT NULL,
+    recorded                  REAL NOT NULL,
+    critical_spin_lower_bound INTEGER,
+    lower_bound_reason        TEXT,
+    creep_onset_hold          INTEGER,
+    failed_in_first_hold      INTEGER
+) STRICT;
+INSERT INTO results_strict
+    (run_id, status, stop_reason, failed, failure_mode, critical_spin, critical_hold,
+     eps_at_critical, failure_hold, final_mass_fraction, fragments, escaped, steps,
+     wall_seconds, state_digest, version, model_version, result, recorded,
+     critical_spin_lower_bound, lower_bound_reason, creep_onset_hold, failed_in_first_hold)
+SELECT run_id, status, stop_reason, failed, failure_mode, critical_spin, critical_hold,
+       eps_at_critical, failure_hold, final_mass_fraction, fragments, escaped, steps,
+       wall_seconds, state_digest, version, model_version, result, recorded,
+       critical_spin_lower_bound, lower_bound_reason, creep_onset_hold, failed_in_first_hold
+FROM results;
+DROP TABLE results;
+ALTER TABLE results_strict RENAME TO results;
+CREATE TABLE holds_strict (
+    run_id        TEXT NOT NULL REFERENCES runs (run_id),
+    hold          INTEGER NOT NULL,
+    time          REAL,
+    imposed_spin  REAL,
+    measured_spin REAL,
+    a1            REAL,
+    a2            REAL,
+    a3            REAL,
+    eps           REAL,
+    mass_fraction REAL,
+    fragments     INTEGER,
+    kinetic       REAL,
+    elastic       REAL,
+    gravitational REAL,
+    max_overlap   REAL,
+    contacts      INTEGER,
+    PRIMARY KEY (run_id, hold)
+) STRICT, WITHOUT ROWID;
+INSERT INTO holds_strict SELECT * FROM holds;
+DROP TABLE holds;
+ALTER TABLE holds_strict RENAME TO holds;
+PRAGMA legacy_alter_table = OFF;
+)sql";
+
 /// Seconds since the Unix epoch, from the system clock.
 double system_now() {
     using namespace std::chrono;
@@ -377,6 +448,7 @@ const std::vector<Migration>& schema_migrations() {
         {3, "results.failed_in_first_hold; critical_spins.measurement; critical_spin_stats counts "
             "only measurements (not_measurements: the runs it left out)",
          kSchemaV3},
+        {4, "results and holds as STRICT tables: a value of the wrong type is refused", kSchemaV4},
     };
     return steps;
 }

@@ -126,8 +126,8 @@ void read_vec(hid_t f, const std::string& p, const std::string& n, std::vector<T
 // that offset (they look for its signature at 0, 512, 1024, ...). Every byte is covered: a
 // flip in the rest changes its hash (FNV-1a's step is a bijection of the state for a given
 // byte, so one changed byte changes the result), a flip in the seal breaks the magic, the
-// length or the hash. Files written before the seal start with HDF5's signature and are
-// read unverified.
+// length, the hash or the zero padding after them. Files written before the seal start
+// with HDF5's signature and are read unverified.
 constexpr std::size_t kSealBytes = 512;
 constexpr char kSealMagic[16] = "rubble-seal-v1\n";
 constexpr unsigned char kHdf5Signature[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a, '\n'};
@@ -165,6 +165,10 @@ std::vector<char> read_sealed(const std::string& path) {
         return image; // written before the seal
     if (image.size() < kSealBytes || std::memcmp(image.data(), kSealMagic, sizeof kSealMagic) != 0)
         damaged(path, "neither a sealed rubble file nor HDF5 (its first bytes are wrong)");
+    // the seal's own bytes past its three fields are zero, so none is unchecked
+    if (std::any_of(image.begin() + 32, image.begin() + std::ptrdiff_t(kSealBytes),
+                    [](char c) { return c != 0; }))
+        damaged(path, "its seal's padding (bytes 32-511) is not zero");
     std::uint64_t n = 0, hash = 0;
     std::memcpy(&n, image.data() + 16, sizeof n);
     std::memcpy(&hash, image.data() + 24, sizeof hash);

@@ -41,9 +41,9 @@ template <class T, std::size_t kAlign> struct AlignedAllocator {
 /// stored in tiles of kTile pairs: a tile holds its pairs' values of column 0 (one cache
 /// line of 8 doubles), then of column 1, and so on. The pair loop loads and stores eight
 /// pairs' values of a column as one vector, and walks the history as one stream of tiles
-/// rather than ten streams of columns (at 100 000 grains 0.82-0.87 of the loop's time:
-/// bench/RESULTS.md at 0bf460c, "Issue 6, twelfth pass"). The list is padded to whole tiles with zero
-/// histories.
+/// rather than ten streams of columns (at 100 000 grains 0.82-0.87 of the loop's time,
+/// measured at 0bf460c: `git show 0bf460c:bench/RESULTS.md`). The list is padded to whole
+/// tiles with zero histories.
 class HistoryColumns {
 public:
     static constexpr int kColumns = 10;       ///< sx sy sz Mx My Mz nx ny nz age
@@ -242,7 +242,7 @@ private:
     /// The buffers the last build or partition replaced, kept for the next one to fill and
     /// swap in: a fresh allocation of the list's size (46 MB of history at 100 000 grains)
     /// is mapped anew by the system and page-faulted in as it is zeroed, which on a ringing
-    /// 100 000 ball took 13 % of the step (bench/RESULTS.md at 0bf460c, thirteenth pass).
+    /// 100 000 ball took 13 % of the step (measured at 0bf460c).
     std::vector<std::uint32_t> m_spare_pi, m_spare_pj;
     std::vector<std::uint64_t> m_spare_key;
     HistoryColumns m_spare_hist;

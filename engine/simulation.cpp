@@ -38,7 +38,7 @@ void Simulation::check_time_step() const {
         m << "time step " << dt << " is above the stability limit " << lim
           << " of the contact stiffness k_n = " << contact.k_n
           << " (smallest pair at the overlap limit " << guards.max_overlap
-          << " of its radius); use dt <= " << lim;
+          << " of its radius); the step must be at most " << lim;
         throw std::invalid_argument(m.str());
     }
 }

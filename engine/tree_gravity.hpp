@@ -38,8 +38,8 @@
 ///   to its double total. The rounding is 5e-7 of a force rms even with one group spanning
 ///   a whole 3000-point ball (its worst case; tests/unit_tree_gravity.cpp), far below the
 ///   expansion's 4e-4 at the default theta; the float lanes (twice as many per vector,
-///   with a cheaper divider) make the sums about twice as fast (bench/RESULTS.md, "Issue
-///   6, tenth pass"). Direct summation stays in double.
+///   with a cheaper divider) make the sums about twice as fast (measured at
+///   0bf460c: `git show 0bf460c:bench/RESULTS.md`). Direct summation stays in double.
 /// - The build is serial and deterministic; the walks run in parallel over groups, each
 ///   writing only its own particles' forces.
 /// Inactive slots are not in the tree and get zero force.

@@ -62,6 +62,29 @@ State scene_cloud(const Scene& s) {
 
 std::string run_id(const Scene& s) { return text_hash(to_json(s).dump() + "|model " + kModelVersion); }
 
+namespace {
+
+/// The engine refuses a step above the explicit stability limit of its contacts (checked at
+/// the default guard when a Simulation is made, then at time.max_overlap); said here first,
+/// in the scene's terms: the step is set by time.steps_per_contact, and strong damping
+/// (a small contact.restitution), stiff rolling springs or a large overlap limit lower the
+/// limit.
+void require_stable_step(const Scene& s, const State& st, const ContactParams& cp, double dt,
+                         const char* stage) {
+    const double lim = stable_time_step(st, cp, std::max(s.time.max_overlap, Guards{}.max_overlap));
+    if (dt <= lim) return;
+    std::ostringstream m;
+    m.precision(6);
+    m << stage << ": time.steps_per_contact = " << s.time.steps_per_contact << " gives a time step of "
+      << dt << ", above the stability limit " << lim << " of these contacts (contact.restitution "
+      << s.contact.restitution << ", contact.mu_r " << cp.mu_r << ", contact.eta_r " << cp.eta_r
+      << ", time.max_overlap " << s.time.max_overlap << "); time.steps_per_contact "
+      << std::ceil(s.time.steps_per_contact * dt / lim) << " or more is stable";
+    throw std::invalid_argument(m.str());
+}
+
+} // namespace
+
 State obtain_packing(const Scene& s, const std::string& dir, PackingReport& report, bool quiet) {
     const std::string key = packing_key(s);
     const std::string path = dir + "/packing-" + key + ".h5";
@@ -96,6 +119,7 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
     cs.sigma_yy = 0.0;
     const ContactParams cp = calibrated_contact(cloud, cs);
     const double dt = calibrated_time_step(cloud, cp, cs);
+    require_stable_step(s, cloud, cp, dt, "the packing's preparation");
     PreparationParams pp;
     pp.collapse_time = s.preparation.collapse_time;
     pp.drag = s.preparation.drag;
@@ -194,6 +218,7 @@ RunSetup setup_run(const Scene& s, State st) {
                    contact_tensile_strength(s.cohesion.interface, th, phi),
                    contact_tensile_strength(s.cohesion.core, th, phi)};
     double dt = calibrated_time_step(st, cp, cs);
+    require_stable_step(s, st, cp, dt, "the spin-up");
     const int every = gravity_every(s, dt);
     RunSetup out;
     out.spin.omega0 = start_spin(s);

@@ -502,6 +502,32 @@ int rubble_exit(const std::string& args, const std::string& log) {
 
 } // namespace
 
+TEST(RunSetup, AStepAboveTheStabilityLimitNamesTheSceneKeyAndAStableValue) {
+    Threads threads(1);
+    Scene scene = small_scene();
+    // stiff, strongly damped rolling springs: 10 steps a contact is not stable for them
+    scene.contact.mu_r = 10.0;
+    scene.contact.eta_r = 10.0;
+    scene.time.steps_per_contact = 10.0;
+    PackingReport rep;
+    const State packing = obtain_packing(scene, shared_packings(), rep, true);
+    std::string why;
+    try {
+        setup_run(scene, packing);
+        ADD_FAILURE() << "an unstable step was accepted";
+    } catch (const std::invalid_argument& e) {
+        why = e.what();
+    }
+    EXPECT_NE(why.find("the spin-up: time.steps_per_contact = 10 gives a time step of"), std::string::npos) << why;
+    EXPECT_NE(why.find("contact.mu_r 10"), std::string::npos) << why;
+    const std::size_t at = why.find("time.steps_per_contact ", why.find("stability limit"));
+    ASSERT_NE(at, std::string::npos) << why;
+    const double advised = std::stod(why.substr(at + std::string("time.steps_per_contact ").size()));
+    EXPECT_GT(advised, 10.0) << why;
+    scene.time.steps_per_contact = advised; // the advice holds
+    EXPECT_NO_THROW(setup_run(scene, packing));
+}
+
 TEST(RunCommand, UnknownRubbleIsaIsAnErrorNamingTheVariableAndItsValue) {
     const std::string base = fresh_dir("rubble_isa");
     fs::create_directories(base);

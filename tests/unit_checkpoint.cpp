@@ -448,7 +448,7 @@ TEST(CheckpointFiles, TruncatedAlteredAndForeignFilesAreRefused) {
     put_file_bytes(flipped, bytes);
     flip_dataset_bit(flipped, "state/x");
     expect_refused(flipped, "damaged: checksum of the file");
-    for (const std::size_t at : {std::size_t(3), std::size_t(17), std::size_t(30)}) {
+    for (const std::size_t at : {std::size_t(3), std::size_t(17), std::size_t(30), std::size_t(279), std::size_t(511)}) {
         std::string b = bytes;
         b[at] = char(b[at] ^ 0x10);
         const std::string path = dir + "/seal-" + std::to_string(at) + ".h5";

@@ -3,6 +3,7 @@
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
+#include <sqlite3.h>
 
 #include <sys/wait.h>
 #include <unistd.h>
@@ -148,9 +149,9 @@ const std::vector<std::string> kTables = {"sweeps",  "runs",  "sweep_runs",
 TEST(DatabaseSchema, NewFileGetsEveryTableTheViewAndTheCurrentVersion) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    EXPECT_EQ(db.schema_version(), 3);
+    EXPECT_EQ(db.schema_version(), 4);
     EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
-    EXPECT_EQ(scalar(db, "PRAGMA user_version"), 3);
+    EXPECT_EQ(scalar(db, "PRAGMA user_version"), 4);
     for (const auto& t : kTables)
         EXPECT_EQ(count(db, "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = '" +
                                 t + "'"),
@@ -162,6 +163,41 @@ TEST(DatabaseSchema, NewFileGetsEveryTableTheViewAndTheCurrentVersion) {
     EXPECT_EQ(count(db, "SELECT count(*) FROM sqlite_master WHERE type = 'view' AND name = "
                         "'critical_spin_stats'"),
               1);
+}
+
+TEST(DatabaseSchema, ResultsAndHoldsRefuseAValueOfTheWrongType) {
+    TempDir tmp;
+    const std::string path = tmp.file("a.db");
+    { Database db(path); }
+    sqlite3* c = nullptr;
+    ASSERT_EQ(sqlite3_open(path.c_str(), &c), SQLITE_OK);
+    auto exec = [&](const std::string& sql) {
+        char* err = nullptr;
+        const int rc = sqlite3_exec(c, sql.c_str(), nullptr, nullptr, &err);
+        const std::string msg = err ? err : "";
+        sqlite3_free(err);
+        return std::pair{rc, msg};
+    };
+    ASSERT_EQ(exec("INSERT INTO runs (run_id, scene, run_dir, core_radius, shell_cohesion, "
+                   "interface_cohesion, core_cohesion, particles, created) "
+                   "VALUES ('a', '{}', 'runs/a', 0, 0.1, 0.1, 0.1, 300, 0)")
+                  .first,
+              SQLITE_OK);
+    // a number as text that is a number is stored as the number; anything else is refused
+    EXPECT_EQ(exec("INSERT INTO results (run_id, critical_spin, result, recorded) "
+                   "VALUES ('a', '1.25', '{}', 0)")
+                  .first,
+              SQLITE_OK);
+    EXPECT_EQ(exec("DELETE FROM results").first, SQLITE_OK);
+    const auto [rc, msg] = exec("INSERT INTO results (run_id, critical_spin, result, recorded) "
+                                "VALUES ('a', 'abc', '{}', 0)");
+    EXPECT_EQ(rc, SQLITE_CONSTRAINT) << msg;
+    EXPECT_NE(msg.find("results.critical_spin"), std::string::npos) << msg;
+    const auto [rc2, msg2] = exec("INSERT INTO holds (run_id, hold, measured_spin, contacts) "
+                                  "VALUES ('a', 0, 1.0, 2.5)");
+    EXPECT_EQ(rc2, SQLITE_CONSTRAINT) << msg2;
+    EXPECT_NE(msg2.find("holds.contacts"), std::string::npos) << msg2;
+    sqlite3_close(c);
 }
 
 TEST(DatabaseSchema, FileIsInWalMode) {

@@ -31,7 +31,7 @@ ROOT = os.path.dirname(os.path.dirname(HERE))
 
 def run(rubble, scene, out, packings, extra=()):
     cmd = [rubble, "run", scene, "--out", out, "--packings", packings, "--threads", "1",
-           "--quiet", "--checkpoint-minutes", "0", "--checkpoint-steps", "1780", *extra]
+           "--checkpoint-minutes", "0", "--checkpoint-steps", "1780", *extra]
     p = subprocess.run(cmd, capture_output=True, text=True)
     return p.returncode, p.stdout, p.stderr
 
