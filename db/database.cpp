@@ -13,6 +13,7 @@
 #include <limits>
 #include <set>
 #include <thread>
+#include <type_traits>
 #include <utility>
 
 namespace rubble {
@@ -1045,7 +1046,7 @@ bool Database::heartbeat(const std::string& run_id, const std::string& worker,
 }
 
 void Database::finish_run(const std::string& run_id, const std::string& worker,
-                          const nlohmann::json& result, const std::vector<HoldRow>& holds) {
+                          const nlohmann::json& result, const std::vector<HoldRecord>& holds) {
     const Impl& d = *m_impl;
     const std::string what = "recording the result of run " + run_id;
     if (!result.is_object())
@@ -1094,31 +1095,24 @@ void Database::finish_run(const std::string& run_id, const std::string& worker,
         s.bind(1, run_id).run();
     }
     {
-        Stmt s(d,
-               "INSERT INTO holds (run_id, hold, time, imposed_spin, measured_spin, a1, a2, a3, "
-               "eps, mass_fraction, fragments, kinetic, elastic, gravitational, max_overlap, "
-               "contacts) VALUES (?1, ?2, ?3, ?4, ?5, ?6, ?7, ?8, ?9, ?10, ?11, ?12, ?13, ?14, "
-               "?15, ?16)",
-               what + ": holds");
-        for (const HoldRow& h : holds) {
+        std::string hold_cols = "run_id", hold_params = "?1";
+        for_each_hold_column([&](std::size_t k, const char* name, auto) {
+            hold_cols += std::string(", ") + name;
+            hold_params += ", ?" + std::to_string(k + 2);
+        });
+        const std::string hold_sql = "INSERT INTO holds (" + hold_cols + ") VALUES (" + hold_params + ")";
+        Stmt s(d, hold_sql.c_str(), what + ": holds");
+        for (const HoldRecord& h : holds) {
             sqlite3_reset(s.handle());
-            s.bind(1, run_id)
-                .bind(2, h.hold)
-                .bind(3, h.time)
-                .bind(4, h.imposed_spin)
-                .bind(5, h.measured_spin)
-                .bind(6, h.a1)
-                .bind(7, h.a2)
-                .bind(8, h.a3)
-                .bind(9, h.eps)
-                .bind(10, h.mass_fraction)
-                .bind(11, h.fragments)
-                .bind(12, h.kinetic)
-                .bind(13, h.elastic)
-                .bind(14, h.gravitational)
-                .bind(15, h.max_overlap)
-                .bind(16, h.contacts)
-                .run();
+            s.bind(1, run_id);
+            for_each_hold_column([&](std::size_t k, const char*, auto member) {
+                using M = std::remove_reference_t<decltype(h.*member)>;
+                if constexpr (std::is_integral_v<M>)
+                    s.bind(int(k) + 2, static_cast<std::int64_t>(h.*member));
+                else
+                    s.bind(int(k) + 2, h.*member);
+            });
+            s.run();
         }
     }
     {
@@ -1238,31 +1232,22 @@ std::optional<nlohmann::json> Database::result(const std::string& run_id) const 
     }
 }
 
-std::vector<HoldRow> Database::holds(const std::string& run_id) const {
-    Stmt s(*m_impl,
-           "SELECT hold, time, imposed_spin, measured_spin, a1, a2, a3, eps, mass_fraction, "
-           "fragments, kinetic, elastic, gravitational, max_overlap, contacts FROM holds "
-           "WHERE run_id = ?1 ORDER BY hold",
-           "reading the holds of run " + run_id);
+std::vector<HoldRecord> Database::holds(const std::string& run_id) const {
+    std::string cols;
+    for_each_hold_column([&](std::size_t k, const char* name, auto) { cols += (k ? ", " : "") + std::string(name); });
+    const std::string sql = "SELECT " + cols + " FROM holds WHERE run_id = ?1 ORDER BY hold";
+    Stmt s(*m_impl, sql.c_str(), "reading the holds of run " + run_id);
     s.bind(1, run_id);
-    std::vector<HoldRow> out;
+    std::vector<HoldRecord> out;
     while (s.step()) {
-        HoldRow h;
-        h.hold = s.integer(0);
-        h.time = s.real(1);
-        h.imposed_spin = s.real(2);
-        h.measured_spin = s.real(3);
-        h.a1 = s.real(4);
-        h.a2 = s.real(5);
-        h.a3 = s.real(6);
-        h.eps = s.real(7);
-        h.mass_fraction = s.real(8);
-        h.fragments = s.int64(9);
-        h.kinetic = s.real(10);
-        h.elastic = s.real(11);
-        h.gravitational = s.real(12);
-        h.max_overlap = s.real(13);
-        h.contacts = s.int64(14);
+        HoldRecord h;
+        for_each_hold_column([&](std::size_t k, const char*, auto member) {
+            using M = std::remove_reference_t<decltype(h.*member)>;
+            if constexpr (std::is_integral_v<M>)
+                h.*member = static_cast<M>(s.int64(int(k)));
+            else
+                h.*member = s.real(int(k));
+        });
         out.push_back(h);
     }
     return out;

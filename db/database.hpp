@@ -7,6 +7,8 @@
 /// with a busy timeout, and every write is one BEGIN IMMEDIATE transaction, so any number
 /// of workers may claim and finish runs of the same file at once.
 
+#include "engine/hold_record.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <cstdint>
@@ -71,25 +73,6 @@ struct Claim {
     int attempts = 0;       ///< claims of this run so far, this one included
 };
 
-/// One row of the per-hold time series; mirrors engine HoldRecord (engine/measure.hpp)
-/// without depending on the engine.
-struct HoldRow {
-    int hold = 0;               ///< hold number
-    double time = 0.0;          ///< t at the end of the hold [1/sqrt(pi rho G)]
-    double imposed_spin = 0.0;  ///< imposed staircase spin [sqrt(pi rho G)]
-    double measured_spin = 0.0; ///< omega_z of the main body [sqrt(pi rho G)]
-    double a1 = 0.0;            ///< DEEVE a_1 [R]
-    double a2 = 0.0;            ///< DEEVE a_2 [R]
-    double a3 = 0.0;            ///< DEEVE a_3 [R]
-    double eps = 0.0;           ///< ellipticity 1 - (q_2 + q_3) / 2
-    double mass_fraction = 0.0; ///< main body mass over the initial total mass
-    std::int64_t fragments = 0; ///< components other than the main body
-    double kinetic = 0.0;       ///< kinetic energy [rho R^5 pi rho G]
-    double elastic = 0.0;       ///< Hertz elastic plus cohesive potential energy [rho R^5 pi rho G]
-    double gravitational = 0.0; ///< gravitational energy [rho R^5 pi rho G]
-    double max_overlap = 0.0;   ///< largest xi / min(r_i, r_j)
-    std::int64_t contacts = 0;  ///< closed contacts
-};
 
 /// Where one run of a sweep stands.
 struct RunStatus {
@@ -193,7 +176,7 @@ public:
     /// are deterministic; collecting from run directories holds no lease). A result whose
     /// run_id differs from run_id is an error.
     void finish_run(const std::string& run_id, const std::string& worker,
-                    const nlohmann::json& result, const std::vector<HoldRow>& holds);
+                    const nlohmann::json& result, const std::vector<HoldRecord>& holds);
     /// Marks the run failed with its error text and clears the lease, if `worker` holds it;
     /// false (nothing changed) if it does not.
     bool fail_run(const std::string& run_id, const std::string& worker,
@@ -217,7 +200,7 @@ public:
     /// The recorded result.json of a run, if it has a results row.
     std::optional<nlohmann::json> result(const std::string& run_id) const;
     /// The per-hold time series of a run, ordered by hold (empty if none recorded).
-    std::vector<HoldRow> holds(const std::string& run_id) const;
+    std::vector<HoldRecord> holds(const std::string& run_id) const;
     /// The critical_spins view for one sweep, ordered by core_radius, core_cohesion (then
     /// interface_cohesion, shell_cohesion, run_id).
     QueryResult critical_spins(const std::string& sweep) const;

@@ -90,7 +90,9 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     v("neighbors/key", nl.key);
     // stored as rows of (s, M, n, age), as before the list held them as columns
     std::vector<History> hist = nl.hist.rows();
-    v.columns("neighbors/hist", hist, &History::s, &History::M, &History::n, &History::age);
+    v.columns("neighbors/hist", hist, Column<History, Vec3>{"s", &History::s},
+              Column<History, Vec3>{"M", &History::M}, Column<History, Vec3>{"n", &History::n},
+              Column<History, double>{"age", &History::age});
     if constexpr (V::kLoads) nl.hist.assign_rows(hist);
     v("neighbors/x_ref", nl.x_ref);
     v("neighbors/builds", nl.builds);
@@ -118,43 +120,26 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     v("spinup/escaped", sp.escaped);
     v("spinup/finished", sp.finished);
     v("spinup/stop_reason", sp.stop_reason);
-    v.columns("spinup/holds", sp.holds, &HoldRecord::hold, &HoldRecord::time,
-              &HoldRecord::imposed_spin, &HoldRecord::measured_spin, &HoldRecord::a1,
-              &HoldRecord::a2, &HoldRecord::a3, &HoldRecord::eps, &HoldRecord::mass_fraction,
-              &HoldRecord::fragments, &HoldRecord::kinetic, &HoldRecord::elastic,
-              &HoldRecord::gravitational, &HoldRecord::max_overlap, &HoldRecord::contacts);
-}
-
-// Column names of composite arrays, for the file layout.
-const char* const kHistColumns[] = {"s", "M", "n", "age"};
-const char* const kHoldColumns[] = {"hold",    "time",          "imposed_spin", "measured_spin",
-                                    "a1",      "a2",            "a3",           "eps",
-                                    "mass_fraction", "fragments", "kinetic",    "elastic",
-                                    "gravitational", "max_overlap", "contacts"};
-template <class T> const char* const* column_names() {
-    if constexpr (std::is_same_v<T, History>) return kHistColumns;
-    else return kHoldColumns;
+    std::apply([&](const auto&... col) { v.columns("spinup/holds", sp.holds, col...); }, kHoldColumns);
 }
 
 /// Visits composite arrays as one column per member, through the visitor's own operator().
 template <class Self> struct ColumnSupport {
     template <class T, class... M>
-    void columns(const std::string& base, std::vector<T>& rows, M T::*... members) {
+    void columns(const std::string& base, std::vector<T>& rows, const Column<T, M>&... cols) {
         Self& self = static_cast<Self&>(*this);
-        const char* const* names = column_names<T>();
-        std::size_t k = 0;
-        auto one = [&](auto member) {
-            using F = std::remove_reference_t<decltype(std::declval<T&>().*member)>;
+        auto one = [&](const auto& c) {
+            using F = std::remove_reference_t<decltype(std::declval<T&>().*c.member)>;
             std::vector<F> col;
             col.reserve(rows.size());
-            for (const T& r : rows) col.push_back(r.*member);
-            self(base + "/" + names[k++], col);
+            for (const T& r : rows) col.push_back(r.*c.member);
+            self(base + "/" + c.name, col);
             if constexpr (Self::kLoads) {
                 rows.resize(col.size());
-                for (std::size_t i = 0; i < col.size(); ++i) rows[i].*member = col[i];
+                for (std::size_t i = 0; i < col.size(); ++i) rows[i].*c.member = col[i];
             }
         };
-        (one(members), ...);
+        (one(cols), ...);
     }
 };
 

@@ -2,6 +2,7 @@
 /// The measurements of docs/model.md section 9 (main body, spin, DEEVE shape, fragments,
 /// escape test of section 6, critical spin from the hold series) as pure functions.
 
+#include "engine/hold_record.hpp"
 #include "engine/simulation.hpp"
 #include "engine/state.hpp"
 
@@ -82,28 +83,6 @@ BodyCensus census(const Simulation& sim, double total_mass, double bulk_density 
 std::vector<std::uint32_t> escaping_slots(const State& s, const BodyMeasure& main,
                                           double removal_radius, double G);
 
-/// What is recorded at the end of every hold (docs/model.md section 9, per hold).
-struct HoldRecord {
-    int hold = 0;               ///< hold number
-    double time = 0.0;          ///< t at the end of the hold [1/sqrt(pi rho G)]
-    double imposed_spin = 0.0;  ///< omega_0 + (increments so far) d_omega [sqrt(pi rho G)]
-    double measured_spin = 0.0; ///< omega_z of the main body, averaged over the second half of the
-                                ///< hold [sqrt(pi rho G)]
-    double a1 = 0.0;            ///< DEEVE a_1 [R]
-    double a2 = 0.0;            ///< DEEVE a_2 [R]
-    double a3 = 0.0;            ///< DEEVE a_3 [R]
-    double eps = 0.0;           ///< ellipticity 1 - (q_2 + q_3) / 2
-    double mass_fraction = 0.0; ///< main body mass over the initial total mass
-    std::size_t fragments = 0;  ///< components other than the main body
-    double kinetic = 0.0;       ///< kinetic energy, translation plus spin [rho R^5 pi rho G]
-    /// Contact potential energy: Hertz elastic plus the cohesive potential (-F_c xi per closed
-    /// contact, negative), Energies::elastic + Energies::cohesive, so that kinetic + elastic
-    /// + gravitational is the total energy with cohesion on [rho R^5 pi rho G]
-    double elastic = 0.0;
-    double gravitational = 0.0; ///< gravitational energy [rho R^5 pi rho G]
-    double max_overlap = 0.0;   ///< largest xi / min(r_i, r_j)
-    std::size_t contacts = 0;   ///< closed contacts
-};
 
 /// When a hold counts as failed (docs/model.md section 9: critical spin).
 ///

@@ -26,7 +26,7 @@ const rubble::Database& database() {
             {"failure_mode", "lag"},   {"critical_spin", 0.5},  {"critical_hold", 1},
             {"eps_at_critical", 0.01}, {"failure_hold", 2},     {"holds", 3},
             {"state_digest", "00"},    {"model_version", "0"},  {"final_mass_fraction", 0.9}};
-        std::vector<rubble::HoldRow> holds(3);
+        std::vector<rubble::HoldRecord> holds(3);
         for (int h = 0; h < 3; ++h) {
             holds[h].hold = h;
             holds[h].measured_spin = 0.25 * h;

@@ -10,6 +10,8 @@
 #include <set>
 #include <sstream>
 #include <stdexcept>
+#include <string_view>
+#include <type_traits>
 
 namespace rubble {
 
@@ -37,47 +39,65 @@ double cell_number(const std::string& c, const std::string& path, int line, bool
 
 } // namespace
 
-std::vector<HoldRow> read_holds_csv(const std::string& path) {
-    std::vector<HoldRow> rows;
+std::string holds_csv_header() {
+    std::string h;
+    for_each_hold_column([&](std::size_t k, const char* name, auto) { h += (k ? "," : "") + std::string(name); });
+    return h;
+}
+
+namespace {
+
+std::vector<std::string> csv_cells(const std::string& line) {
+    std::vector<std::string> cells;
+    std::stringstream ss(line);
+    for (std::string c; std::getline(ss, c, ',');) cells.push_back(c);
+    if (!line.empty() && line.back() == ',') cells.emplace_back();
+    return cells;
+}
+
+} // namespace
+
+std::vector<HoldRecord> read_holds_csv(const std::string& path) {
+    std::vector<HoldRecord> rows;
     std::ifstream in(path);
     if (!in)
         throw std::runtime_error(path + ": cannot be read");
     std::string line;
-    if (!std::getline(in, line) || line != kHoldsCsvHeader)
-        throw std::runtime_error(path + ": line 1: not the header of holds.csv: '" + line + "'");
+    if (!std::getline(in, line))
+        throw std::runtime_error(path + ": empty (no header)");
+    // the header: where each column of the list is
+    const std::vector<std::string> header = csv_cells(line);
+    std::vector<std::size_t> at(kHoldColumnCount);
+    for_each_hold_column([&](std::size_t k, const char* name, auto) {
+        const auto n = std::count(header.begin(), header.end(), name);
+        if (n != 1)
+            throw std::runtime_error(path + ": line 1: column " + name +
+                                     (n == 0 ? " missing" : " named twice") + " in the header '" + line + "'");
+        at[k] = std::size_t(std::find(header.begin(), header.end(), name) - header.begin());
+    });
+    if (header.size() != kHoldColumnCount)
+        throw std::runtime_error(path + ": line 1: " + std::to_string(header.size()) + " columns, not the " +
+                                 std::to_string(kHoldColumnCount) + " of holds.csv: '" + line + "'");
     int number = 1;
     while (std::getline(in, line)) {
         ++number;
-        std::vector<std::string> cells;
-        std::stringstream ss(line);
-        for (std::string c; std::getline(ss, c, ',');) cells.push_back(c);
-        if (!line.empty() && line.back() == ',') cells.emplace_back();
-        if (cells.size() != 15)
-            throw std::runtime_error(path + ": line " + std::to_string(number) +
-                                     ": a row without 15 columns: '" + line + "'");
-        std::vector<double> v;
-        for (std::size_t k = 0; k < cells.size(); ++k)
-            v.push_back(cell_number(cells[k], path, number, k == 0 || k == 9 || k == 14));
-        HoldRow h;
-        if (v[0] != double(rows.size())) // compared as read: an int may not hold the cell
-            throw std::runtime_error(path + ": line " + std::to_string(number) + ": hold " +
-                                     cells[0] + " where hold " + std::to_string(rows.size()) +
-                                     " comes next");
-        h.hold = int(rows.size());
-        h.time = v[1];
-        h.imposed_spin = v[2];
-        h.measured_spin = v[3];
-        h.a1 = v[4];
-        h.a2 = v[5];
-        h.a3 = v[6];
-        h.eps = v[7];
-        h.mass_fraction = v[8];
-        h.fragments = std::int64_t(v[9]);
-        h.kinetic = v[10];
-        h.elastic = v[11];
-        h.gravitational = v[12];
-        h.max_overlap = v[13];
-        h.contacts = std::int64_t(v[14]);
+        const std::vector<std::string> cells = csv_cells(line);
+        if (cells.size() != kHoldColumnCount)
+            throw std::runtime_error(path + ": line " + std::to_string(number) + ": a row without " +
+                                     std::to_string(kHoldColumnCount) + " columns: '" + line + "'");
+        HoldRecord h;
+        for_each_hold_column([&](std::size_t k, const char* name, auto member) {
+            using M = std::remove_reference_t<decltype(h.*member)>;
+            const std::string& c = cells[at[k]];
+            const double v = cell_number(c, path, number, std::is_integral_v<M>);
+            if (std::is_integral_v<M> && v < 0)
+                throw std::runtime_error(path + ": line " + std::to_string(number) + ": " + name +
+                                         " is a count, not '" + c + "'");
+            if (std::string_view(name) == "hold" && v != double(rows.size()))
+                throw std::runtime_error(path + ": line " + std::to_string(number) + ": hold " + c +
+                                         " where hold " + std::to_string(rows.size()) + " comes next");
+            h.*member = static_cast<M>(v);
+        });
         rows.push_back(h);
     }
     if (rows.empty())
@@ -85,7 +105,7 @@ std::vector<HoldRow> read_holds_csv(const std::string& path) {
     return rows;
 }
 
-void check_result(const nlohmann::json& result, const std::vector<HoldRow>& holds,
+void check_result(const nlohmann::json& result, const std::vector<HoldRecord>& holds,
                   const std::string& path) {
     auto need = [&](const char* key, auto is, const char* what) -> const nlohmann::json& {
         const auto it = result.find(key);
@@ -118,7 +138,7 @@ void check_result(const nlohmann::json& result, const std::vector<HoldRow>& hold
         throw std::runtime_error(path + ": critical_hold: " + std::to_string(critical) +
                                  " is not one of the " + std::to_string(holds.size()) + " holds");
     // holds.csv keeps 10 significant digits
-    const HoldRow& h = holds[std::size_t(critical)];
+    const HoldRecord& h = holds[std::size_t(critical)];
     auto close = [](double a, double b) { return std::abs(a - b) <= 1e-9 * std::max(1.0, std::abs(b)); };
     if (!close(spin, h.measured_spin) || !close(eps, h.eps))
         throw std::runtime_error(path + ": critical_spin / eps_at_critical do not match hold " +

@@ -10,22 +10,21 @@
 
 namespace rubble {
 
-/// The header line of holds.csv (the writer, pipeline/run.cpp, and the reader share it).
-inline constexpr const char* kHoldsCsvHeader =
-    "hold,time,imposed_spin,measured_spin,a1,a2,a3,eps,mass_fraction,fragments,kinetic,"
-    "elastic,gravitational,max_overlap,contacts";
+/// The header line of holds.csv: the names of kHoldColumns, in order (as the writer,
+/// pipeline/run.cpp, writes it).
+std::string holds_csv_header();
 
-/// A run directory's holds.csv as database rows, read strictly: the header as written, 15
-/// cells a row each of which is a whole finite number (integers where the column is one),
-/// the holds numbered 0, 1, ... without gaps, at least one row. Throws naming the file, the
-/// line and the cell.
-std::vector<HoldRow> read_holds_csv(const std::string& path);
+/// A run directory's holds.csv as hold records, read strictly and by the header's names:
+/// every column of kHoldColumns named once and no other, as many cells a row, each a whole
+/// finite number (a non-negative integer where the column is one), the holds numbered
+/// 0, 1, ... without gaps, at least one row. Throws naming the file, the line and the cell.
+std::vector<HoldRecord> read_holds_csv(const std::string& path);
 
 /// Checks that a completed result.json is whole and agrees with its holds before it is
 /// recorded: the fields the database and the report read are there with their types, its
 /// `holds` count is the number of rows, and its critical hold is one of them with that
 /// hold's measured spin and ellipticity. Throws naming the file and the field.
-void check_result(const nlohmann::json& result, const std::vector<HoldRow>& holds,
+void check_result(const nlohmann::json& result, const std::vector<HoldRecord>& holds,
                   const std::string& path);
 
 /// What one collection did.
@@ -50,7 +49,7 @@ struct RunDirectory {
     };
     Kind kind = Kind::Unfinished;
     nlohmann::json result;      ///< result.json (Completed, Error)
-    std::vector<HoldRow> holds; ///< holds.csv (Completed)
+    std::vector<HoldRecord> holds; ///< holds.csv (Completed)
     std::string failure;        ///< what failed (Error, TaskFailure)
 };
 

@@ -233,7 +233,7 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
             json h = {{"hold", json::array()},          {"time", json::array()},
                       {"imposed_spin", json::array()},  {"measured_spin", json::array()},
                       {"mass_fraction", json::array()}, {"eps", json::array()}};
-            for (const HoldRow& x : db.holds(id)) {
+            for (const HoldRecord& x : db.holds(id)) {
                 h["hold"].push_back(x.hold);
                 h["time"].push_back(x.time);
                 h["imposed_spin"].push_back(x.imposed_spin);

@@ -259,12 +259,11 @@ namespace {
 std::string holds_csv(const std::vector<HoldRecord>& holds) {
     std::ostringstream o;
     o.precision(10);
-    o << kHoldsCsvHeader << '\n';
-    for (const HoldRecord& h : holds)
-        o << h.hold << ',' << h.time << ',' << h.imposed_spin << ',' << h.measured_spin << ','
-          << h.a1 << ',' << h.a2 << ',' << h.a3 << ',' << h.eps << ',' << h.mass_fraction << ','
-          << h.fragments << ',' << h.kinetic << ',' << h.elastic << ',' << h.gravitational << ','
-          << h.max_overlap << ',' << h.contacts << '\n';
+    o << holds_csv_header() << '\n';
+    for (const HoldRecord& h : holds) {
+        for_each_hold_column([&](std::size_t k, const char*, auto member) { o << (k ? "," : "") << h.*member; });
+        o << '\n';
+    }
     return o.str();
 }
 
@@ -272,26 +271,11 @@ void write_holds_h5(const std::string& path, const std::vector<HoldRecord>& hold
     const std::string tmp = path + ".tmp";
     {
         H5File f(tmp, H5File::Mode::Create);
-        auto col = [&](const char* name, auto get) {
+        for_each_hold_column([&](std::size_t, const char* name, auto member) {
             std::vector<double> v;
-            for (const HoldRecord& h : holds) v.push_back(double(get(h)));
+            for (const HoldRecord& h : holds) v.push_back(double(h.*member));
             f.write(std::string("holds/") + name, v);
-        };
-        col("hold", [](const HoldRecord& h) { return h.hold; });
-        col("time", [](const HoldRecord& h) { return h.time; });
-        col("imposed_spin", [](const HoldRecord& h) { return h.imposed_spin; });
-        col("measured_spin", [](const HoldRecord& h) { return h.measured_spin; });
-        col("a1", [](const HoldRecord& h) { return h.a1; });
-        col("a2", [](const HoldRecord& h) { return h.a2; });
-        col("a3", [](const HoldRecord& h) { return h.a3; });
-        col("eps", [](const HoldRecord& h) { return h.eps; });
-        col("mass_fraction", [](const HoldRecord& h) { return h.mass_fraction; });
-        col("fragments", [](const HoldRecord& h) { return h.fragments; });
-        col("kinetic", [](const HoldRecord& h) { return h.kinetic; });
-        col("elastic", [](const HoldRecord& h) { return h.elastic; });
-        col("gravitational", [](const HoldRecord& h) { return h.gravitational; });
-        col("max_overlap", [](const HoldRecord& h) { return h.max_overlap; });
-        col("contacts", [](const HoldRecord& h) { return h.contacts; });
+        });
         f.flush();
     }
     sync_path(tmp);

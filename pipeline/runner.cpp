@@ -335,7 +335,7 @@ int run_sweep(const RunnerOptions& o) {
             const std::string& id = w.claim.run_id;
             if (code == 0) {
                 nlohmann::json result;
-                std::vector<HoldRow> holds;
+                std::vector<HoldRecord> holds;
                 bool readable = false;
                 try {
                     result = nlohmann::json::parse(read_file(w.claim.run_dir + "/result.json"));

@@ -427,9 +427,9 @@ protected:
                     {"state_digest", rep_run_id(p, k) + "-digest"},
                     {"scene",
                      {{"spinup", {{"hold_time", 0.4}}}, {"contact", {{"friction_angle", 35.0}}}}}};
-                std::vector<HoldRow> holds;
+                std::vector<HoldRecord> holds;
                 for (int h = 0; h < 6; ++h) {
-                    HoldRow x;
+                    HoldRecord x;
                     x.hold = h;
                     x.time = 0.4 * (h + 1);
                     x.imposed_spin = pt.spins[k] - 0.09 + 0.03 * h;

@@ -76,10 +76,10 @@ json result_of(const std::string& run_id, double critical_spin) {
                 {"packing", {{"key", "k"}}}};
 }
 
-std::vector<HoldRow> holds_of(int n) {
-    std::vector<HoldRow> h;
+std::vector<HoldRecord> holds_of(int n) {
+    std::vector<HoldRecord> h;
     for (int k = 0; k < n; ++k) {
-        HoldRow r;
+        HoldRecord r;
         r.hold = k;
         r.time = 1.95 * (k + 1);
         r.imposed_spin = 0.0055 * k;
@@ -198,6 +198,16 @@ TEST(DatabaseSchema, ResultsAndHoldsRefuseAValueOfTheWrongType) {
     EXPECT_EQ(rc2, SQLITE_CONSTRAINT) << msg2;
     EXPECT_NE(msg2.find("holds.contacts"), std::string::npos) << msg2;
     sqlite3_close(c);
+}
+
+TEST(DatabaseSchema, TheHoldsTableHasTheColumnsOfTheHoldRecordInOrder) {
+    TempDir tmp;
+    Database db(tmp.file("a.db"));
+    const QueryResult q = db.query("SELECT name FROM pragma_table_info('holds') ORDER BY cid");
+    std::vector<std::string> table, record{"run_id"};
+    for (const auto& row : q.rows) table.push_back(row[0].get<std::string>());
+    for_each_hold_column([&](std::size_t, const char* name, auto) { record.push_back(name); });
+    EXPECT_EQ(table, record);
 }
 
 TEST(DatabaseSchema, FileIsInWalMode) {

@@ -42,9 +42,9 @@ TEST(DatabaseRead, ResultAndHoldsComeBackAsRecorded) {
         {"status", "completed"},        {"run_id", "a"},     {"critical_spin", 1.25},
         {"critical_hold", 4},           {"failure_hold", 5}, {"eps_at_critical", 0.07},
         {"scene", {{"particles", 200}}}};
-    std::vector<HoldRow> holds;
+    std::vector<HoldRecord> holds;
     for (int k = 2; k >= 0; --k) { // recorded out of order: read back in hold order
-        HoldRow h;
+        HoldRecord h;
         h.hold = k;
         h.time = 0.4 * (k + 1);
         h.imposed_spin = 1.0 + 0.03 * k;
@@ -70,8 +70,8 @@ TEST(DatabaseRead, ResultAndHoldsComeBackAsRecorded) {
     const auto back = db.holds("a");
     ASSERT_EQ(back.size(), 3u);
     for (std::size_t k = 0; k < 3; ++k) {
-        const HoldRow& h = back[k];
-        const HoldRow& w = holds[2 - k];
+        const HoldRecord& h = back[k];
+        const HoldRecord& w = holds[2 - k];
         EXPECT_EQ(h.hold, int(k));
         EXPECT_EQ(h.time, w.time);
         EXPECT_EQ(h.imposed_spin, w.imposed_spin);

@@ -235,7 +235,7 @@ struct CollectFixture {
     std::string holds_csv(double spin) const {
         std::ostringstream o;
         o.precision(17);
-        o << kHoldsCsvHeader << "\n0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n"
+        o << holds_csv_header() << "\n0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n"
           << "1,1.2,1.02," << spin << ",1,1,1,0.02,1,0,0.1,0.01,-1,0.01,890\n";
         return o.str();
     }
@@ -296,7 +296,7 @@ TEST(Collect, UnreadableResultsAreNamedAndTheOtherRunsStillCollected) {
     f.write("bad_json", "result.json", "{\"status\": \"compl");
     f.write("other_run", "result.json", json{{"status", "completed"}, {"run_id", "zzzz"}}.dump());
     f.complete("bad_holds", 1.1);
-    f.write("bad_holds", "holds.csv", std::string(kHoldsCsvHeader) + "\n0,0.6,one,1,1,1,1,1,1,1,1,1,1,1,1\n");
+    f.write("bad_holds", "holds.csv", std::string(holds_csv_header()) + "\n0,0.6,one,1,1,1,1,1,1,1,1,1,1,1,1\n");
     f.complete("good", 1.2);
 
     const CollectReport rep = collect_results(f.db, {}, "collect:test");
@@ -318,7 +318,7 @@ TEST(Collect, BrokenRunDirectoriesAreReportedAndLeftForARerunNeverRecorded) {
                                           "text_spin", "bare", "wrong_spin", "gap", "good"};
     f.add(ids);
     for (const auto& id : ids) f.complete(id, 1.01);
-    const std::string header = std::string(kHoldsCsvHeader) + "\n";
+    const std::string header = std::string(holds_csv_header()) + "\n";
     // holds.csv cut at a row boundary: one of its two holds
     f.write("cut", "holds.csv", header + "0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n");
     f.write("header_only", "holds.csv", header);
@@ -350,6 +350,53 @@ TEST(Collect, BrokenRunDirectoriesAreReportedAndLeftForARerunNeverRecorded) {
     for (const auto& id : ids)
         EXPECT_EQ(f.status_of(id).status, id == "good" ? "done" : "pending") << id;
     EXPECT_EQ(f.db.query("SELECT count(*) FROM results").rows.at(0).at(0), 1);
+}
+
+TEST(Collect, HoldsCsvIsReadByItsHeadersNamesInAnyOrderAndAWrongHeaderIsNamed) {
+    rubble::test::TempDir tmp;
+    const std::string path = tmp.file("holds.csv");
+    // the writer's order, then the same columns reversed: the same records
+    const std::string row0 = "0,0.6,1,0.99,1.1,1.05,0.95,0.01,1,0,0.1,0.01,-1,0.01,900";
+    const std::string row1 = "1,1.2,1.02,1.01,1.1,1.05,0.95,0.02,0.98,3,0.1,0.01,-1,0.01,890";
+    auto reversed = [](const std::string& line) {
+        std::vector<std::string> c = rubble::test::csv_cells(line);
+        std::reverse(c.begin(), c.end());
+        std::string out;
+        for (std::size_t k = 0; k < c.size(); ++k) out += (k ? "," : "") + c[k];
+        return out;
+    };
+    rubble::test::put_file_bytes(path, holds_csv_header() + "\n" + row0 + "\n" + row1 + "\n");
+    const std::vector<HoldRecord> a = read_holds_csv(path);
+    rubble::test::put_file_bytes(path, reversed(holds_csv_header()) + "\n" + reversed(row0) + "\n" +
+                                           reversed(row1) + "\n");
+    const std::vector<HoldRecord> b = read_holds_csv(path);
+    ASSERT_EQ(a.size(), 2u);
+    ASSERT_EQ(b.size(), 2u);
+    for (std::size_t i = 0; i < 2; ++i) {
+        for_each_hold_column([&](std::size_t, const char* name, auto member) {
+            EXPECT_EQ(a[i].*member, b[i].*member) << name << " of hold " << i;
+        });
+    }
+    EXPECT_EQ(b[1].fragments, 3u);
+    EXPECT_EQ(b[1].contacts, 890u);
+    EXPECT_EQ(b[1].mass_fraction, 0.98);
+    // a column missing, named twice, or one more
+    std::string header = holds_csv_header();
+    auto refused = [&](const std::string& h, const std::string& why) {
+        rubble::test::put_file_bytes(path, h + "\n" + row0 + "\n");
+        try {
+            read_holds_csv(path);
+            ADD_FAILURE() << h << " was read";
+        } catch (const std::runtime_error& e) {
+            EXPECT_THAT(e.what(), HasSubstr(why)) << h;
+        }
+    };
+    refused(header.substr(0, header.rfind(',')) + ",contact", "column contacts missing");
+    refused(header.substr(0, header.rfind(',')) + ",eps", "column eps named twice");
+    refused(header + ",extra", "16 columns, not the 15 of holds.csv");
+    // a count that is negative
+    rubble::test::put_file_bytes(path, header + "\n0,0.6,1,0.99,1,1,1,0.01,1,-1,0.1,0.01,-1,0.01,900\n");
+    EXPECT_THROW(read_holds_csv(path), std::runtime_error);
 }
 
 TEST(Collect, RunUnderALiveLocalLeaseIsNotMarkedFailedFromItsDirectory) {
