@@ -15,14 +15,29 @@ namespace rubble {
 /// (0 shell-shell, 1 interface, 2 core-core).
 inline int region_pair(std::uint8_t a, std::uint8_t b) { return int(a) + int(b); }
 
+/// The grains' contact material before calibration: the one home of these constants'
+/// defaults (docs/model.md section 3 and 3.5). The scene's `contact` section is one
+/// (ContactSpec), calibration reads it (engine/calibration.hpp: stiffness from `overlap`,
+/// dashpot from `restitution`), and ContactParams takes the rest as they are.
+struct ContactMaterial {
+    double overlap = 0.002;      ///< typical central overlap over the mean radius (sets k_n)
+    double restitution = 0.5;    ///< at the surface escape speed, mean pair (sets gamma_n)
+    double mu = 0.5;             ///< sliding friction coefficient
+    double mu_r = 0.8;           ///< rolling friction coefficient (0 switches rolling off)
+    double eta_r = 0.3;          ///< rolling damping ratio
+    double kt_ratio = 2.0 / 7.0; ///< k_t over the tangent normal stiffness dF_e/dxi = 1.5 k_n sqrt(xi)
+
+    bool operator==(const ContactMaterial&) const = default; ///< every member equal
+};
+
 /// Parameters of the contact law (docs/model.md section 3).
 struct ContactParams {
     double k_n = 0.0;        ///< Hertz stiffness k_n [force / length^{3/2}]
     double gamma_n = 0.0;    ///< linear normal dashpot gamma_n [force / velocity]
-    double kt_ratio = 2.0 / 7.0; ///< k_t over the tangent normal stiffness dF_e/dxi = 1.5 k_n sqrt(xi)
-    double mu = 0.5;         ///< sliding friction coefficient
-    double mu_r = 0.8;       ///< rolling friction coefficient (0 switches rolling off)
-    double eta_r = 0.3;      ///< rolling damping ratio
+    double kt_ratio = ContactMaterial{}.kt_ratio; ///< ContactMaterial::kt_ratio
+    double mu = ContactMaterial{}.mu;             ///< ContactMaterial::mu
+    double mu_r = ContactMaterial{}.mu_r;         ///< ContactMaterial::mu_r (0 switches rolling off)
+    double eta_r = ContactMaterial{}.eta_r;       ///< ContactMaterial::eta_r
     std::array<double, 3> sigma_yy{0.0, 0.0, 0.0}; ///< contact tensile strength by region_pair [stress]
     /// When true the elastic plus dashpot part of the normal force is never attractive
     /// (the dashpot cannot pull a separating pair together); cohesion is added after.

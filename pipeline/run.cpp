@@ -30,12 +30,7 @@ namespace rubble {
 
 ContactSettings contact_settings(const Scene& s) {
     ContactSettings cs;
-    cs.overlap = s.contact.overlap;
-    cs.restitution = s.contact.restitution;
-    cs.mu = s.contact.mu;
-    cs.mu_r = s.contact.mu_r;
-    cs.eta_r = s.contact.eta_r;
-    cs.kt_ratio = s.contact.kt_ratio;
+    static_cast<ContactMaterial&>(cs) = s.contact;
     cs.turning_springs = s.contact.spring_frame == "turning";
     cs.repulsive_limit = s.contact.limit_basis == "repulsive";
     cs.steps_per_contact = s.time.steps_per_contact;

@@ -271,7 +271,9 @@ static_assert(rows_in("spinup") == member_count<SpinupSpec>(), "SpinupSpec: add 
 static_assert(rows_in("stop") == member_count<StopSpec>(), "StopSpec: add its row to kKeys");
 static_assert(rows_in("failure") == member_count<FailureSpec>(), "FailureSpec: add its row");
 static_assert(rows_in("grains") == member_count<GrainsSpec>(), "GrainsSpec: add its row to kKeys");
-static_assert(rows_in("contact") == member_count<ContactSpec>(), "ContactSpec: add its row");
+// ContactSpec's first element is its base, ContactMaterial, one element of many members
+static_assert(rows_in("contact") == member_count<ContactMaterial>() + member_count<ContactSpec>() - 1,
+              "ContactSpec or ContactMaterial: add its row");
 static_assert(rows_in("gravity") == member_count<GravitySpec>(), "GravitySpec: add its row");
 static_assert(rows_in("time") == member_count<TimeSpec>(), "TimeSpec: add its row to kKeys");
 static_assert(rows_in("escape") == member_count<EscapeSpec>(), "EscapeSpec: add its row to kKeys");

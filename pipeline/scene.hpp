@@ -4,6 +4,8 @@
 /// the value. The resolved scene (every default filled in) is canonical JSON: it is what
 /// results record and what a run's identity is hashed from.
 
+#include "engine/contact_law.hpp"
+
 #include <nlohmann/json.hpp>
 
 #include <cstdint>
@@ -59,14 +61,9 @@ struct GrainsSpec {
     bool operator==(const GrainsSpec&) const = default; ///< every member equal
 };
 
-/// Contact law (docs/model.md section 3).
-struct ContactSpec {
-    double overlap = 0.002;          ///< typical central overlap over the mean radius (sets k_n)
-    double restitution = 0.5;        ///< at the surface escape speed, mean pair (sets gamma_n)
-    double mu = 0.5;                 ///< sliding friction
-    double mu_r = 0.8;               ///< rolling friction
-    double eta_r = 0.3;              ///< rolling damping ratio
-    double kt_ratio = 2.0 / 7.0;     ///< k_t over the tangent normal stiffness
+/// Contact law (docs/model.md section 3): the engine's material (its defaults are
+/// ContactMaterial's), and what the scene says in words of its own.
+struct ContactSpec : ContactMaterial {
     double friction_angle = 35.0;    ///< theta of sigma_t = sigma_c / tan(theta) [deg]
     std::string spring_frame = "turning"; ///< springs carried by tilt and twirl, or "lab" (tilt only)
     std::string limit_basis = "net"; ///< friction and rolling limits on |f_n|, or "repulsive"

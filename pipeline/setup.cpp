@@ -4,32 +4,6 @@
 
 namespace rubble {
 
-ContactParams calibrated_contact(const State& s, const ContactSettings& cs) {
-    const PackingScales sc = packing_scales(s);
-    ContactParams p;
-    // central pressure 2/3, filling fraction 0.63, coordination 6 (docs/model.md 3.5)
-    p.k_n = stiffness_for_overlap(sc.mean_radius, cs.overlap, 2.0 / 3.0, 0.63, 6.0);
-    p.mu = cs.mu;
-    p.mu_r = cs.mu_r;
-    p.eta_r = cs.eta_r;
-    p.kt_ratio = cs.kt_ratio;
-    p.turning_springs = cs.turning_springs;
-    p.repulsive_limit = cs.repulsive_limit;
-    p.sigma_yy = {cs.sigma_yy, cs.sigma_yy, cs.sigma_yy};
-    const double v = escape_speed(kG, sc.total_mass, 1.0);
-    p.gamma_n = cs.restitution < 1.0
-                    ? dashpot_for_restitution(0.5 * sc.mean_mass, p.k_n, v, cs.restitution,
-                                              p.clamp_normal)
-                    : 0.0;
-    return p;
-}
-
-double calibrated_time_step(const State& s, const ContactParams& p, const ContactSettings& cs) {
-    const PackingScales sc = packing_scales(s);
-    return contact_time_step(sc, p.k_n, escape_speed(kG, sc.total_mass, 1.0),
-                             cs.steps_per_contact);
-}
-
 void set_run_skin(Simulation& sim, double mean_radius) {
     sim.skin_min = 0.05 * mean_radius;
     sim.skin_max = 0.5 * mean_radius;
