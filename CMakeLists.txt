@@ -97,7 +97,7 @@ target_include_directories(rubble_db PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rubble_db PUBLIC nlohmann_json::nlohmann_json PRIVATE SQLite::SQLite3)
 
 # --- pipeline: the only place that ties engine, scenes, files and the command line together.
-file(GLOB RUBBLE_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline/*.cpp)
+file(GLOB_RECURSE RUBBLE_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline/*.cpp)
 list(FILTER RUBBLE_PIPELINE_SOURCES EXCLUDE REGEX ".*/main\\.cpp$")
 add_library(rubble_pipeline STATIC ${RUBBLE_PIPELINE_SOURCES})
 add_dependencies(rubble_pipeline rubble_revision)
@@ -105,7 +105,7 @@ target_link_libraries(rubble_pipeline PUBLIC rubble_engine rubble_db nlohmann_js
 # tools/plot_*.py of this source tree, the last place `rubble report` and `render` look
 target_compile_definitions(rubble_pipeline PRIVATE RUBBLE_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools")
 
-add_executable(rubble pipeline/main.cpp)
+add_executable(rubble pipeline/cli/main.cpp)
 target_link_libraries(rubble PRIVATE rubble_pipeline)
 set_target_properties(rubble PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 

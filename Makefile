@@ -50,7 +50,7 @@ fuzz: deps
 	@./fuzz/run $(FUZZ_BUILD) $(FUZZ_SECONDS)
 
 format:
-	@clang-format -i engine/*.hpp engine/*.cpp pipeline/*.hpp pipeline/*.cpp tests/*.cpp
+	@clang-format -i engine/*.hpp engine/*.cpp pipeline/*/*.hpp pipeline/*/*.cpp db/*.hpp db/*.cpp tests/*.cpp
 
 clean:
 	@rm -rf $(BUILD)

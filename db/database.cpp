@@ -1234,7 +1234,10 @@ std::optional<nlohmann::json> Database::result(const std::string& run_id) const 
 
 std::vector<HoldRecord> Database::holds(const std::string& run_id) const {
     std::string cols;
-    for_each_hold_column([&](std::size_t k, const char* name, auto) { cols += (k ? ", " : "") + std::string(name); });
+    for_each_hold_column([&](std::size_t k, const char* name, auto) {
+        if (k) cols += ", ";
+        cols += name;
+    });
     const std::string sql = "SELECT " + cols + " FROM holds WHERE run_id = ?1 ORDER BY hold";
     Stmt s(*m_impl, sql.c_str(), "reading the holds of run " + run_id);
     s.bind(1, run_id);

@@ -8,7 +8,7 @@
 
 #include "db/database.hpp"
 #include "fuzz/fuzz.hpp"
-#include "pipeline/collect.hpp"
+#include "pipeline/study/collect.hpp"
 
 #include <exception>
 #include <filesystem>

@@ -4,7 +4,7 @@
 
 #include "db/database.hpp"
 #include "fuzz/fuzz.hpp"
-#include "pipeline/table.hpp"
+#include "pipeline/report/table.hpp"
 
 #include <exception>
 

@@ -3,8 +3,8 @@
 // packing key, and the start spin the scene implies.
 
 #include "fuzz/fuzz.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <exception>
 

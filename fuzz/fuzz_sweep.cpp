@@ -3,8 +3,8 @@
 // point as plan prints it.
 
 #include "fuzz/fuzz.hpp"
-#include "pipeline/scene.hpp"
-#include "pipeline/sweep.hpp"
+#include "pipeline/scene/scene.hpp"
+#include "pipeline/study/sweep.hpp"
 
 #include <exception>
 

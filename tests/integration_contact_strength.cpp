@@ -6,9 +6,9 @@
 // the strength the neighbour list hands the pair loop and against the forces the pair loop
 // actually produces.
 
-#include "pipeline/run.hpp"
+#include "pipeline/run/run.hpp"
 #include "tests/support.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>

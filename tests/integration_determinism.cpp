@@ -10,7 +10,7 @@
 #include "engine/random.hpp"
 #include "engine/timestep.hpp"
 #include "engine/tree_gravity.hpp"
-#include "pipeline/setup.hpp"
+#include "pipeline/scene/setup.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>

@@ -8,7 +8,7 @@
 // removed. RUBBLE_DISKFULL_POINTS (default 3) and RUBBLE_DISKFULL_SEED set the random fills
 // (bench/README.md, "Faults": the 20-point run).
 #include "db/database.hpp"
-#include "pipeline/sweep.hpp"
+#include "pipeline/study/sweep.hpp"
 #include "tests/process.hpp"
 #include "tests/sweep_support.hpp"
 

@@ -14,10 +14,10 @@
 #include "engine/analytic.hpp"
 #include "engine/checkpoint.hpp"
 #include "engine/h5file.hpp"
-#include "pipeline/files.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
-#include "pipeline/snapshots.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
+#include "pipeline/run/snapshots.hpp"
 #include "tests/support.hpp"
 
 #include <gtest/gtest.h>
@@ -282,7 +282,7 @@ TEST_F(Report, ReportJsonHoldsTheDatabaseTimeSeriesAndTheDruckerPragerSpin) {
         EXPECT_EQ(r["critical_hold"], d.result(r["run_id"])->at("critical_hold"));
         if (r["core_radius"].get<double>() == 0.0) {
             ++homogeneous;
-            // the run's own record of the analytic spin (pipeline/run.cpp) is the same number
+            // the run's own record of the analytic spin (pipeline/run/run.cpp) is the same number
             EXPECT_EQ(r["drucker_prager_spin"].get<double>(),
                       d.result(r["run_id"])->at("analytic_drucker_prager_spin").get<double>());
         } else {

@@ -9,9 +9,9 @@
 #include "engine/diagnostics.hpp"
 #include "engine/grains.hpp"
 #include "engine/h5file.hpp"
-#include "pipeline/files.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>

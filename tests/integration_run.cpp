@@ -1,4 +1,4 @@
-// One run, end to end (pipeline/run.hpp): a small scene reaches failure and writes a complete
+// One run, end to end (pipeline/run/run.hpp): a small scene reaches failure and writes a complete
 // result.json, holds.csv and holds.h5; a finished run is not run again; a run directory of
 // another scene is refused untouched; the packing is prepared once and reused; core labels.
 
@@ -7,9 +7,9 @@
 #include "engine/checkpoint.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/h5file.hpp"
-#include "pipeline/files.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <rubble/version.hpp>
 

@@ -6,8 +6,8 @@
 
 #include "engine/measure.hpp"
 #include "tests/support.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <Eigen/Core>
 #include <gtest/gtest.h>

@@ -8,8 +8,8 @@
 // database holds. Small scenes (200 grains, short protocol): a run takes a second or two.
 #include "db/database.hpp"
 #include "engine/checkpoint.hpp"
-#include "pipeline/runner.hpp"
-#include "pipeline/sweep.hpp"
+#include "pipeline/study/runner.hpp"
+#include "pipeline/study/sweep.hpp"
 #include "tests/process.hpp"
 #include "tests/sweep_support.hpp"
 #include "tests/support.hpp"
@@ -633,7 +633,7 @@ TEST(SweepQuery, CsvMatchesTheDatabaseAndTheRunDirectories) {
 
 TEST(SweepRunDirectoryLock, WorkerThatWaitedOnTheLockResumesFromTheNewestCheckpoint) {
     // After a runner is killed, its orphaned worker writes a last checkpoint (SIGTERM) while
-    // the successor's worker waits on the run directory's lock (pipeline/run.cpp: "a second
+    // the successor's worker waits on the run directory's lock (pipeline/run/run.cpp: "a second
     // one waits here until the first has gone ... finishing its last checkpoint"). The
     // successor should then resume from that checkpoint, not from one listed before it
     // waited. Here the test holds the lock while the newer checkpoint appears.

@@ -3,7 +3,7 @@
 /// directory for one test, the packing cache the tests of one build share, the small scene
 /// of the run tests, and a CSV line's cells.
 
-#include "pipeline/scene.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>

@@ -3,7 +3,7 @@
 /// test, sweep specs and runner command lines, and the runs table as the database holds it.
 
 #include "db/database.hpp"
-#include "pipeline/sweep.hpp"
+#include "pipeline/study/sweep.hpp"
 #include "tests/process.hpp"
 #include "tests/support.hpp"
 

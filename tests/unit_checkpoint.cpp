@@ -10,7 +10,7 @@
 #include "engine/random.hpp"
 #include "engine/spinup.hpp"
 #include "engine/timestep.hpp"
-#include "pipeline/setup.hpp"
+#include "pipeline/scene/setup.hpp"
 #include "tests/stir.hpp"
 
 #include <gtest/gtest.h>

@@ -7,7 +7,7 @@
 #include "engine/timestep.hpp"
 #include "engine/random.hpp"
 #include "engine/simulation.hpp"
-#include "pipeline/setup.hpp"
+#include "pipeline/scene/setup.hpp"
 #include "tests/stir.hpp"
 
 #include <gtest/gtest.h>

@@ -5,9 +5,10 @@
 // results reported while the others are collected). tests/integration_slurm.sh runs
 // the same against a real Slurm.
 #include "db/database.hpp"
-#include "pipeline/collect.hpp"
-#include "pipeline/files.hpp"
-#include "pipeline/slurm.hpp"
+#include "pipeline/study/collect.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/study/slurm.hpp"
 #include "tests/support.hpp"
 
 #include <gmock/gmock.h>

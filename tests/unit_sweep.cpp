@@ -1,11 +1,11 @@
-// Sweep specs in process (pipeline/sweep.hpp): the study's sweeps expand to the runs of
+// Sweep specs in process (pipeline/study/sweep.hpp): the study's sweeps expand to the runs of
 // docs/model.md section 12, the run identity is the resolved scene, and bad specs are refused
 // with a message naming the problem. The binary's side (sweep plan, sweep run) is in
 // tests/integration_sweep.cpp.
 #include "db/database.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/runner.hpp"
-#include "pipeline/sweep.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/study/runner.hpp"
+#include "pipeline/study/sweep.hpp"
 
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>

@@ -6,7 +6,7 @@
 #include "engine/grains.hpp"
 #include "engine/gravity.hpp"
 #include "engine/simulation.hpp"
-#include "pipeline/run.hpp"
+#include "pipeline/run/run.hpp"
 
 #include <gtest/gtest.h>
 

@@ -5,7 +5,7 @@
 #include "tests/support.hpp"
 #include "engine/random.hpp"
 #include "engine/timestep.hpp"
-#include "pipeline/setup.hpp"
+#include "pipeline/scene/setup.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>

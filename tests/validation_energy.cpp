@@ -12,8 +12,8 @@
 #include "engine/measure.hpp"
 #include "engine/random.hpp"
 #include "engine/spinup.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>

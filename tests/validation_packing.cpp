@@ -6,8 +6,8 @@
 #include "engine/measure.hpp"
 #include "tests/support.hpp"
 #include "engine/prepare.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>

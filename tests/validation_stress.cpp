@@ -11,8 +11,8 @@
 #include "engine/random.hpp"
 #include "engine/spinup.hpp"
 #include "engine/timestep.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/setup.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/setup.hpp"
 
 #include <gtest/gtest.h>
 #include <omp.h>

@@ -11,8 +11,8 @@
 
 #include "engine/measure.hpp"
 #include "engine/spinup.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <gtest/gtest.h>
 #include <nlohmann/json.hpp>

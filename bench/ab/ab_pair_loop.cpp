@@ -7,9 +7,9 @@
 #include "engine/pair_loop.hpp"
 #include "engine/simulation.hpp"
 #include "engine/spinup.hpp"
-#include "pipeline/bench.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/cli/bench.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <omp.h>
 

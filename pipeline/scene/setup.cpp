@@ -1,4 +1,4 @@
-#include "pipeline/setup.hpp"
+#include "pipeline/scene/setup.hpp"
 
 #include "engine/timestep.hpp"
 

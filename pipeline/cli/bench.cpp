@@ -1,4 +1,4 @@
-#include "pipeline/bench.hpp"
+#include "pipeline/cli/bench.hpp"
 
 #include "engine/isa.hpp"
 
@@ -9,8 +9,8 @@
 #include "engine/pair_loop.hpp"
 #include "engine/random.hpp"
 #include "engine/timestep.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/setup.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/setup.hpp"
 
 #include <omp.h>
 

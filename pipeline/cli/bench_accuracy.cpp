@@ -5,13 +5,13 @@
 // against the reference. Every case runs in its own `rubble bench accuracy --worker`
 // process (one thread), up to --jobs at a time; finished cases are kept in the work
 // directory, so an interrupted benchmark resumes where it stopped.
-#include "pipeline/bench.hpp"
+#include "pipeline/cli/bench.hpp"
 
 #include "engine/measure.hpp"
 #include "engine/spinup.hpp"
-#include "pipeline/files.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <nlohmann/json.hpp>
 #include <omp.h>

@@ -10,10 +10,6 @@
 
 namespace rubble {
 
-/// The header line of holds.csv: the names of kHoldColumns, in order (as the writer,
-/// pipeline/run.cpp, writes it).
-std::string holds_csv_header();
-
 /// A run directory's holds.csv as hold records, read strictly and by the header's names:
 /// every column of kHoldColumns named once and no other, as many cells a row, each a whole
 /// finite number (a non-negative integer where the column is one), the holds numbered

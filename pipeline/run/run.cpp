@@ -1,4 +1,4 @@
-#include "pipeline/run.hpp"
+#include "pipeline/run/run.hpp"
 
 #include "engine/analytic.hpp"
 #include "engine/checkpoint.hpp"
@@ -7,10 +7,9 @@
 #include "engine/h5file.hpp"
 #include "engine/timestep.hpp"
 #include "engine/tree_gravity.hpp"
-#include "pipeline/collect.hpp"
-#include "pipeline/files.hpp"
-#include "pipeline/setup.hpp"
-#include "pipeline/snapshots.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/scene/setup.hpp"
+#include "pipeline/run/snapshots.hpp"
 
 #include <rubble/version.hpp>
 
@@ -249,6 +248,15 @@ RunSetup setup_run(const Scene& s, State st) {
     return out;
 }
 
+std::string holds_csv_header() {
+    std::string h;
+    for_each_hold_column([&](std::size_t k, const char* name, auto) {
+        if (k) h += ',';
+        h += name;
+    });
+    return h;
+}
+
 namespace {
 
 std::string holds_csv(const std::vector<HoldRecord>& holds) {
@@ -480,7 +488,7 @@ RunOutcome run_scene(const Scene& s, const RunOptions& o) {
             meta = CheckpointMeta{scene_text, id, kVersion, kModelVersion, 0.0};
         }
     }
-    // snapshots of holds past the checkpoint are written again (pipeline/snapshots.hpp)
+    // snapshots of holds past the checkpoint are written again (pipeline/run/snapshots.hpp)
     drop_snapshots_after(o.out_dir, st.holds.empty() ? kInitialSnapshot : st.holds.back().hold);
     const double wall_before = meta.wall_seconds;
     Simulation& sim = *run.sim;

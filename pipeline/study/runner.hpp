@@ -3,7 +3,7 @@
 /// executed, each in its own `rubble run` worker process, a few at a time.
 
 #include "db/database.hpp"
-#include "pipeline/sweep.hpp"
+#include "pipeline/study/sweep.hpp"
 
 #include <string>
 #include <vector>

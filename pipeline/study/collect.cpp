@@ -1,6 +1,7 @@
-#include "pipeline/collect.hpp"
+#include "pipeline/study/collect.hpp"
 
-#include "pipeline/files.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/run/run.hpp"
 
 #include <algorithm>
 #include <charconv>
@@ -38,12 +39,6 @@ double cell_number(const std::string& c, const std::string& path, int line, bool
 }
 
 } // namespace
-
-std::string holds_csv_header() {
-    std::string h;
-    for_each_hold_column([&](std::size_t k, const char* name, auto) { h += (k ? "," : "") + std::string(name); });
-    return h;
-}
 
 namespace {
 

@@ -1,7 +1,7 @@
-#include "pipeline/sweep.hpp"
+#include "pipeline/study/sweep.hpp"
 
-#include "pipeline/files.hpp"
-#include "pipeline/run.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/run/run.hpp"
 
 #include <algorithm>
 #include <cctype>

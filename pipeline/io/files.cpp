@@ -1,4 +1,4 @@
-#include "pipeline/files.hpp"
+#include "pipeline/io/files.hpp"
 
 #include "engine/diagnostics.hpp"
 #include "engine/io.hpp"

@@ -115,7 +115,7 @@ struct PreparationSpec {
     bool operator==(const PreparationSpec&) const = default; ///< every member equal
 };
 
-/// What a run writes besides its results (pipeline/snapshots.hpp).
+/// What a run writes besides its results (pipeline/run/snapshots.hpp).
 struct OutputSpec {
     int snapshot_every = 1; ///< holds between kept snapshots; 0 = only the ones render needs
 

@@ -6,16 +6,16 @@
 // heap) enter through the Gravity interface, evaluated every step (impulse scheme, K = 1:
 // plain velocity Verlet); the floor grains are ordinary grains of huge mass, put back to
 // their places and to rest after every step.
-#include "pipeline/bench.hpp"
+#include "pipeline/cli/bench.hpp"
 
 #include "engine/grains.hpp"
 #include "engine/gravity.hpp"
 #include "engine/random.hpp"
 #include "engine/simulation.hpp"
 #include "engine/timestep.hpp"
-#include "pipeline/run.hpp"
-#include "pipeline/scene.hpp"
-#include "pipeline/setup.hpp"
+#include "pipeline/run/run.hpp"
+#include "pipeline/scene/scene.hpp"
+#include "pipeline/scene/setup.hpp"
 
 #include <omp.h>
 

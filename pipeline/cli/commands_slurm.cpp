@@ -1,8 +1,8 @@
-#include "pipeline/commands_slurm.hpp"
+#include "pipeline/cli/commands_slurm.hpp"
 
 #include "db/database.hpp"
-#include "pipeline/collect.hpp"
-#include "pipeline/slurm.hpp"
+#include "pipeline/study/collect.hpp"
+#include "pipeline/study/slurm.hpp"
 
 #include <unistd.h>
 

@@ -1,10 +1,10 @@
-#include "pipeline/report.hpp"
+#include "pipeline/report/report.hpp"
 
 #include "db/database.hpp"
 #include "engine/analytic.hpp"
-#include "pipeline/files.hpp"
-#include "pipeline/snapshots.hpp"
-#include "pipeline/table.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/run/snapshots.hpp"
+#include "pipeline/report/table.hpp"
 
 #include <fcntl.h>
 #include <sys/wait.h>

@@ -1,6 +1,6 @@
 // `rubble bench gravity`: tree gravity against direct summation, time and force error,
 // both measured in the same run on the same states.
-#include "pipeline/bench.hpp"
+#include "pipeline/cli/bench.hpp"
 
 #include "engine/gravity.hpp"
 #include "engine/grains.hpp"

@@ -5,8 +5,8 @@
 #include "engine/prepare.hpp"
 #include "engine/simulation.hpp"
 #include "engine/spinup.hpp"
-#include "pipeline/scene.hpp"
-#include "pipeline/setup.hpp"
+#include "pipeline/scene/scene.hpp"
+#include "pipeline/scene/setup.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -128,5 +128,9 @@ std::unique_ptr<Gravity> make_gravity(const Scene& s);
 /// different scene is refused. Throws SimulationError if the engine stops the run
 /// (result.json then records the error and the holds so far).
 RunOutcome run_scene(const Scene& s, const RunOptions& o);
+
+/// The header line of holds.csv: the names of kHoldColumns, in order (the reader,
+/// study/collect's read_holds_csv, reads it by these names).
+std::string holds_csv_header();
 
 }  // namespace rubble

@@ -1,10 +1,10 @@
-#include "pipeline/slurm.hpp"
+#include "pipeline/study/slurm.hpp"
 
 #include "db/database.hpp"
-#include "pipeline/collect.hpp"
-#include "pipeline/files.hpp"
-#include "pipeline/runner.hpp"
-#include "pipeline/sweep.hpp"
+#include "pipeline/study/collect.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/study/runner.hpp"
+#include "pipeline/study/sweep.hpp"
 
 #include <rubble/version.hpp>
 

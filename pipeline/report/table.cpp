@@ -1,4 +1,4 @@
-#include "pipeline/table.hpp"
+#include "pipeline/report/table.hpp"
 
 #include <algorithm>
 #include <cstdio>

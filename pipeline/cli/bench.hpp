@@ -36,15 +36,15 @@ double process_cpu_seconds();
 void register_bench_commands(CLI::App& app,
                              const std::function<void(const CLI::App*, std::function<int()>)>& bind);
 
-/// Adds `bench gravity` (pipeline/bench_gravity.cpp): tree against direct gravity.
+/// Adds `bench gravity` (pipeline/cli/bench_gravity.cpp): tree against direct gravity.
 void register_gravity_bench(CLI::App* bench,
                             const std::function<void(const CLI::App*, std::function<int()>)>& bind);
 
-/// Adds `bench accuracy` (pipeline/bench_accuracy.cpp): the work-precision benchmark.
+/// Adds `bench accuracy` (pipeline/cli/bench_accuracy.cpp): the work-precision benchmark.
 void register_accuracy_bench(CLI::App* bench,
                              const std::function<void(const CLI::App*, std::function<int()>)>& bind);
 
-/// Adds `bench repose` (pipeline/bench_repose.cpp): the angle of repose of a cohesionless
+/// Adds `bench repose` (pipeline/cli/bench_repose.cpp): the angle of repose of a cohesionless
 /// heap under uniform gravity, a direct measurement of the contact law's friction angle.
 void register_repose_bench(CLI::App* bench,
                            const std::function<void(const CLI::App*, std::function<int()>)>& bind);

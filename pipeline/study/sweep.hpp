@@ -3,7 +3,7 @@
 /// `extra` single points, each point run once per replicate packing, expanded into fully
 /// resolved runs with their identities.
 
-#include "pipeline/scene.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include <nlohmann/json.hpp>
 

@@ -1,5 +1,5 @@
 #pragma once
-/// `rubble sweep submit` and `rubble sweep collect` (pipeline/commands_slurm.cpp).
+/// `rubble sweep submit` and `rubble sweep collect` (pipeline/cli/commands_slurm.cpp).
 
 #include "db/database.hpp"
 

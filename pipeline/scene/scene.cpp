@@ -1,4 +1,4 @@
-#include "pipeline/scene.hpp"
+#include "pipeline/scene/scene.hpp"
 
 #include "engine/analytic.hpp"
 

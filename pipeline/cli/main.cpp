@@ -1,7 +1,7 @@
 // The `rubble` command line.
 #include "db/database.hpp"
 #include "engine/io.hpp"
-#include "pipeline/commands.hpp"
+#include "pipeline/cli/commands.hpp"
 
 #include <rubble/version.hpp>
 

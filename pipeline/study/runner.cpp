@@ -1,10 +1,10 @@
-#include "pipeline/runner.hpp"
+#include "pipeline/study/runner.hpp"
 
 #include "db/database.hpp"
 #include "engine/io.hpp"
-#include "pipeline/collect.hpp"
-#include "pipeline/files.hpp"
-#include "pipeline/sweep.hpp"
+#include "pipeline/study/collect.hpp"
+#include "pipeline/io/files.hpp"
+#include "pipeline/study/sweep.hpp"
 
 #include <fcntl.h>
 #include <signal.h>

@@ -1,7 +1,7 @@
-#include "pipeline/snapshots.hpp"
+#include "pipeline/run/snapshots.hpp"
 
 #include "engine/h5file.hpp"
-#include "pipeline/files.hpp"
+#include "pipeline/io/files.hpp"
 
 #include <unistd.h>
 
