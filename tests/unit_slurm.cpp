@@ -159,6 +159,29 @@ TEST(SlurmScript, TaskKeepsTheRunsCheckpointStatusWhenSignalledTwice) {
     EXPECT_FALSE(fs::exists(run_dir + "/" + kTaskFailureFile));
 }
 
+// A run stopped by a storage fault (exit 74) is not a failure of the run: the task records
+// none (collect leaves the run pending, to be submitted again) and ends with 74.
+TEST(SlurmScript, AStorageFaultOfTheRunIsNoFailureAndEndsTheTaskWith74) {
+    TempDir tmp;
+    const std::string run_dir = tmp.file("run");
+    fs::create_directories(run_dir);
+    write_file_atomic(tmp.file("fake-rubble"), "#!/bin/bash\necho 'No space left on device' >&2\nexit 74\n");
+    fs::permissions(tmp.file("fake-rubble"), fs::perms::owner_all);
+    SlurmScriptSettings s = settings();
+    s.sweep_dir = tmp.dir.string();
+    s.rubble_binary = tmp.file("fake-rubble");
+    write_file_atomic(tmp.file("job.sbatch"), slurm_script(s, {{"aaaa", run_dir, "a"}}));
+    const int st = std::system(("cd '" + tmp.dir.string() +
+                                "' && SLURM_ARRAY_TASK_ID=0 SLURM_ARRAY_JOB_ID=7 SLURM_JOB_ID=8 bash job.sbatch")
+                                   .c_str());
+    ASSERT_TRUE(WIFEXITED(st));
+    EXPECT_EQ(WEXITSTATUS(st), 74);
+    EXPECT_FALSE(fs::exists(run_dir + "/" + kTaskFailureFile));
+    const std::string log = read_file(run_dir + "/run.log");
+    EXPECT_THAT(log, HasSubstr("storage fault (status 74"));
+    EXPECT_THAT(log, HasSubstr("No space left on device"));
+}
+
 TEST(SlurmScript, BadSettingsAreRefusedNamingTheOptionAndTheValue) {
     SlurmScriptSettings s = settings();
     s.cpus_per_task = 0;

@@ -344,6 +344,12 @@ case $code in
     fi
     exit 75
     ;;
+74)
+    # a storage fault (the disk full or failing), not an error of the run: its
+    # checkpoints are intact and no failure is recorded, so collect leaves it pending
+    note "storage fault (status 74, the cause is above); the run's checkpoints are kept: free space and submit the sweep again"
+    exit 74
+    ;;
 *)
     note "run exited with status $code"
     {
