@@ -100,7 +100,8 @@ std::vector<std::uint32_t> escaping_slots(const State& s, const BodyMeasure& mai
 ///   elastic stretching failure; three steps catches slow plastic creep instead.
 /// Mass loss catches shedding before it shows in the spin: the default 0.002 is about 6
 /// grains of 3000, more than the flicker of a loose surface grain or two.
-struct FailureCriteria {
+/// The three thresholds a scene gives (its `failure` section is one): their one home.
+struct FailureThresholds {
     /// Stall when a hold's spin gain < its imposed gain - deficit * d_omega.
     double deficit = 0.5;
     /// Lag when measured_spin < imposed_spin - lag * d_omega.
@@ -111,6 +112,12 @@ struct FailureCriteria {
     /// counted as failure, and a body that sheds in its first hold is); for a series without
     /// it, the first record's.
     double mass_loss = 0.002;
+
+    bool operator==(const FailureThresholds&) const = default; ///< every member equal
+};
+
+/// The thresholds and what the spin-up sets: the increment, creep and lower-bound rules.
+struct FailureCriteria : FailureThresholds {
     /// d_omega, the spin increment of one hold [sqrt(pi rho G)] (study value 5.5e-3).
     double d_omega = 5.5e-3;
     /// The onset of creep: the first hold that keeps less than this fraction of its

@@ -14,16 +14,12 @@
 
 namespace rubble {
 
-/// Settings of the preparation stages.
-struct PreparationParams {
+/// The preparation's settings a scene gives (its `preparation` section, ContactSpec's
+/// sibling): the one home of their defaults.
+struct PreparationSettings {
     double collapse_time = 10.0;    ///< stage 2 duration [1/sqrt(pi rho G)]
     double drag = 0.5;              ///< drag rate in stages 2-3 [sqrt(pi rho G)]
     double compaction_time = 4.0;   ///< stage 3: wall radius shrinks linearly to R
-    double wall_hold_time = 1.0;    ///< stage 3: wall held where it stopped
-    double release_time = 1.0;      ///< stage 3: the wall withdrawn slowly, drag on
-    double release_expansion = 0.02; ///< stage 3: the wall's radius grows by this fraction
-    double relax_time = 2.0;        ///< after the wall is removed, no drag but the dashpot
-    double radius = 1.0;            ///< final wall radius R
     /// The wall stops shrinking once the interior filling fraction (filling_fraction of the
     /// centres within 0.8 of the dynamical radius, what the report gives) reaches this;
     /// 0: by the wall pressure alone.
@@ -31,15 +27,26 @@ struct PreparationParams {
     /// The wall also stops once the pressure on it exceeds this [pi rho^2 G R^2]: a bound
     /// that keeps a packing which cannot reach target_filling from being crushed.
     double wall_pressure = 10.0;
+    double relax_time = 2.0;        ///< after the wall is removed, no drag but the dashpot
     /// Sliding friction of the contacts in stages 2-3 and the relaxation (a preparation
     /// device: frictional grains jam looser than frictionless ones; rolling, cohesion and
     /// the run's own friction stay off until the spin-up).
     double mu = 0.3;
+    int gravity_every = 50;         ///< gravity cadence during preparation
+
+    bool operator==(const PreparationSettings&) const = default; ///< every member equal
+};
+
+/// Settings of the preparation stages: the scene's, and those only the engine sets.
+struct PreparationParams : PreparationSettings {
+    double wall_hold_time = 1.0;    ///< stage 3: wall held where it stopped
+    double release_time = 1.0;      ///< stage 3: the wall withdrawn slowly, drag on
+    double release_expansion = 0.02; ///< stage 3: the wall's radius grows by this fraction
+    double radius = 1.0;            ///< final wall radius R
     /// Stage 1 postscript: the cloud is stretched along its principal axes (never shrunk)
     /// so that its second moments are isotropic, removing the random ellipsoidal seed that
     /// the collapse would otherwise amplify into an elongated body.
     bool isotropic_cloud = true;
-    int gravity_every = 50;         ///< gravity cadence during preparation
     double max_overlap = 0.05;      ///< overlap guard (fraction of the smaller radius)
 };
 

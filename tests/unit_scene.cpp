@@ -308,7 +308,15 @@ Scene every_value_changed() {
     s.gravity = {"direct", "corotating", 0.6, 5, 0.002, 0.7, 1e-3, 0.05};
     s.time = {40.0, 0.1};
     s.escape.removal_radius = 4.0;
-    s.preparation = {3.0, 12.0, 0.4, 5.0, 0.6, 1.5, 20.0, 0.2, 40};
+    s.preparation.cloud_radius = 3.0;
+    s.preparation.collapse_time = 12.0;
+    s.preparation.drag = 0.4;
+    s.preparation.compaction_time = 5.0;
+    s.preparation.target_filling = 0.6;
+    s.preparation.wall_pressure = 1.5;
+    s.preparation.relax_time = 20.0;
+    s.preparation.mu = 0.2;
+    s.preparation.gravity_every = 40;
     return s;
 }
 

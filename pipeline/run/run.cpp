@@ -115,15 +115,8 @@ State obtain_packing(const Scene& s, const std::string& dir, PackingReport& repo
     const double dt = calibrated_time_step(cloud, cp, cs);
     require_stable_step(s, cloud, cp, dt, "the packing's preparation");
     PreparationParams pp;
-    pp.collapse_time = s.preparation.collapse_time;
-    pp.drag = s.preparation.drag;
-    pp.compaction_time = s.preparation.compaction_time;
-    pp.relax_time = s.preparation.relax_time;
-    pp.target_filling = s.preparation.target_filling;
-    pp.wall_pressure = s.preparation.wall_pressure;
-    pp.mu = s.preparation.mu;
+    static_cast<PreparationSettings&>(pp) = s.preparation;
     pp.max_overlap = s.time.max_overlap;
-    pp.gravity_every = s.preparation.gravity_every;
     if (!quiet)
         std::printf("packing: preparing N = %d, seed %llu (k_n %.4g, dt %.4g)\n", s.particles,
                     static_cast<unsigned long long>(s.seed), cp.k_n, dt);
@@ -220,9 +213,7 @@ RunSetup setup_run(const Scene& s, State st) {
     out.spin.max_spin = s.spinup.max_spin;
     out.spin.samples = s.spinup.samples;
     out.spin.holds_after_failure = s.stop.holds_after_failure;
-    out.spin.failure.deficit = s.failure.deficit;
-    out.spin.failure.lag = s.failure.lag;
-    out.spin.failure.mass_loss = s.failure.mass_loss;
+    static_cast<FailureThresholds&>(out.spin.failure) = s.failure;
     out.spin.failure.d_omega = s.spinup.d_omega;
     out.spin.removal_radius = s.escape.removal_radius;
     out.spin.G = kG;

@@ -269,7 +269,7 @@ static_assert(top_level_rows() == member_count<Scene>(), "a member of Scene has 
 static_assert(rows_in("cohesion") == member_count<Cohesion>(), "Cohesion: add its row to kKeys");
 static_assert(rows_in("spinup") == member_count<SpinupSpec>(), "SpinupSpec: add its row to kKeys");
 static_assert(rows_in("stop") == member_count<StopSpec>(), "StopSpec: add its row to kKeys");
-static_assert(rows_in("failure") == member_count<FailureSpec>(), "FailureSpec: add its row");
+static_assert(rows_in("failure") == member_count<FailureThresholds>(), "FailureThresholds: add its row");
 static_assert(rows_in("grains") == member_count<GrainsSpec>(), "GrainsSpec: add its row to kKeys");
 // ContactSpec's first element is its base, ContactMaterial, one element of many members
 static_assert(rows_in("contact") == member_count<ContactMaterial>() + member_count<ContactSpec>() - 1,
@@ -277,8 +277,9 @@ static_assert(rows_in("contact") == member_count<ContactMaterial>() + member_cou
 static_assert(rows_in("gravity") == member_count<GravitySpec>(), "GravitySpec: add its row");
 static_assert(rows_in("time") == member_count<TimeSpec>(), "TimeSpec: add its row to kKeys");
 static_assert(rows_in("escape") == member_count<EscapeSpec>(), "EscapeSpec: add its row to kKeys");
-static_assert(rows_in("preparation") == member_count<PreparationSpec>(),
-              "PreparationSpec: add its row to kKeys");
+static_assert(rows_in("preparation") ==
+                  member_count<PreparationSettings>() + member_count<PreparationSpec>() - 1,
+              "PreparationSpec or PreparationSettings: add its row to kKeys");
 static_assert(rows_in("output") == member_count<OutputSpec>(), "OutputSpec: add its row to kKeys");
 
 // ---------------------------------------------------------------------------------------------

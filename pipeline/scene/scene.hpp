@@ -5,6 +5,8 @@
 /// results record and what a run's identity is hashed from.
 
 #include "engine/contact_law.hpp"
+#include "engine/measure.hpp"
+#include "engine/prepare.hpp"
 
 #include <nlohmann/json.hpp>
 
@@ -45,11 +47,7 @@ struct StopSpec {
 };
 
 /// Failure detection (see engine/measure.hpp).
-struct FailureSpec {
-    double deficit = 0.5;      ///< a hold gains less than its step minus deficit * d_omega
-    double lag = 3.0;          ///< or the spin lags the staircase by more than lag * d_omega
-    double mass_loss = 0.002;  ///< or the main body lost more than this mass fraction
-
+struct FailureSpec : FailureThresholds {
     bool operator==(const FailureSpec&) const = default; ///< every member equal
 };
 
@@ -101,16 +99,8 @@ struct EscapeSpec {
 };
 
 /// Aggregate preparation (docs/model.md section 7).
-struct PreparationSpec {
+struct PreparationSpec : PreparationSettings {
     double cloud_radius = 2.5;       ///< initial random cloud [R]
-    double collapse_time = 10.0;     ///< gravitational collapse with drag
-    double drag = 0.5;               ///< drag rate during collapse and compaction [1/time]
-    double compaction_time = 4.0;    ///< wall shrinks to R over this time
-    double target_filling = 0.63;    ///< the wall stops once the interior filling fraction reaches this
-    double wall_pressure = 10.0;     ///< the wall also stops once its pressure exceeds this
-    double relax_time = 2.0;         ///< after the wall is removed
-    double mu = 0.3;                 ///< sliding friction of the preparation's contacts
-    int gravity_every = 50;          ///< gravity cadence during preparation
 
     bool operator==(const PreparationSpec&) const = default; ///< every member equal
 };
