@@ -10,6 +10,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 #include <limits>
 #include <set>
 #include <thread>
@@ -746,6 +747,8 @@ Database::Database(const std::string& path, ReadOnly)
     : m_impl(std::make_unique<detail::DatabaseImpl>()) {
     Impl& d = *m_impl;
     d.path = path;
+    if (!in_memory(path) && !std::filesystem::exists(path))
+        throw DatabaseError("database " + path + ": no such file (a reading command does not create one)");
     if (sqlite3_open_v2(path.c_str(), &d.db, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK)
         d.fail(d.db, "opening read-only");
     sqlite3_extended_result_codes(d.db, 1);
@@ -763,6 +766,11 @@ Database::Database(const std::string& path, const std::vector<Migration>& migrat
     : m_impl(std::make_unique<detail::DatabaseImpl>()) {
     Impl& d = *m_impl;
     d.path = path;
+    // SQLite says only "unable to open database file" of a file in a directory that is not there
+    if (const std::filesystem::path dir = std::filesystem::path(path).parent_path();
+        !in_memory(path) && !dir.empty() && !std::filesystem::is_directory(dir))
+        throw DatabaseError("database " + path + ": its directory " + dir.string() +
+                            " does not exist (create it first)");
     if (sqlite3_open_v2(path.c_str(), &d.db, SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE, nullptr) !=
         SQLITE_OK)
         d.fail(d.db, "opening");

@@ -8,6 +8,7 @@
 #include "tests/support.hpp"
 
 #include <gtest/gtest.h>
+#include <sqlite3.h>
 #include <nlohmann/json.hpp>
 
 #include <unistd.h>
@@ -153,10 +154,26 @@ inline std::string results_text(const std::string& db_path) {
     return out;
 }
 
-/// The database's PRAGMA integrity_check ("ok" when intact), read only.
+/// The file's PRAGMA integrity_check ("ok" when intact), read only, whatever its schema
+/// version: a disk that filled while the file was being made leaves one at version 0,
+/// which rubble's readers refuse (a writing command makes its schema once there is room).
 inline std::string integrity(const std::string& db_path) {
-    const Database db(db_path, Database::ReadOnly{});
-    return db.query("PRAGMA integrity_check").rows.at(0).at(0).get<std::string>();
+    sqlite3* c = nullptr;
+    if (sqlite3_open_v2(db_path.c_str(), &c, SQLITE_OPEN_READONLY, nullptr) != SQLITE_OK) {
+        const std::string why = c ? sqlite3_errmsg(c) : "out of memory";
+        sqlite3_close(c);
+        return "cannot open: " + why;
+    }
+    std::string out;
+    sqlite3_stmt* st = nullptr;
+    if (sqlite3_prepare_v2(c, "PRAGMA integrity_check", -1, &st, nullptr) == SQLITE_OK &&
+        sqlite3_step(st) == SQLITE_ROW)
+        out = reinterpret_cast<const char*>(sqlite3_column_text(st, 0));
+    else
+        out = std::string("cannot check: ") + sqlite3_errmsg(c);
+    sqlite3_finalize(st);
+    sqlite3_close(c);
+    return out;
 }
 
 } // namespace rubble::test

@@ -210,6 +210,25 @@ TEST(DatabaseSchema, TheHoldsTableHasTheColumnsOfTheHoldRecordInOrder) {
     EXPECT_EQ(table, record);
 }
 
+TEST(DatabaseOpen, AMissingDirectoryOrAMissingFileToReadIsNamed) {
+    TempDir tmp;
+    const std::string in_missing = tmp.file("no/such/dir/a.db");
+    try {
+        Database db(in_missing);
+        ADD_FAILURE() << "opened " << in_missing;
+    } catch (const DatabaseError& e) {
+        EXPECT_THAT(e.what(), HasSubstr("its directory " + tmp.file("no/such/dir") + " does not exist"));
+    }
+    EXPECT_FALSE(std::filesystem::exists(tmp.file("no")));
+    try {
+        Database db(tmp.file("absent.db"), Database::ReadOnly{});
+        ADD_FAILURE() << "opened a file that is not there";
+    } catch (const DatabaseError& e) {
+        EXPECT_THAT(e.what(), HasSubstr("absent.db: no such file"));
+    }
+    EXPECT_FALSE(std::filesystem::exists(tmp.file("absent.db")));
+}
+
 TEST(DatabaseSchema, FileIsInWalMode) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
