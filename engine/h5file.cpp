@@ -12,6 +12,7 @@
 #include <fstream>
 #include <iterator>
 #include <stdexcept>
+#include <utility>
 #include <vector>
 
 namespace rubble {
@@ -153,16 +154,16 @@ std::vector<char> seal_of(const std::vector<char>& image) {
     throw H5Damaged("HDF5 file " + path + ": damaged: " + what);
 }
 
-/// The HDF5 image of the file at path, its seal verified (or an unsealed file of an older
-/// version, whole).
-std::vector<char> read_sealed(const std::string& path) {
+/// The bytes of the file at path, its seal verified, and where its HDF5 image starts in
+/// them (kSealBytes; 0 for an unsealed file of an older version).
+std::pair<std::vector<char>, std::size_t> read_sealed(const std::string& path) {
     std::ifstream in(path, std::ios::binary);
     if (!in) fail(path, "cannot open (missing or not readable)");
     std::vector<char> image((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
     if (in.bad()) fail(path, "cannot read");
     if (image.size() >= sizeof kHdf5Signature &&
         std::memcmp(image.data(), kHdf5Signature, sizeof kHdf5Signature) == 0)
-        return image; // written before the seal
+        return {std::move(image), 0}; // written before the seal
     if (image.size() < kSealBytes || std::memcmp(image.data(), kSealMagic, sizeof kSealMagic) != 0)
         damaged(path, "neither a sealed rubble file nor HDF5 (its first bytes are wrong)");
     // the seal's own bytes past its three fields are zero, so none is unchecked
@@ -179,8 +180,7 @@ std::vector<char> read_sealed(const std::string& path) {
     if (got != hash)
         damaged(path, "checksum of the file " + hex_digest(got) + ", its seal says " +
                        hex_digest(hash));
-    image.erase(image.begin(), image.begin() + std::ptrdiff_t(kSealBytes));
-    return image;
+    return {std::move(image), kSealBytes};
 }
 
 } // namespace
@@ -190,10 +190,10 @@ H5File::H5File(const std::string& path, Mode mode)
     hid_t id = -1;
     if (mode == Mode::Read) {
         // verified whole, then opened from the verified bytes (the core driver on a copy)
-        std::vector<char> image = read_sealed(path);
+        auto [bytes, at] = read_sealed(path);
         const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
         H5Pset_fapl_core(fapl, 1 << 20, 0);
-        H5Pset_file_image(fapl, image.data(), image.size());
+        H5Pset_file_image(fapl, bytes.data() + at, bytes.size() - at);
         // the name is only the image's label: the core driver refuses a file image under
         // the name of a file that exists ("file already exists", HDF5 1.10)
         const std::string label = "rubble-file-image:" + path;
