@@ -13,9 +13,11 @@ echo '{"cohesion": {"shell": 0, "interface": 0, "core": 0}, "contact": {"mu_r": 
 args=(bench step --ball 300 --threads 1 --settle 300 --repeat 5)
 loose=$("$rubble" "${args[@]}" --scene "$work/loose.json")
 held=$("$rubble" "${args[@]}" --scene "$src/scenes/homogeneous_0.1.json")
-echo "$loose" | grep -q '^warning: the ball came apart in its 300 settle steps' ||
+# Here-strings, not `echo | grep -q`: bash's echo writes line by line, and grep -q leaving at its
+# first match can end the echo with SIGPIPE, which pipefail turns into a failure (it did, in CI).
+grep -q '^warning: the ball came apart in its 300 settle steps' <<< "$loose" ||
     { echo "FAIL: no warning for the cohesionless ball:"; echo "$loose"; exit 1; } >&2
-if echo "$held" | grep -q 'came apart'; then
+if grep -q 'came apart' <<< "$held"; then
     { echo "FAIL: a warning for the study's cohesive ball:"; echo "$held"; exit 1; } >&2
 fi
 echo PASS
