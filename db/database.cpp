@@ -397,6 +397,81 @@ ALTER TABLE holds_strict RENAME TO holds;
 PRAGMA legacy_alter_table = OFF;
 )sql";
 
+// Version 5: failure patterns as numbers. holds gains the pattern measures of every hold
+// end (NULL for holds recorded before them); results the labels at the end of the run, at
+// the critical hold and at the failure hold; the view failure_patterns gives each run's
+// labels and the measures of its last hold beside its critical spin.
+const char* const kSchemaV5 = R"sql(
+ALTER TABLE holds ADD COLUMN disp_mean REAL;
+ALTER TABLE holds ADD COLUMN disp_p90 REAL;
+ALTER TABLE holds ADD COLUMN disp_core REAL;
+ALTER TABLE holds ADD COLUMN disp_shell REAL;
+ALTER TABLE holds ADD COLUMN core_share REAL;
+ALTER TABLE holds ADD COLUMN disp_surface REAL;
+ALTER TABLE holds ADD COLUMN disp_interior REAL;
+ALTER TABLE holds ADD COLUMN disp_inner REAL;
+ALTER TABLE holds ADD COLUMN surf_radial_eq REAL;
+ALTER TABLE holds ADD COLUMN surf_radial_mid REAL;
+ALTER TABLE holds ADD COLUMN surf_radial_pol REAL;
+ALTER TABLE holds ADD COLUMN surf_tangential_eq REAL;
+ALTER TABLE holds ADD COLUMN surf_tangential_mid REAL;
+ALTER TABLE holds ADD COLUMN surf_tangential_pol REAL;
+ALTER TABLE holds ADD COLUMN surf_toward_eq REAL;
+ALTER TABLE holds ADD COLUMN radius_eq REAL;
+ALTER TABLE holds ADD COLUMN radius_pol REAL;
+ALTER TABLE holds ADD COLUMN dent REAL;
+ALTER TABLE holds ADD COLUMN lost_fraction REAL;
+ALTER TABLE holds ADD COLUMN lost_low_lat REAL;
+ALTER TABLE holds ADD COLUMN largest_fragment REAL;
+ALTER TABLE results ADD COLUMN failure_pattern TEXT;
+ALTER TABLE results ADD COLUMN pattern_at_critical TEXT;
+ALTER TABLE results ADD COLUMN pattern_at_failure TEXT;
+UPDATE results SET
+    failure_pattern = json_extract(result, '$.failure_pattern'),
+    pattern_at_critical = json_extract(result, '$.pattern_at_critical'),
+    pattern_at_failure = json_extract(result, '$.pattern_at_failure');
+CREATE VIEW failure_patterns AS
+SELECT c.sweep                AS sweep,
+       c.run_id               AS run_id,
+       c.core_radius          AS core_radius,
+       c.shell_cohesion       AS shell_cohesion,
+       c.interface_cohesion   AS interface_cohesion,
+       c.core_cohesion        AS core_cohesion,
+       c.particles            AS particles,
+       c.seed                 AS seed,
+       c.replicate            AS replicate,
+       c.critical_spin        AS critical_spin,
+       c.measurement          AS measurement,
+       s.failure_pattern      AS failure_pattern,
+       s.pattern_at_critical  AS pattern_at_critical,
+       s.pattern_at_failure   AS pattern_at_failure,
+       h.hold                 AS end_hold,
+       h.disp_mean AS disp_mean,
+       h.disp_p90 AS disp_p90,
+       h.disp_core AS disp_core,
+       h.disp_shell AS disp_shell,
+       h.core_share AS core_share,
+       h.disp_surface AS disp_surface,
+       h.disp_interior AS disp_interior,
+       h.disp_inner AS disp_inner,
+       h.surf_radial_eq AS surf_radial_eq,
+       h.surf_tangential_eq AS surf_tangential_eq,
+       h.surf_radial_mid AS surf_radial_mid,
+       h.surf_tangential_mid AS surf_tangential_mid,
+       h.surf_toward_eq AS surf_toward_eq,
+       h.radius_eq AS radius_eq,
+       h.radius_pol AS radius_pol,
+       h.dent AS dent,
+       h.lost_fraction AS lost_fraction,
+       h.lost_low_lat AS lost_low_lat,
+       h.largest_fragment AS largest_fragment,
+       c.point                AS point
+FROM critical_spins AS c
+LEFT JOIN results AS s ON s.run_id = c.run_id
+LEFT JOIN holds AS h ON h.run_id = c.run_id
+    AND h.hold = (SELECT MAX(e.hold) FROM holds AS e WHERE e.run_id = c.run_id);
+)sql";
+
 /// Seconds since the Unix epoch, from the system clock.
 double system_now() {
     using namespace std::chrono;
@@ -451,6 +526,9 @@ const std::vector<Migration>& schema_migrations() {
             "only measurements (not_measurements: the runs it left out)",
          kSchemaV3},
         {4, "results and holds as STRICT tables: a value of the wrong type is refused", kSchemaV4},
+        {5, "failure patterns: the pattern measures in holds, the labels in results, the "
+            "failure_patterns view",
+         kSchemaV5},
     };
     return steps;
 }
@@ -1076,7 +1154,7 @@ void Database::finish_run(const std::string& run_id, const std::string& worker,
         "critical_hold", "eps_at_critical", "failure_hold", "final_mass_fraction", "fragments",
         "escaped",       "steps",           "wall_seconds", "state_digest",        "version",
         "model_version", "critical_spin_lower_bound", "lower_bound_reason", "creep_onset_hold",
-        "failed_in_first_hold"};
+        "failed_in_first_hold", "failure_pattern", "pattern_at_critical", "pattern_at_failure"};
     constexpr int kNumFields = sizeof(kFields) / sizeof(kFields[0]);
     std::string cols = "run_id", params = "?1";
     for (int k = 0; k < kNumFields; ++k) {
@@ -1262,6 +1340,15 @@ std::vector<HoldRecord> Database::holds(const std::string& run_id) const {
         out.push_back(h);
     }
     return out;
+}
+
+QueryResult Database::failure_patterns(const std::string& sweep) const {
+    Stmt s(*m_impl,
+           "SELECT * FROM failure_patterns WHERE sweep = ?1 ORDER BY core_radius, core_cohesion, "
+           "interface_cohesion, shell_cohesion, point, replicate, run_id",
+           "reading the failure patterns of sweep '" + sweep + "'");
+    s.bind(1, sweep);
+    return s.table();
 }
 
 QueryResult Database::critical_spins(const std::string& sweep) const {

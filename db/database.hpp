@@ -208,6 +208,9 @@ public:
     /// mean, standard deviation, standard error and range of the critical spin and of the
     /// ellipticity at critical over the done ones), in the order of critical_spins.
     QueryResult critical_spin_stats(const std::string& sweep) const;
+    /// The failure_patterns view for one sweep (one row per run: its labels, and the
+    /// pattern measures of its last hold), in the order of critical_spins.
+    QueryResult failure_patterns(const std::string& sweep) const;
     /// Runs one read-only statement (SELECT, WITH, VALUES, EXPLAIN or a reading PRAGMA) on
     /// a read-only connection; anything that could write, or more than one statement, is
     /// refused with an error, and so is a statement that runs past the limits.

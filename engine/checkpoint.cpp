@@ -121,6 +121,15 @@ template <class V> void checkpoint_fields(V& v, Simulation& sim, SpinUpState& sp
     v("spinup/finished", sp.finished);
     v("spinup/stop_reason", sp.stop_reason);
     std::apply([&](const auto&... col) { v.columns("spinup/holds", sp.holds, col...); }, kHoldColumns);
+    // added with the failure-pattern measures (after model version 5): a file without them loads
+    // with no reference, which the spin-up then takes at the state it resumes from
+    PatternReference& pr = sp.pattern;
+    v.optional("spinup/pattern/x", pr.x);
+    v.optional("spinup/pattern/surface", pr.surface);
+    v.optional("spinup/pattern/body", pr.body);
+    v.optional("spinup/pattern/grain_radius", pr.grain_radius);
+    v.optional("spinup/pattern/body_radius", pr.body_radius);
+    v.optional("spinup/pattern/since_hold", pr.since_hold);
 }
 
 /// Visits composite arrays as one column per member, through the visitor's own operator().
@@ -133,8 +142,12 @@ template <class Self> struct ColumnSupport {
             std::vector<F> col;
             col.reserve(rows.size());
             for (const T& r : rows) col.push_back(r.*c.member);
-            self(base + "/" + c.name, col);
+            if (c.added) // a file written before the column lacks it
+                self.optional(base + "/" + c.name, col);
+            else
+                self(base + "/" + c.name, col);
             if constexpr (Self::kLoads) {
+                if (c.added && !self.f.exists(base + "/" + c.name)) return; // left at its default
                 rows.resize(col.size());
                 for (std::size_t i = 0; i < col.size(); ++i) rows[i].*c.member = col[i];
             }

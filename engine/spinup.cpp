@@ -36,6 +36,7 @@ void end_hold(Simulation& sim, const SpinUpParams& p, SpinUpState& st) {
     r.gravitational = e.gravitational;
     r.max_overlap = sim.stats.max_overlap;
     r.contacts = sim.stats.contacts;
+    measure_pattern(sim.state, c, st.pattern, st.initial_mass, r);
     st.holds.push_back(r);
 
     // model.md 6: unbound grains far from the main body leave the computation.
@@ -76,12 +77,16 @@ std::uint64_t advance_spinup(Simulation& sim, const SpinUpParams& p, SpinUpState
             if (sim.state.active[i]) st.initial_mass += sim.state.m[i];
         const BodyCensus c = census(sim, st.initial_mass, p.bulk_density);
         st.start_mass_fraction = c.mass_fraction;
+        st.pattern = pattern_reference(sim.state, c.main);
         if (p.omega0 != 0.0) {
             spin_up(sim.state, c.main, c.body.com, p.omega0);
             sim.spin_frame();
         }
         st.started = true;
     }
+    if (!st.pattern.taken()) // resumed from a checkpoint written before the pattern measures
+        st.pattern = pattern_reference(sim.state, census(sim, st.initial_mass, p.bulk_density).main,
+                                       st.hold);
     const std::uint64_t half = p.hold_steps / 2;
     const std::uint64_t every = half / std::uint64_t(p.samples);
     std::uint64_t taken = 0;

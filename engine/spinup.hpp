@@ -4,6 +4,7 @@
 /// the spin averaged over the second half of every hold, escaped grains removed.
 
 #include "engine/measure.hpp"
+#include "engine/pattern.hpp"
 #include "engine/simulation.hpp"
 
 #include <cstdint>
@@ -44,6 +45,9 @@ struct SpinUpState {
     bool finished = false;                ///< the protocol has stopped
     std::string stop_reason;              ///< "failure_established" or "max_spin"
     std::vector<HoldRecord> holds;        ///< one record per finished hold
+    /// The state the failure-pattern measures compare with: the start of the spin-up (a run
+    /// resumed from a checkpoint written before them takes it at the resume).
+    PatternReference pattern;
 };
 
 /// Imposed spin of hold h.

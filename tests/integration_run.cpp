@@ -203,11 +203,29 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
     const std::vector<std::string> csv = lines_of(read_file(dir + "/holds.csv"));
     ASSERT_EQ(csv.size(), holds + 1);
     EXPECT_EQ(csv[0], "hold,time,imposed_spin,measured_spin,a1,a2,a3,eps,mass_fraction,fragments,"
-                      "kinetic,elastic,gravitational,max_overlap,contacts");
+                      "kinetic,elastic,gravitational,max_overlap,contacts,disp_mean,disp_p90,"
+                      "disp_core,disp_shell,core_share,disp_surface,disp_interior,disp_inner,"
+                      "surf_radial_eq,surf_radial_mid,surf_radial_pol,surf_tangential_eq,"
+                      "surf_tangential_mid,surf_tangential_pol,surf_toward_eq,radius_eq,radius_pol,"
+                      "dent,lost_fraction,lost_low_lat,largest_fragment");
     for (std::size_t k = 1; k < csv.size(); ++k) {
         EXPECT_EQ(csv[k].substr(0, csv[k].find(',')), std::to_string(k - 1)) << csv[k];
-        EXPECT_EQ(std::count(csv[k].begin(), csv[k].end(), ','), 14) << csv[k];
+        EXPECT_EQ(std::count(csv[k].begin(), csv[k].end(), ','), 35) << csv[k];
     }
+    // the failure pattern: a label at the end, the critical and the failure hold, with the
+    // numbers of those holds beside it
+    const nlohmann::json& pattern = r.at("pattern");
+    EXPECT_EQ(pattern.at("reference").at("since_hold"), 0);
+    EXPECT_EQ(pattern.at("reference").at("body_grains"), 300);
+    EXPECT_GT(pattern.at("reference").at("surface_grains").get<int>(), 50);
+    EXPECT_EQ(pattern.at("critical").at("hold"), critical_hold);
+    EXPECT_EQ(pattern.at("end").at("hold"), int(holds) - 1);
+    EXPECT_EQ(r.at("failure_pattern"), pattern.at("end").at("label"));
+    EXPECT_EQ(r.at("pattern_at_critical"), pattern.at("critical").at("label"));
+    EXPECT_EQ(r.at("pattern_at_failure"), pattern.at("failure").at("label"));
+    EXPECT_GT(pattern.at("end").at("disp_mean").get<double>(), 0.0);
+    EXPECT_GE(pattern.at("end").at("disp_p90").get<double>(),
+              pattern.at("critical").at("disp_p90").get<double>());
     // the critical spin is the measured spin of the critical hold
     {
         std::istringstream row(csv[std::size_t(critical_hold) + 1]);
@@ -221,7 +239,8 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
     H5File h5(dir + "/holds.h5", H5File::Mode::Read);
     for (const char* col :
          {"hold", "time", "imposed_spin", "measured_spin", "a1", "a2", "a3", "eps", "mass_fraction",
-          "fragments", "kinetic", "elastic", "gravitational", "max_overlap", "contacts"}) {
+          "fragments", "kinetic", "elastic", "gravitational", "max_overlap", "contacts", "disp_mean",
+          "surf_toward_eq", "largest_fragment"}) {
         std::vector<double> v;
         h5.read(std::string("holds/") + col, v);
         EXPECT_EQ(v.size(), holds) << col;

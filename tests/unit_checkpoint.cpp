@@ -307,6 +307,7 @@ TEST(CheckpointFields, EveryMemberOfTheSavedAggregatesIsListed) {
     EXPECT_EQ(arity<State>(), entries_under("state/"));
     EXPECT_EQ(arity<SpinUpState>(), entries_under("spinup/"));
     EXPECT_EQ(arity<HoldRecord>(), entries_under("spinup/holds/"));
+    EXPECT_EQ(arity<PatternReference>(), entries_under("spinup/pattern/"));
     EXPECT_EQ(arity<History>(), entries_under("neighbors/hist/"));
     EXPECT_EQ(arity<ContactStats>(), entries_under("sim/stats/"));
     EXPECT_EQ(arity<Guards>(), entries_under("sim/guards/"));
@@ -314,8 +315,9 @@ TEST(CheckpointFields, EveryMemberOfTheSavedAggregatesIsListed) {
     EXPECT_EQ(arity<ContactParams>(), entries_under("contact/"));
     // the hand counts, so that a broken arity trick cannot pass by agreeing with a broken list
     EXPECT_EQ(arity<State>(), 10u);
-    EXPECT_EQ(arity<SpinUpState>(), 12u);
-    EXPECT_EQ(arity<HoldRecord>(), 15u);
+    EXPECT_EQ(arity<SpinUpState>(), 13u);
+    EXPECT_EQ(arity<HoldRecord>(), 36u);
+    EXPECT_EQ(arity<PatternReference>(), 6u);
     EXPECT_EQ(arity<ContactParams>(), 10u);
 }
 

@@ -73,6 +73,9 @@ json result_of(const std::string& run_id, double critical_spin) {
                 {"version", "0.1.0"},
                 {"model_version", "1"},
                 {"run_id", run_id},
+                {"failure_pattern", "internal"},
+                {"pattern_at_critical", "none"},
+                {"pattern_at_failure", "internal"},
                 {"packing", {{"key", "k"}}}};
 }
 
@@ -91,6 +94,9 @@ std::vector<HoldRecord> holds_of(int n) {
         r.mass_fraction = 1.0;
         r.fragments = 0;
         r.contacts = 9000 + k;
+        r.disp_core = 0.25 * k;
+        r.disp_surface = 0.1 * k;
+        r.largest_fragment = 0.001 * k;
         h.push_back(r);
     }
     return h;
@@ -149,9 +155,9 @@ const std::vector<std::string> kTables = {"sweeps",  "runs",  "sweep_runs",
 TEST(DatabaseSchema, NewFileGetsEveryTableTheViewAndTheCurrentVersion) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    EXPECT_EQ(db.schema_version(), 4);
+    EXPECT_EQ(db.schema_version(), 5);
     EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
-    EXPECT_EQ(scalar(db, "PRAGMA user_version"), 4);
+    EXPECT_EQ(scalar(db, "PRAGMA user_version"), 5);
     for (const auto& t : kTables)
         EXPECT_EQ(count(db, "SELECT count(*) FROM sqlite_master WHERE type = 'table' AND name = '" +
                                 t + "'"),
@@ -163,6 +169,37 @@ TEST(DatabaseSchema, NewFileGetsEveryTableTheViewAndTheCurrentVersion) {
     EXPECT_EQ(count(db, "SELECT count(*) FROM sqlite_master WHERE type = 'view' AND name = "
                         "'critical_spin_stats'"),
               1);
+}
+
+TEST(DatabaseSchema, FailurePatternsViewGivesEachRunsLabelsAndItsLastHoldsMeasures) {
+    TempDir tmp;
+    Database db(tmp.file("a.db"));
+    db.add_sweep("s", "{}", {planned("a", 0.5, 0.01), planned("b", 0.7, 0.01)});
+    ASSERT_EQ(db.claim_run("s", "w", 60, 3)->run_id, "a");
+    db.finish_run("a", "w", result_of("a", 1.2), holds_of(5));
+    const QueryResult q = db.failure_patterns("s");
+    ASSERT_EQ(q.rows.size(), 2u);
+    auto col = [&](const std::string& name) {
+        const auto it = std::find(q.columns.begin(), q.columns.end(), name);
+        EXPECT_NE(it, q.columns.end()) << name;
+        return std::size_t(it - q.columns.begin());
+    };
+    const auto& a = q.rows[0];
+    EXPECT_EQ(a[col("run_id")], "a");
+    EXPECT_EQ(a[col("failure_pattern")], "internal");
+    EXPECT_EQ(a[col("pattern_at_critical")], "none");
+    EXPECT_EQ(a[col("pattern_at_failure")], "internal");
+    EXPECT_EQ(a[col("end_hold")], 4);                    // the last of holds 0..4
+    EXPECT_DOUBLE_EQ(a[col("disp_core")].get<double>(), 1.0); // 0.25 * 4
+    EXPECT_DOUBLE_EQ(a[col("disp_surface")].get<double>(), 0.4);
+    EXPECT_DOUBLE_EQ(a[col("largest_fragment")].get<double>(), 0.004);
+    // a run not done: its row, no label and no measures
+    const auto& b = q.rows[1];
+    EXPECT_EQ(b[col("run_id")], "b");
+    EXPECT_TRUE(b[col("failure_pattern")].is_null());
+    EXPECT_TRUE(b[col("disp_core")].is_null());
+    // the labels are in results, as result.json gave them
+    EXPECT_EQ(scalar(db, "SELECT failure_pattern FROM results WHERE run_id = 'a'"), "internal");
 }
 
 TEST(DatabaseSchema, ResultsAndHoldsRefuseAValueOfTheWrongType) {
@@ -1033,7 +1070,7 @@ TEST(DbReadme, DocumentsEveryTableViewAndColumnAndNothingElse) {
     const QueryResult objects =
         db.query("SELECT name FROM sqlite_master WHERE type IN ('table', 'view') AND name NOT LIKE "
                  "'sqlite_%' ORDER BY name");
-    ASSERT_EQ(objects.rows.size(), kTables.size() + 2); // and the two views
+    ASSERT_EQ(objects.rows.size(), kTables.size() + 3); // and the three views
     for (const auto& row : objects.rows) {
         const std::string name = row[0].get<std::string>();
         const std::string section = readme_section(readme, name);

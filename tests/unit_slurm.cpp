@@ -26,6 +26,14 @@
 namespace rubble {
 namespace {
 
+/// The header of holds.csv as written before the failure-pattern measures (its first 15
+/// columns, through contacts): still read, the measures 0.
+std::string first_hold_columns() {
+    const std::string h = holds_csv_header();
+    const std::size_t end = h.find(",contacts") + std::string(",contacts").size();
+    return h.substr(0, end);
+}
+
 namespace fs = std::filesystem;
 using nlohmann::json;
 using ::testing::HasSubstr;
@@ -259,7 +267,7 @@ struct CollectFixture {
     std::string holds_csv(double spin) const {
         std::ostringstream o;
         o.precision(17);
-        o << holds_csv_header() << "\n0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n"
+        o << first_hold_columns() << "\n0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n"
           << "1,1.2,1.02," << spin << ",1,1,1,0.02,1,0,0.1,0.01,-1,0.01,890\n";
         return o.str();
     }
@@ -320,7 +328,7 @@ TEST(Collect, UnreadableResultsAreNamedAndTheOtherRunsStillCollected) {
     f.write("bad_json", "result.json", "{\"status\": \"compl");
     f.write("other_run", "result.json", json{{"status", "completed"}, {"run_id", "zzzz"}}.dump());
     f.complete("bad_holds", 1.1);
-    f.write("bad_holds", "holds.csv", std::string(holds_csv_header()) + "\n0,0.6,one,1,1,1,1,1,1,1,1,1,1,1,1\n");
+    f.write("bad_holds", "holds.csv", first_hold_columns() + "\n0,0.6,one,1,1,1,1,1,1,1,1,1,1,1,1\n");
     f.complete("good", 1.2);
 
     const CollectReport rep = collect_results(f.db, {}, "collect:test");
@@ -339,10 +347,11 @@ TEST(Collect, UnreadableResultsAreNamedAndTheOtherRunsStillCollected) {
 TEST(Collect, BrokenRunDirectoriesAreReportedAndLeftForARerunNeverRecorded) {
     CollectFixture f;
     const std::vector<std::string> ids = {"cut", "header_only", "trailing_text", "nan_cell",
-                                          "text_spin", "bare", "wrong_spin", "gap", "good"};
+                                          "text_spin", "bare", "wrong_spin", "gap", "bad_label",
+                                          "good"};
     f.add(ids);
     for (const auto& id : ids) f.complete(id, 1.01);
-    const std::string header = std::string(holds_csv_header()) + "\n";
+    const std::string header = first_hold_columns() + "\n";
     // holds.csv cut at a row boundary: one of its two holds
     f.write("cut", "holds.csv", header + "0,0.6,1,0.99,1,1,1,0.01,1,0,0.1,0.01,-1,0.01,900\n");
     f.write("header_only", "holds.csv", header);
@@ -352,6 +361,9 @@ TEST(Collect, BrokenRunDirectoriesAreReportedAndLeftForARerunNeverRecorded) {
     json text = f.result_of("text_spin", 1.01);
     text["critical_spin"] = "abc";
     f.write("text_spin", "result.json", text.dump());
+    json label = f.result_of("bad_label", 1.01);
+    label["failure_pattern"] = 3;
+    f.write("bad_label", "result.json", label.dump());
     f.write("bare", "result.json", json{{"status", "completed"}, {"run_id", "bare"}}.dump());
     f.write("wrong_spin", "result.json", f.result_of("wrong_spin", 1.2).dump());
     f.write("gap", "holds.csv",
@@ -370,6 +382,7 @@ TEST(Collect, BrokenRunDirectoriesAreReportedAndLeftForARerunNeverRecorded) {
     EXPECT_THAT(problem["bare"], HasSubstr("missing"));
     EXPECT_THAT(problem["wrong_spin"], HasSubstr("do not match hold 1"));
     EXPECT_THAT(problem["gap"], HasSubstr("hold 2 where hold 1 comes next"));
+    EXPECT_THAT(problem["bad_label"], HasSubstr("failure_pattern: not a failure-pattern label, got 3"));
     EXPECT_EQ(rep.problems.size(), ids.size() - 1);
     for (const auto& id : ids)
         EXPECT_EQ(f.status_of(id).status, id == "good" ? "done" : "pending") << id;
@@ -380,8 +393,12 @@ TEST(Collect, HoldsCsvIsReadByItsHeadersNamesInAnyOrderAndAWrongHeaderIsNamed) {
     rubble::test::TempDir tmp;
     const std::string path = tmp.file("holds.csv");
     // the writer's order, then the same columns reversed: the same records
-    const std::string row0 = "0,0.6,1,0.99,1.1,1.05,0.95,0.01,1,0,0.1,0.01,-1,0.01,900";
-    const std::string row1 = "1,1.2,1.02,1.01,1.1,1.05,0.95,0.02,0.98,3,0.1,0.01,-1,0.01,890";
+    // the first 15 columns, then the failure-pattern measures (added later)
+    const std::string first0 = "0,0.6,1,0.99,1.1,1.05,0.95,0.01,1,0,0.1,0.01,-1,0.01,900";
+    const std::string first1 = "1,1.2,1.02,1.01,1.1,1.05,0.95,0.02,0.98,3,0.1,0.01,-1,0.01,890";
+    std::string pattern;
+    for (std::size_t k = 15; k < kHoldColumnCount; ++k) pattern += "," + std::to_string(0.01 * double(k));
+    const std::string row0 = first0 + pattern, row1 = first1 + pattern;
     auto reversed = [](const std::string& line) {
         std::vector<std::string> c = rubble::test::csv_cells(line);
         std::reverse(c.begin(), c.end());
@@ -404,8 +421,19 @@ TEST(Collect, HoldsCsvIsReadByItsHeadersNamesInAnyOrderAndAWrongHeaderIsNamed) {
     EXPECT_EQ(b[1].fragments, 3u);
     EXPECT_EQ(b[1].contacts, 890u);
     EXPECT_EQ(b[1].mass_fraction, 0.98);
-    // a column missing, named twice, or one more
+    EXPECT_DOUBLE_EQ(b[1].largest_fragment, 0.01 * double(kHoldColumnCount - 1));
+    // a file written before the pattern measures: its 15 columns, the measures 0
     std::string header = holds_csv_header();
+    std::string first_header = header;
+    for (int k = 0; k < 21; ++k) first_header = first_header.substr(0, first_header.rfind(','));
+    ASSERT_EQ(first_header.substr(first_header.rfind(',') + 1), "contacts");
+    rubble::test::put_file_bytes(path, first_header + "\n" + first0 + "\n" + first1 + "\n");
+    const std::vector<HoldRecord> old = read_holds_csv(path);
+    ASSERT_EQ(old.size(), 2u);
+    EXPECT_EQ(old[1].contacts, 890u);
+    EXPECT_EQ(old[1].disp_p90, 0.0);
+    EXPECT_EQ(old[1].largest_fragment, 0.0);
+    // a column missing, named twice, or one more
     auto refused = [&](const std::string& h, const std::string& why) {
         rubble::test::put_file_bytes(path, h + "\n" + row0 + "\n");
         try {
@@ -415,11 +443,17 @@ TEST(Collect, HoldsCsvIsReadByItsHeadersNamesInAnyOrderAndAWrongHeaderIsNamed) {
             EXPECT_THAT(e.what(), HasSubstr(why)) << h;
         }
     };
-    refused(header.substr(0, header.rfind(',')) + ",contact", "column contacts missing");
-    refused(header.substr(0, header.rfind(',')) + ",eps", "column eps named twice");
-    refused(header + ",extra", "16 columns, not the 15 of holds.csv");
+    auto swapped = [&](const std::string& from, const std::string& to) {
+        std::string h = header;
+        h.replace(h.find(from), from.size(), to);
+        return h;
+    };
+    refused(swapped(",contacts,", ",contact,"), "column contacts missing");
+    refused(swapped(",largest_fragment", ",eps"), "column eps named twice");
+    refused(header + ",extra", "1 of them not a column of holds.csv");
     // a count that is negative
-    rubble::test::put_file_bytes(path, header + "\n0,0.6,1,0.99,1,1,1,0.01,1,-1,0.1,0.01,-1,0.01,900\n");
+    rubble::test::put_file_bytes(path, header + "\n0,0.6,1,0.99,1,1,1,0.01,1,-1,0.1,0.01,-1,0.01,900" +
+                                           pattern + "\n");
     EXPECT_THROW(read_holds_csv(path), std::runtime_error);
 }
 

@@ -263,13 +263,16 @@ void register_commands(CLI::App& app) {
     };
 
     static std::string q_db, q_sweep, q_sql, q_format = "table";
-    static bool q_stats = false;
+    static bool q_stats = false, q_patterns = false;
     auto* q = app.add_subcommand("query", "query the results database (default: critical spins)");
     q->add_option("--db", q_db, "results database")->required();
     q->add_option("--sweep", q_sweep, "sweep whose critical-spin table to print");
     q->add_flag("--stats", q_stats,
                 "the statistics of each point over its replicates (critical_spin_stats) "
                 "instead of one row per run");
+    q->add_flag("--patterns", q_patterns,
+                "each run's failure pattern: its labels (at the end, the critical and the "
+                "failure hold) and the pattern measures of its last hold (failure_patterns)");
     q->add_option("--sql", q_sql,
                   "a read-only SQL statement instead (stopped after 60 s; values up to 16 MB, "
                   "results up to a million rows)");
@@ -277,6 +280,8 @@ void register_commands(CLI::App& app) {
     actions()[q] = [] {
         if (!std::filesystem::exists(q_db)) throw std::invalid_argument("--db: no database at " + q_db);
         if (!q_sql.empty() && q_stats) throw std::invalid_argument("--stats: not with --sql");
+        if (!q_sql.empty() && q_patterns) throw std::invalid_argument("--patterns: not with --sql");
+        if (q_stats && q_patterns) throw std::invalid_argument("--patterns: not with --stats");
         const Database db(q_db, Database::ReadOnly{});
         QueryResult res;
         if (!q_sql.empty()) {
@@ -295,7 +300,9 @@ void register_commands(CLI::App& app) {
                 if (std::find(all.begin(), all.end(), sweep) == all.end())
                     throw std::invalid_argument("--sweep: no sweep '" + sweep + "' in " + q_db);
             }
-            res = q_stats ? db.critical_spin_stats(sweep) : db.critical_spins(sweep);
+            res = q_stats      ? db.critical_spin_stats(sweep)
+                  : q_patterns ? db.failure_patterns(sweep)
+                               : db.critical_spins(sweep);
         }
         std::printf("%s", format_result(res, q_format).c_str());
         return 0;

@@ -331,6 +331,38 @@ nlohmann::json critical_spin_json(const CriticalSpin& cs) {
                                                          : nlohmann::json(cs.creep_onset_hold)}};
 }
 
+nlohmann::json pattern_json(const std::vector<HoldRecord>& holds, int hold,
+                            const PatternThresholds& t) {
+    const auto at = std::find_if(holds.begin(), holds.end(), [&](const HoldRecord& h) { return h.hold == hold; });
+    if (at == holds.end()) return nullptr;
+    nlohmann::json p;
+    p["hold"] = hold;
+    p["label"] = failure_pattern(holds, std::size_t(at - holds.begin()), t);
+    for_each_hold_column([&](std::size_t k, const char* name, auto member) {
+        if (hold_column_added(k)) p[name] = (*at).*member;
+    });
+    return p;
+}
+
+nlohmann::json patterns_json(const SpinUpState& st, const CriticalSpin& cs) {
+    const PatternThresholds t;
+    nlohmann::json r;
+    const PatternReference& ref = st.pattern;
+    r["reference"] = {{"since_hold", ref.since_hold},
+                      {"grain_radius", ref.grain_radius},
+                      {"body_radius", ref.body_radius},
+                      {"body_grains", std::count(ref.body.begin(), ref.body.end(), 1)},
+                      {"surface_grains", std::count(ref.surface.begin(), ref.surface.end(), 1)}};
+    r["thresholds"] = {{"fission_fraction", t.fission_fraction},
+                       {"shed_fraction", t.shed_fraction},
+                       {"deformed", t.deformed},
+                       {"toward", t.toward}};
+    r["critical"] = cs.critical_hold < 0 ? nlohmann::json(nullptr) : pattern_json(st.holds, cs.critical_hold, t);
+    r["failure"] = cs.failure_hold < 0 ? nlohmann::json(nullptr) : pattern_json(st.holds, cs.failure_hold, t);
+    r["end"] = st.holds.empty() ? nlohmann::json(nullptr) : pattern_json(st.holds, st.holds.back().hold, t);
+    return r;
+}
+
 namespace {
 
 nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpState& st,
@@ -344,6 +376,14 @@ nlohmann::json make_result(const Scene& s, const RunSetup& run, const SpinUpStat
     if (!error.empty()) r["error"] = error;
     r["stop_reason"] = st.stop_reason;
     r.update(critical_spin_json(cs));
+    r["pattern"] = patterns_json(st, cs);
+    auto label = [&](const char* which) {
+        const nlohmann::json& p = r["pattern"][which];
+        return p.is_null() ? nlohmann::json(nullptr) : p["label"];
+    };
+    r["failure_pattern"] = label("end");
+    r["pattern_at_critical"] = label("critical");
+    r["pattern_at_failure"] = label("failure");
     r["final_mass_fraction"] = c.mass_fraction;
     r["fragments"] = c.fragments;
     r["fragment_clusters"] = c.clusters;

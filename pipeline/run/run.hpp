@@ -59,6 +59,15 @@ bool failed_in_first_hold(const CriticalSpin& cs);
 /// peak) and creep_onset_hold (null when no hold kept less than 90 % of its increment).
 nlohmann::json critical_spin_json(const CriticalSpin& cs);
 
+/// result.json's "pattern": the reference (since_hold, grain and body radius, grains of the
+/// body and of its surface layer), the label thresholds, and at the critical hold, the
+/// failure hold and the last hold (null when there is none) the label and the pattern
+/// measures of that hold's record (docs/model.md section 9.1).
+nlohmann::json patterns_json(const SpinUpState& st, const CriticalSpin& cs);
+/// One hold's entry of patterns_json ({"hold", "label", the measures}); null if no record
+/// has that hold number.
+nlohmann::json pattern_json(const std::vector<HoldRecord>& holds, int hold, const PatternThresholds& t);
+
 /// The scene's grains at rest in their random cloud, drawn from its seed (docs/model.md 7.1):
 /// where a packing's preparation starts, and what fixes its radii and the time step.
 State scene_cloud(const Scene& s);

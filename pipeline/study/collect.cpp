@@ -62,27 +62,36 @@ std::vector<HoldRecord> read_holds_csv(const std::string& path) {
         throw std::runtime_error(path + ": empty (no header)");
     // the header: where each column of the list is
     const std::vector<std::string> header = csv_cells(line);
-    std::vector<std::size_t> at(kHoldColumnCount);
+    // (a column added after the first files may be missing: a run directory written before it)
+    constexpr std::size_t kAbsent = ~std::size_t(0);
+    std::vector<std::size_t> at(kHoldColumnCount, kAbsent);
+    std::size_t found = 0;
     for_each_hold_column([&](std::size_t k, const char* name, auto) {
         const auto n = std::count(header.begin(), header.end(), name);
+        if (n == 0 && hold_column_added(k))
+            return;
         if (n != 1)
             throw std::runtime_error(path + ": line 1: column " + name +
                                      (n == 0 ? " missing" : " named twice") + " in the header '" + line + "'");
         at[k] = std::size_t(std::find(header.begin(), header.end(), name) - header.begin());
+        ++found;
     });
-    if (header.size() != kHoldColumnCount)
-        throw std::runtime_error(path + ": line 1: " + std::to_string(header.size()) + " columns, not the " +
-                                 std::to_string(kHoldColumnCount) + " of holds.csv: '" + line + "'");
+    if (header.size() != found)
+        throw std::runtime_error(path + ": line 1: " + std::to_string(header.size()) + " columns, " +
+                                 std::to_string(header.size() - found) +
+                                 " of them not a column of holds.csv: '" + line + "'");
     int number = 1;
     while (std::getline(in, line)) {
         ++number;
         const std::vector<std::string> cells = csv_cells(line);
-        if (cells.size() != kHoldColumnCount)
+        if (cells.size() != found)
             throw std::runtime_error(path + ": line " + std::to_string(number) + ": a row without " +
-                                     std::to_string(kHoldColumnCount) + " columns: '" + line + "'");
+                                     std::to_string(found) + " columns: '" + line + "'");
         HoldRecord h;
         for_each_hold_column([&](std::size_t k, const char* name, auto member) {
             using M = std::remove_reference_t<decltype(h.*member)>;
+            if (at[k] == kAbsent)
+                return;
             const std::string& c = cells[at[k]];
             const double v = cell_number(c, path, number, std::is_integral_v<M>);
             if (std::is_integral_v<M> && v < 0)
@@ -138,6 +147,16 @@ void check_result(const nlohmann::json& result, const std::vector<HoldRecord>& h
     if (!close(spin, h.measured_spin) || !close(eps, h.eps))
         throw std::runtime_error(path + ": critical_spin / eps_at_critical do not match hold " +
                                  std::to_string(critical) + " of holds.csv");
+    // the failure-pattern labels: absent (a result written before them), null, or a label
+    for (const char* key : {"failure_pattern", "pattern_at_critical", "pattern_at_failure"}) {
+        const auto it = result.find(key);
+        if (it == result.end() || it->is_null())
+            continue;
+        static const std::set<std::string> labels = {"fission", "shedding",     "none",
+                                                     "surface_flow", "internal", "mixed"};
+        if (!it->is_string() || labels.count(it->get<std::string>()) == 0)
+            throw std::runtime_error(path + ": " + key + ": not a failure-pattern label, got " + it->dump());
+    }
 }
 
 RunDirectory read_run_directory(const std::string& run_dir, const std::string& run_id) {
