@@ -1,7 +1,10 @@
 // Results people can look at (issue 8), with the real binary: `rubble report` of a small
-// version of the demo sweep writes valid PNGs that index.html links and CSVs that match the
-// database; `rubble render` of one of its runs writes the sections and the displacement
-// figure; a run's snapshots.xmf is well-formed XML whose DataItems name HDF5 datasets of
+// version of the demo sweep writes valid PNGs that index.html links, CSVs that match the
+// database, and each run's failure-pattern labels and measures at its last hold with their
+// figure; `rubble render` of one of its runs writes the sections and the displacement
+// figures, whose fields are the engine's (the hold records' pattern columns), from the
+// checkpoints' pattern reference or, without checkpoints, from the initial snapshot; a run's
+// snapshots.xmf is well-formed XML whose DataItems name HDF5 datasets of
 // the declared shapes; a run resumed from an older checkpoint, with later snapshots left
 // (one of them damaged), ends with the same snapshot series as an uninterrupted run; a
 // missing python module or database is named. Runs of 200 grains: seconds each.
@@ -9,7 +12,7 @@
 // report's statistics over each point's replicates (report.json, the stats CSV, the table
 // of index.html) are the replicates' mean and standard error, the ellipticity and
 // Drucker-Prager figures are drawn where the sweep supports them, and the analytic curve is
-// engine/analytic.hpp's.
+// engine/analytic.hpp's; results with and without the failure-pattern fields.
 #include "db/database.hpp"
 #include "engine/analytic.hpp"
 #include "engine/checkpoint.hpp"
@@ -198,8 +201,9 @@ TEST_F(Report, EveryFigureIsAValidPngOfSensibleSizeAndIndexLinksIt) {
     const json data = json::parse(read_file(report + "/report.json"));
     ASSERT_EQ(data["sweeps"].size(), 1u);
     const json& figs = data["sweeps"][0]["figures"];
-    for (const char* kind : {"spin_time", "strength", "radius", "mass"})
+    for (const char* kind : {"spin_time", "strength", "radius", "mass", "patterns"})
         EXPECT_TRUE(figs.contains(kind)) << "no " << kind << " figure";
+    EXPECT_EQ(figs.value("patterns", ""), "minidemo_patterns.png");
     const std::string html = read_file(report + "/index.html");
     // four cored points and a homogeneous body: the ellipticity and Drucker-Prager figures
     for (const char* kind : {"eps", "drucker_prager"})
@@ -292,13 +296,93 @@ TEST_F(Report, ReportJsonHoldsTheDatabaseTimeSeriesAndTheDruckerPragerSpin) {
     EXPECT_EQ(homogeneous, 1);
 }
 
+const std::set<std::string> kPatternLabels = {"fission",      "shedding", "none",
+                                               "surface_flow", "internal", "mixed"};
+
+TEST_F(Report, ReportJsonAndIndexCarryTheFailurePatternOfEveryRun) {
+    const Database d(db);
+    const json data = json::parse(read_file(report + "/report.json"));
+    const json& sw = data["sweeps"][0];
+    EXPECT_EQ(sw["patterns_against"], json({"core_cohesion", "core_radius"}));
+    const std::string html = read_file(report + "/index.html");
+    EXPECT_NE(html.find("<th>failure mode</th><th>failure pattern</th>"), std::string::npos);
+    EXPECT_NE(html.find("labels are derived from these numbers by the documented thresholds of "
+                        "docs/model.md section 9.1"),
+              std::string::npos);
+    for (const json& r : sw["runs"]) {
+        SCOPED_TRACE(r["run_id"].get<std::string>());
+        const json res = *d.result(r["run_id"]);
+        for (const char* k : {"failure_pattern", "pattern_at_critical", "pattern_at_failure"})
+            EXPECT_EQ(r[k], res[k]) << k;
+        ASSERT_TRUE(r["failure_pattern"].is_string());
+        EXPECT_TRUE(kPatternLabels.count(r["failure_pattern"])) << r["failure_pattern"];
+        // pattern_end is result.json's pattern.end: the last hold, its label and its measures
+        ASSERT_TRUE(r["pattern_end"].is_object());
+        EXPECT_EQ(r["pattern_end"], res["pattern"]["end"]);
+        const auto holds = d.holds(r["run_id"]);
+        ASSERT_FALSE(holds.empty());
+        EXPECT_EQ(r["pattern_end"]["hold"], holds.back().hold);
+        EXPECT_EQ(r["pattern_end"]["label"], r["failure_pattern"]);
+        // the database's holds come from holds.csv (10 significant digits)
+        EXPECT_NEAR(r["pattern_end"]["disp_surface"].get<double>(), holds.back().disp_surface,
+                    1e-9);
+        EXPECT_NEAR(r["pattern_end"]["lost_fraction"].get<double>(), holds.back().lost_fraction,
+                    1e-9);
+        const std::string mode =
+            r["failure_mode"].is_string() ? r["failure_mode"].get<std::string>() : std::string();
+        EXPECT_NE(html.find("<td>" + mode + "</td><td>" + r["failure_pattern"].get<std::string>() +
+                            "</td>"),
+                  std::string::npos);
+    }
+}
+
+/// The hold record of a hold of a run from the database.
+HoldRecord hold_of(const Database& d, const std::string& run_id, int hold) {
+    for (const HoldRecord& h : d.holds(run_id))
+        if (h.hold == hold)
+            return h;
+    ADD_FAILURE() << "run " << run_id << " has no hold " << hold;
+    return {};
+}
+
+/// Every field of displacement.json against the engine's hold record of its hold: render's
+/// field is the engine's (the snapshot's float positions: 1e-5 grain radii).
+void expect_fields_match_the_engine(const Database& d, const std::string& run_id,
+                                    const json& fields) {
+    for (const json& f : fields) {
+        SCOPED_TRACE(f["output"].get<std::string>());
+        const HoldRecord h = hold_of(d, run_id, f["hold"]);
+        const std::map<std::string, double> engine = {
+            {"disp_mean", h.disp_mean},
+            {"disp_p90", h.disp_p90},
+            {"disp_core", h.disp_core},
+            {"disp_shell", h.disp_shell},
+            {"disp_surface", h.disp_surface},
+            {"disp_interior", h.disp_interior},
+            {"disp_inner", h.disp_inner},
+            {"surf_radial_eq", h.surf_radial_eq},
+            {"surf_radial_mid", h.surf_radial_mid},
+            {"surf_radial_pol", h.surf_radial_pol},
+            {"surf_tangential_eq", h.surf_tangential_eq},
+            {"surf_tangential_mid", h.surf_tangential_mid},
+            {"surf_tangential_pol", h.surf_tangential_pol},
+            {"surf_toward_eq", h.surf_toward_eq},
+            {"radius_eq", h.radius_eq},
+            {"radius_pol", h.radius_pol},
+            {"lost_fraction", h.lost_fraction}};
+        for (const auto& [k, v] : engine)
+            EXPECT_NEAR(f.at(k).get<double>(), v, 1e-5) << k;
+        EXPECT_GT(h.disp_mean, 0.0);
+    }
+}
+
 TEST_F(Report, RenderOfADemoRunWritesSectionsAndDisplacements) {
     const Database d(db);
-    const QueryResult q = d.query("SELECT r.run_dir FROM runs AS r JOIN sweep_runs AS l ON "
-                                  "l.run_id = r.run_id WHERE l.sweep = 'minidemo' AND "
+    const QueryResult q = d.query("SELECT r.run_dir, r.run_id FROM runs AS r JOIN sweep_runs AS l "
+                                  "ON l.run_id = r.run_id WHERE l.sweep = 'minidemo' AND "
                                   "r.core_radius = 0.5 ORDER BY r.core_cohesion LIMIT 1");
     ASSERT_EQ(q.rows.size(), 1u);
-    const std::string run_dir = q.rows[0][0];
+    const std::string run_dir = q.rows[0][0], run_id = q.rows[0][1];
     const std::string out = scratch + "/render";
     const Ran r = run({kBinary, "render", run_dir, "--out", out}, out);
     ASSERT_EQ(r.code, 0) << r.out << r.err;
@@ -310,6 +394,44 @@ TEST_F(Report, RenderOfADemoRunWritesSectionsAndDisplacements) {
     if (res["failure_hold"].get<int>() > 0) {
         EXPECT_EQ(spec["displacement"]["hold"].get<int>(), res["failure_hold"].get<int>() - 1);
     }
+    // the field at the last hold too, which result.json's failure_pattern describes
+    const int last = res["holds"].get<int>() - 1;
+    const bool past = spec["displacement"]["hold"].get<int>() != last;
+    ASSERT_EQ(spec.contains("displacement_end"), past);
+    if (past) {
+        EXPECT_EQ(spec["displacement_end"]["hold"], last);
+        EXPECT_EQ(png_problem(out + "/displacement_end.png"), "");
+    }
+    EXPECT_EQ(spec["failure_pattern"], res["failure_pattern"]);
+
+    // the start is the checkpoints' failure-pattern reference; the fields are the engine's
+    EXPECT_EQ(spec["reference"]["source"], "checkpoint");
+    const json disp = json::parse(read_file(out + "/displacement.json"));
+    EXPECT_EQ(disp["reference"]["source"], "checkpoint");
+    EXPECT_EQ(disp["reference"]["grain_radius"].get<double>(),
+              res["pattern"]["reference"]["grain_radius"].get<double>());
+    EXPECT_EQ(disp["reference"]["surface_grains"], res["pattern"]["reference"]["surface_grains"]);
+    ASSERT_EQ(disp["fields"].size(), past ? 2u : 1u);
+    EXPECT_EQ(disp["fields"][0]["hold"], spec["displacement"]["hold"]);
+    EXPECT_EQ(disp["fields"].back()["hold"], last);
+    expect_fields_match_the_engine(d, run_id, disp["fields"]);
+
+    // without checkpoints: the initial snapshot, with the body and the surface layer found
+    // by the engine's rules, gives the same fields
+    const std::string bare = scratch + "/bare-run";
+    fs::remove_all(bare);
+    fs::copy(run_dir, bare, fs::copy_options::recursive);
+    fs::remove_all(bare + "/checkpoints");
+    const std::string out2 = scratch + "/render-bare";
+    const Ran r2 = run({kBinary, "render", bare, "--out", out2}, out2);
+    ASSERT_EQ(r2.code, 0) << r2.out << r2.err;
+    const json disp2 = json::parse(read_file(out2 + "/displacement.json"));
+    EXPECT_EQ(disp2["reference"]["source"], "initial_snapshot");
+    EXPECT_NE(disp2["reference"]["note"].get<std::string>().find("snapshots/initial.h5"),
+              std::string::npos);
+    EXPECT_EQ(disp2["reference"]["surface_grains"], res["pattern"]["reference"]["surface_grains"]);
+    EXPECT_EQ(png_problem(out2 + "/displacement.png"), "");
+    expect_fields_match_the_engine(d, run_id, disp2["fields"]);
 }
 
 TEST_F(Report, MissingPythonModulesDatabaseAndSweepAreNamed) {
@@ -371,6 +493,30 @@ std::string rep_run_id(std::size_t point, std::size_t replicate) {
     return "rep" + std::to_string(point) + "-" + std::to_string(replicate);
 }
 
+/// The failure-pattern label of a replicate's result; "" for the third replicate of every
+/// point, whose result.json is of a version before the pattern measures.
+std::string rep_pattern(std::size_t point, std::size_t replicate) {
+    static const char* labels[] = {"fission", "shedding", "none", "surface_flow", "internal", "mixed"};
+    return replicate == 2 ? "" : labels[(2 * point + replicate) % 6];
+}
+
+/// The measures of result.json's pattern.end of a replicate (made-up numbers).
+json rep_pattern_end(std::size_t point, std::size_t replicate) {
+    const double p = double(point), k = double(replicate);
+    return {{"hold", 5},
+            {"label", rep_pattern(point, replicate)},
+            {"disp_core", 0.1 + 0.05 * p + 0.01 * k},
+            {"disp_shell", 0.3 + 0.04 * p - 0.02 * k},
+            {"disp_surface", 0.5 + 0.03 * p + 0.02 * k},
+            {"disp_interior", 0.2 + 0.03 * p},
+            {"surf_radial_eq", 0.2 - 0.05 * p},
+            {"surf_toward_eq", 0.1 + 0.02 * p + 0.01 * k},
+            {"radius_eq", 1.0 + 0.01 * p},
+            {"radius_pol", 0.95 - 0.01 * p},
+            {"lost_fraction", 0.001 * p + 0.002 * k},
+            {"largest_fragment", 0.01 * k}};
+}
+
 /// A database of the replicate sweep "reps" (every point) and of "single" (the three
 /// replicates of the first point only), built through the Database API, and its report.
 class ReportReplicates : public ::testing::Test {
@@ -410,7 +556,7 @@ protected:
                 if (std::isnan(pt.spins[k]))
                     continue;
                 const bool lb = !pt.lower_bound[k].empty();
-                const json res = {
+                json res = {
                     {"run_id", rep_run_id(p, k)},
                     {"status", "completed"},
                     {"failed", !lb || pt.lower_bound[k] == "still_rising"},
@@ -427,6 +573,20 @@ protected:
                     {"state_digest", rep_run_id(p, k) + "-digest"},
                     {"scene",
                      {{"spinup", {{"hold_time", 0.4}}}, {"contact", {{"friction_angle", 35.0}}}}}};
+                if (const std::string label = rep_pattern(p, k); !label.empty()) {
+                    res["failure_pattern"] = label;
+                    res["pattern_at_critical"] = "none";
+                    res["pattern_at_failure"] = label;
+                    res["pattern"] = {{"reference", {{"since_hold", 0}, {"grain_radius", 0.06}}},
+                                      {"thresholds",
+                                       {{"fission_fraction", 0.05},
+                                        {"shed_fraction", 0.002},
+                                        {"deformed", 0.5},
+                                        {"toward", 0.5}}},
+                                      {"critical", nullptr},
+                                      {"failure", nullptr},
+                                      {"end", rep_pattern_end(p, k)}};
+                }
                 std::vector<HoldRecord> holds;
                 for (int h = 0; h < 6; ++h) {
                     HoldRecord x;
@@ -444,10 +604,12 @@ protected:
     }
 
     static void SetUpTestSuite() {
+        // the binary, the plotting script and this test's database make the report
         const auto built = fs::last_write_time(kBinary).time_since_epoch().count() ^
                            fs::last_write_time(RUBBLE_SOURCE_DIR "/tools/plot_report.py")
                                .time_since_epoch()
-                               .count();
+                               .count() ^
+                           fs::last_write_time("/proc/self/exe").time_since_epoch().count();
         dir = root() + "/replicates-" + std::to_string(static_cast<unsigned long long>(built));
         db = dir + "/results.db";
         report = dir + "/report";
@@ -602,6 +764,46 @@ TEST_F(ReportReplicates, EpsAndDruckerPragerFiguresWhereTheSweepHasThemWithTheAn
         EXPECT_FALSE(one["figures"].contains(kind)) << "single: a " << kind << " figure";
     EXPECT_FALSE(one.contains("drucker_prager_curve"));
     EXPECT_FALSE(fs::exists(report + "/single_eps_at_critical.png"));
+}
+
+TEST_F(ReportReplicates, PatternFigureAndLabelsWhereTheResultsHaveThem) {
+    const json sw = sweep_of("reps");
+    const std::string html = read_file(report + "/index.html");
+    EXPECT_EQ(sw["figures"].value("patterns", ""), "reps_patterns.png");
+    EXPECT_EQ(png_problem(report + "/reps_patterns.png"), "");
+    EXPECT_NE(html.find("<img src=\"reps_patterns.png\""), std::string::npos);
+    EXPECT_EQ(sw["patterns_against"], json({"core_cohesion", "core_radius"}));
+    EXPECT_NE(html.find("(fission: a fragment of at least 0.05 of the mass; shedding: more than "
+                        "0.002 of it lost"),
+              std::string::npos);
+    ASSERT_EQ(sw["runs"].size(), 18u);
+    for (const json& r : sw["runs"]) {
+        const std::string id = r["run_id"];
+        const std::size_t p = std::stoul(id.substr(3)), k = std::stoul(id.substr(id.find('-') + 1));
+        SCOPED_TRACE(id);
+        const std::string label = std::isnan(kRepPoints[p].spins[k]) ? "" : rep_pattern(p, k);
+        const std::string mode = r["failure_mode"].is_string() ? r["failure_mode"].get<std::string>()
+                                                               : std::string();
+        if (label.empty()) {
+            // not done, or a result written before the pattern measures
+            for (const char* key :
+                 {"failure_pattern", "pattern_at_critical", "pattern_at_failure", "pattern_end"})
+                EXPECT_TRUE(r[key].is_null()) << key;
+            EXPECT_NE(html.find("<td>" + id + "</td>"), std::string::npos);
+            continue;
+        }
+        EXPECT_EQ(r["failure_pattern"], label);
+        EXPECT_EQ(r["pattern_at_critical"], "none");
+        EXPECT_EQ(r["pattern_at_failure"], label);
+        EXPECT_EQ(r["pattern_end"], rep_pattern_end(p, k));
+        EXPECT_NE(html.find("<td>" + mode + "</td><td>" + label + "</td>"), std::string::npos);
+    }
+    // a row without a label shows "-" in the failure-pattern column
+    EXPECT_NE(html.find("<td>shedding</td><td>-</td>"), std::string::npos);
+    // one point: nothing to draw the measures against
+    const json one = sweep_of("single");
+    EXPECT_FALSE(one["figures"].contains("patterns"));
+    EXPECT_FALSE(fs::exists(report + "/single_patterns.png"));
 }
 
 TEST_F(ReportReplicates, StatsCsvMatchesTheDatabase) {

@@ -35,6 +35,7 @@ require_modules(["matplotlib", "numpy"])
 import matplotlib  # noqa: E402
 
 matplotlib.use("Agg")
+import matplotlib.lines  # noqa: E402
 import matplotlib.pyplot as plt  # noqa: E402
 
 DPI = 110
@@ -304,8 +305,106 @@ def mass(sweep, path):
     plt.close(fig)
 
 
+# failure-pattern label (docs/model.md section 9.1) -> marker; None: a result without a label
+PATTERN_MARKERS = {"fission": "X", "shedding": "v", "none": "o", "surface_flow": "s",
+                   "internal": "D", "mixed": "P", None: "."}
+PATTERN_PANELS = [
+    ("(a) non-rigid displacement by region", r"mean $|u|$ [grain radii]",
+     [("disp_core", "core"), ("disp_shell", "shell"), ("disp_surface", "surface layer")]),
+    ("(b) surface layer: outward at the equator, toward it", "[grain radii]",
+     [("surf_radial_eq", r"radial, below 30$^\circ$"),
+      ("surf_toward_eq", r"toward the equator, above 15$^\circ$")]),
+    ("(c) outline of the surface layer", r"distance from the centre of mass [$R$]",
+     [("radius_eq", r"equatorial, below 30$^\circ$"), ("radius_pol", r"polar, above 60$^\circ$")]),
+    ("(d) mass lost and the largest fragment", "fraction of the initial mass",
+     [("lost_fraction", "lost by the main body"), ("largest_fragment", "largest fragment")]),
+]
+LINESTYLES = ["-", "--", ":", "-."]
+
+
+def pattern_rows(sweep):
+    """One row per abscissa of sweep["patterns_against"]: (abscissa, axis label, runs with
+    pattern_end, group of a run, name of a group, the groups in order)."""
+    rows = []
+    for xkey in sweep["patterns_against"]:
+        if xkey == "core_cohesion":
+            runs = [r for r in sweep["runs"] if r["pattern_end"] and r["core_radius"] > 0]
+            rows.append((xkey, r"core strength $\sigma_c$ (core-core) [$\pi\rho^2 G R^2$]", runs,
+                         lambda r: r["core_radius"], lambda g: r"$R_b$ = %g" % g))
+        else:
+            runs = [r for r in sweep["runs"] if r["pattern_end"]]
+            rows.append((xkey, r"core radius $R_b$ [$R$] (0: homogeneous)", runs, strengths_of,
+                         lambda g: "shell %g, interface %g, core %g" % g))
+    return [row + (sorted({row[3](r) for r in row[2]}),) for row in rows]
+
+
+def pattern_label(run):
+    return run["failure_pattern"] if run["failure_pattern"] in PATTERN_MARKERS else None
+
+
+def patterns(sweep, path):
+    """The failure-pattern measures at the last hold (report.json pattern_end) against core
+    strength and/or core radius: one row per abscissa, one panel per group of measures; each
+    replicate a point marked by its label, the means over a point's replicates joined per
+    group (core radius, or set of strengths) in its line style."""
+    rows = pattern_rows(sweep)
+    labels = {pattern_label(r) for row in rows for r in row[2]}
+    handles = [matplotlib.lines.Line2D([], [], ls="none", marker=PATTERN_MARKERS[k], color="0.6",
+                                       markeredgecolor="k", markeredgewidth=0.5, ms=7,
+                                       label=k if k else "no label")
+               for k in PATTERN_MARKERS if k in labels]
+    for xkey, _, _, _, name, groups in rows:
+        where = "against core strength: " if xkey == "core_cohesion" else "against core radius: "
+        handles += [matplotlib.lines.Line2D([], [], ls=LINESTYLES[k % len(LINESTYLES)], color="k",
+                                            lw=1, label=where + name(g))
+                    for k, g in enumerate(groups)]
+    ncol = min(6, len(handles))
+    legend_height = 0.22 * (int(math.ceil(len(handles) / ncol)) + 1) + 0.15
+    height = 4.0 * len(rows) + 0.4 + legend_height
+    fig, axes = plt.subplots(len(rows), 4, figsize=(17.0, height), squeeze=False)
+    for i, (xkey, xlabel, runs, group_of, _, groups) in enumerate(rows):
+        for col, (title, ylabel, measures) in enumerate(PATTERN_PANELS):
+            ax = axes[i][col]
+            for q, (key, name) in enumerate(measures):
+                colour = "C%d" % q
+                ax.plot([], [], "-", color=colour, label=name)
+                for k, g in enumerate(groups):
+                    # a homogeneous body has no core grains (its disp_core is 0 by definition)
+                    members = [r for r in runs
+                               if group_of(r) == g and r["pattern_end"].get(key) is not None
+                               and not (key == "disp_core" and r["core_radius"] == 0)]
+                    by_x = {}
+                    for r in members:
+                        by_x.setdefault(r[xkey], []).append(r["pattern_end"][key])
+                    xs = sorted(by_x)
+                    if len(xs) > 1:
+                        ax.plot(xs, [sum(by_x[x]) / len(by_x[x]) for x in xs],
+                                LINESTYLES[k % len(LINESTYLES)], color=colour, lw=1, alpha=0.7)
+                    for r in members:
+                        ax.plot([r[xkey]], [r["pattern_end"][key]],
+                                PATTERN_MARKERS[pattern_label(r)], color=colour, ms=6,
+                                markeredgecolor="k", markeredgewidth=0.5, alpha=0.85)
+            xs = [r[xkey] for r in runs]
+            if xkey == "core_cohesion" and xs and min(xs) > 0 and max(xs) / min(xs) > 10:
+                ax.set_xscale("log")
+            ax.set_xlabel(xlabel, fontsize=8)
+            ax.set_ylabel(ylabel, fontsize=8)
+            ax.set_title(title, fontsize=9)
+            ax.tick_params(labelsize=7)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=6.5, loc="best")
+    fig.legend(handles=handles, loc="lower center", ncol=ncol, fontsize=7, frameon=False,
+               title="marker: failure pattern at the last hold (docs/model.md 9.1); "
+                     "line style: means over replicates", title_fontsize=7)
+    fig.suptitle("Sweep %s: failure-pattern measures at the last hold of each run (non-rigid "
+                 "displacement since the start of the spin-up)" % sweep["name"], fontsize=10)
+    fig.tight_layout(rect=(0, legend_height / height, 1, 1 - 0.35 / height))
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+
+
 DRAW = {"spin_time": spin_time, "strength": strength, "radius": radius, "eps": eps,
-        "drucker_prager": drucker_prager, "mass": mass}
+        "drucker_prager": drucker_prager, "mass": mass, "patterns": patterns}
 
 
 def main():

@@ -2,6 +2,8 @@
 
 #include "db/database.hpp"
 #include "engine/analytic.hpp"
+#include "engine/checkpoint.hpp"
+#include "engine/h5file.hpp"
 #include "pipeline/io/files.hpp"
 #include "pipeline/run/snapshots.hpp"
 #include "pipeline/report/table.hpp"
@@ -218,9 +220,25 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
             r["drucker_prager_spin"] = nullptr;
             r["hold_time"] = nullptr;
             r["friction_angle"] = nullptr;
+            // the failure-pattern labels and the measures at the last hold (docs/model.md
+            // 9.1); null for results written before them
+            for (const char* k : {"failure_pattern", "pattern_at_critical", "pattern_at_failure"})
+                r[k] = nullptr;
+            r["pattern_end"] = nullptr;
             if (const auto res = db.result(id)) {
                 if (res->contains("critical_hold") && res->at("critical_hold").get<int>() >= 0)
                     r["critical_hold"] = res->at("critical_hold");
+                for (const char* k :
+                     {"failure_pattern", "pattern_at_critical", "pattern_at_failure"})
+                    if (res->contains(k) && res->at(k).is_string())
+                        r[k] = res->at(k);
+                if (res->contains("pattern") && res->at("pattern").is_object()) {
+                    const json& p = res->at("pattern");
+                    if (p.contains("end") && p.at("end").is_object())
+                        r["pattern_end"] = p.at("end");
+                    if (!sw.contains("pattern_thresholds") && p.contains("thresholds"))
+                        sw["pattern_thresholds"] = p.at("thresholds");
+                }
                 const json& scene = res->at("scene");
                 r["hold_time"] = scene.at("spinup").at("hold_time");
                 r["friction_angle"] = scene.at("contact").at("friction_angle");
@@ -258,9 +276,10 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
 
         // Which figures the sweep supports.
         std::set<double> radii, strengths;
-        bool any_holds = false;
+        bool any_holds = false, any_pattern = false;
         for (const json& r : sw["runs"]) {
             any_holds = any_holds || !r["holds"]["time"].empty();
+            any_pattern = any_pattern || r["pattern_end"].is_object();
             if (r["core_radius"].get<double>() > 0 && r["critical_spin"].is_number()) {
                 radii.insert(r["core_radius"].get<double>());
                 strengths.insert(r["core_cohesion"].get<double>());
@@ -303,6 +322,17 @@ json report_data(const Database& db, const std::vector<std::string>& sweeps) {
             fig["drucker_prager"] = name + "_drucker_prager.png";
         if (any_holds)
             fig["mass"] = name + "_mass_fraction.png";
+        // the pattern measures at the last hold against what the strength and radius
+        // figures have on their abscissae
+        json against = json::array();
+        if (strengths.size() >= 2)
+            against.push_back("core_cohesion");
+        if (radii.size() >= 2)
+            against.push_back("core_radius");
+        if (any_pattern && !against.empty()) {
+            fig["patterns"] = name + "_patterns.png";
+            sw["patterns_against"] = against;
+        }
         sw["figures"] = fig;
 
         // Ellipticity at critical spin: strengths by core radius.
@@ -402,8 +432,8 @@ std::string cell_text(const json& v) {
 }
 
 /// The figures of a sweep in the order index.html shows them.
-constexpr const char* kFigureOrder[] = {"spin_time", "strength",       "radius",
-                                        "eps",       "drucker_prager", "mass"};
+constexpr const char* kFigureOrder[] = {"spin_time",      "strength", "radius",  "eps",
+                                        "drucker_prager", "mass",     "patterns"};
 
 /// "3" or "2 to 3": the range of a column of the statistics rows.
 std::string count_range(const json& stats, const char* col) {
@@ -441,6 +471,47 @@ std::string bars_text(const json& sw) {
            "; a point with n = 1 has no bar); faint dots: each replicate; open triangles: "
            "critical spins that are only lower bounds (no failure, or the spin still rising "
            "when the run stopped).";
+}
+
+/// The caption of the failure-pattern figure: its rows, its panels and where the labels come from.
+std::string patterns_caption(const json& sw) {
+    std::vector<std::string> rows;
+    for (const json& a : sw.value("patterns_against", json::array()))
+        rows.push_back(a == "core_cohesion"
+                           ? "against core strength (core-core cohesion; the cored runs)"
+                           : "against core radius (homogeneous bodies at R_b = 0, without a "
+                             "core value)");
+    std::string against = rows.size() == 2 ? "in one row " + rows[0] + " and in one " + rows[1]
+                          : rows.empty()   ? std::string()
+                                           : rows[0];
+    std::string s =
+        "Failure patterns as numbers: the measures of each run at its last hold (result.json "
+        "pattern.end), " +
+        against +
+        ". (a) the mean non-rigid displacement since the start of the spin-up (the body's "
+        "least-squares rigid motion removed) of the core grains, the shell grains and the "
+        "surface layer, in grain radii; (b) the surface layer's mean radial displacement "
+        "below 30 deg of latitude (outward positive) and its mean meridional displacement "
+        "toward the equator above 15 deg, in grain radii; (c) the mean distance from the "
+        "centre of mass of the equatorial (below 30 deg) and the polar (above 60 deg) "
+        "surface grains, in R; (d) the mass of the start's main body no longer in it and the "
+        "largest fragment besides it, as fractions of the initial mass. Each replicate is a "
+        "point whose marker is its failure-pattern label (fission, shedding, none, "
+        "surface_flow, internal, mixed; legend), lines join the means over a point's "
+        "replicates. The labels are derived from these numbers by the documented thresholds "
+        "of docs/model.md section 9.1";
+    if (sw.contains("pattern_thresholds")) {
+        const json& t = sw["pattern_thresholds"];
+        s += " (fission: a fragment of at least " + cell_text(t.value("fission_fraction", json())) +
+             " of the mass; shedding: more than " + cell_text(t.value("shed_fraction", json())) +
+             " of it lost; none: the 90th percentile and the core's mean of the displacement "
+             "below " +
+             cell_text(t.value("deformed", json())) +
+             " grain radii; surface_flow: the surface layer moving more than the interior, at "
+             "middle latitudes mostly tangentially and toward the equator by at least " +
+             cell_text(t.value("toward", json())) + " of that)";
+    }
+    return s + "; the critical-spin table gives each run's label at its last hold.";
 }
 
 std::string caption(const std::string& kind, const json& sw) {
@@ -483,6 +554,8 @@ std::string caption(const std::string& kind, const json& sw) {
     if (kind == "mass")
         return "Main-body mass over the initial mass against time, one line per run: a slow "
                "decline is shedding, a sudden drop is fission (x: first hold of failure).";
+    if (kind == "patterns")
+        return patterns_caption(sw);
     return "";
 }
 
@@ -534,7 +607,7 @@ std::string index_html(const json& data, const std::map<std::string, std::string
              "<th>core</th><th>N</th><th>seed</th><th>status</th><th>critical spin</th>"
              "<th>lower bound (reason)</th><th>critical hold</th><th>creep onset hold</th>"
              "<th>eps at critical</th><th>failure hold</th><th>failure mode</th>"
-             "<th>final mass fraction</th><th>Drucker-Prager</th></tr>\n";
+             "<th>failure pattern</th><th>final mass fraction</th><th>Drucker-Prager</th></tr>\n";
         auto cells = [&](const json& r, std::initializer_list<const char*> cols) {
             for (const char* c : cols)
                 o << "<td>" << esc(cell_text(r[c])) << "</td>";
@@ -552,7 +625,13 @@ std::string index_html(const json& data, const std::map<std::string, std::string
                          : "no";
             o << "<td>" << esc(lb) << "</td>";
             cells(r, {"critical_hold", "creep_onset_hold", "eps_at_critical", "failure_hold",
-                      "failure_mode", "final_mass_fraction", "drucker_prager_spin"});
+                      "failure_mode"});
+            // the label at the last hold (docs/model.md 9.1); "-" for a result without one
+            o << "<td>"
+              << (r["failure_pattern"].is_string() ? esc(r["failure_pattern"].get<std::string>())
+                                                   : std::string("-"))
+              << "</td>";
+            cells(r, {"final_mass_fraction", "drucker_prager_spin"});
             o << "</tr>\n";
         }
         o << "</table>\n<h3>Statistics over replicates</h3>\n<p>"
@@ -656,6 +735,39 @@ std::vector<std::string> write_report(const ReportOptions& o) {
 
 // --- render ----------------------------------------------------------------------------------
 
+namespace {
+
+/// Where the displacements of a render start from: the failure-pattern reference of the
+/// run's newest checkpoint that holds one and reads whole (spinup/pattern/x and surface, the
+/// positions at the start of the spin-up and the surface layer, per slot with state/id), else
+/// the initial snapshot (a run written before the pattern measures, or its checkpoints removed).
+json pattern_reference_source(const std::string& run_dir) {
+    std::string why = "no checkpoints in " + run_dir + "/checkpoints";
+    for (const std::string& path : list_checkpoints(run_dir + "/checkpoints")) {
+        try {
+            const H5File f(path, H5File::Mode::Read);
+            if (!f.exists("spinup/pattern/x") || !f.exists("spinup/pattern/surface") ||
+                !f.exists("state/id")) {
+                why = "checkpoint " + fs::path(path).filename().string() +
+                      " has no spinup/pattern (written before the pattern measures)";
+                continue;
+            }
+            std::vector<std::int32_t> since{0};
+            if (f.exists("spinup/pattern/since_hold"))
+                f.read("spinup/pattern/since_hold", since);
+            return {{"source", "checkpoint"},
+                    {"file", fs::absolute(path).string()},
+                    {"since_hold", since.empty() ? 0 : since[0]}};
+        } catch (const std::exception& e) {
+            why = "checkpoint " + fs::path(path).filename().string() + " unreadable (" + e.what() +
+                  ")";
+        }
+    }
+    return {{"source", "initial_snapshot"}, {"why", why}};
+}
+
+} // namespace
+
 std::vector<std::string> write_render(const RenderOptions& o) {
     const std::string result_path = o.run_dir + "/result.json";
     if (!fs::exists(result_path))
@@ -710,10 +822,21 @@ std::vector<std::string> write_render(const RenderOptions& o) {
         spec["displacement"] = state("before_failure", last,
                                      failure >= 0 ? "the failure hold (failure at the first hold)"
                                                   : "the last hold (no failure)");
+    // the last hold, which result.json's failure_pattern and pattern.end describe
+    if (spec["displacement"]["hold"].get<int>() != last)
+        spec["displacement_end"] = state("end", last, "the last hold");
+    spec["failure_pattern"] = res.value("failure_pattern", json());
+    spec["pattern_end"] = res.contains("pattern") && res.at("pattern").is_object()
+                              ? res.at("pattern").value("end", json())
+                              : json();
+    spec["reference"] = pattern_reference_source(o.run_dir);
     json outputs = json::array();
     for (const json& s : spec["sections"])
         outputs.push_back("section_" + s["name"].get<std::string>() + ".png");
     outputs.push_back("displacement.png");
+    if (spec.contains("displacement_end"))
+        outputs.push_back("displacement_end.png");
+    outputs.push_back("displacement.json");
     spec["outputs"] = outputs;
     make_dirs(o.out_dir);
     write_file_atomic(o.out_dir + "/render.json", spec.dump(1) + "\n");

@@ -1,7 +1,7 @@
 #pragma once
 /// Results people can look at: `rubble report` (figures and tables of the sweeps of a
-/// database, index.html) and `rubble render` (cross-sections of one run from its
-/// snapshots). The data are gathered here in C++ (through rubble::Database, never SQL)
+/// database, index.html) and `rubble render` (cross-sections and displacement fields of
+/// one run from its snapshots). The data are gathered here in C++ (through rubble::Database, never SQL)
 /// and written as JSON; the Python scripts tools/plot_report.py and tools/plot_render.py
 /// (matplotlib, numpy, h5py from Debian) only draw PNGs from it.
 
@@ -44,7 +44,12 @@ struct RenderOptions {
 };
 
 /// Writes the shape renders of a run: section_critical.png, section_end.png,
-/// displacement.png. Returns the files written (relative to out_dir).
+/// displacement.png (the hold before failure) and, when the run went on past it,
+/// displacement_end.png (the last hold): the non-rigid displacement since the start of the
+/// spin-up (docs/model.md 9.1), its radial and tangential parts, the surface layer marked;
+/// the start is the failure-pattern reference of the newest checkpoint that holds one, else
+/// the initial snapshot. displacement.json gives the summaries of each displacement field
+/// as the hold record's columns. Returns the files written (relative to out_dir).
 std::vector<std::string> write_render(const RenderOptions& o);
 
 /// The path of tools/<name>: $RUBBLE_TOOLS_DIR, then <binary>/../tools, then the source
