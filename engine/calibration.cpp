@@ -6,7 +6,10 @@
 namespace rubble {
 
 ContactParams calibrated_contact(const State& s, const ContactSettings& cs) {
-    const PackingScales sc = packing_scales(s);
+    return calibrated_contact(packing_scales(s), cs);
+}
+
+ContactParams calibrated_contact(const PackingScales& sc, const ContactSettings& cs) {
     ContactParams p;
     // central pressure 2/3, filling fraction 0.63, coordination 6 (docs/model.md 3.5)
     p.k_n = stiffness_for_overlap(sc.mean_radius, cs.overlap, 2.0 / 3.0, 0.63, 6.0);
@@ -26,7 +29,10 @@ ContactParams calibrated_contact(const State& s, const ContactSettings& cs) {
 }
 
 double calibrated_time_step(const State& s, const ContactParams& p, const ContactSettings& cs) {
-    const PackingScales sc = packing_scales(s);
+    return calibrated_time_step(packing_scales(s), p, cs);
+}
+
+double calibrated_time_step(const PackingScales& sc, const ContactParams& p, const ContactSettings& cs) {
     return contact_time_step(sc, p.k_n, escape_speed(kG, sc.total_mass, 1.0),
                              cs.steps_per_contact);
 }

@@ -5,6 +5,7 @@
 
 #include "engine/contact_law.hpp"
 #include "engine/state.hpp"
+#include "engine/timestep.hpp"
 
 namespace rubble {
 
@@ -20,9 +21,13 @@ struct ContactSettings : ContactMaterial {
 /// Contact parameters calibrated to the particles of s (stiffness by overlap, dashpot
 /// by restitution at the escape speed of the body of radius 1).
 ContactParams calibrated_contact(const State& s, const ContactSettings& cs);
+/// The same from the particles' scales (packing_scales(s)), for a caller that has them.
+ContactParams calibrated_contact(const PackingScales& sc, const ContactSettings& cs);
 
 /// Time step for these contact parameters: Hertz duration of the smallest pair at the
 /// surface escape speed over cs.steps_per_contact.
 double calibrated_time_step(const State& s, const ContactParams& p, const ContactSettings& cs);
+/// The same from the particles' scales.
+double calibrated_time_step(const PackingScales& sc, const ContactParams& p, const ContactSettings& cs);
 
 } // namespace rubble

@@ -7,6 +7,8 @@
 #include "engine/gravity.hpp"
 #include "engine/grains.hpp"
 #include "engine/pair_loop.hpp"
+#include "engine/pattern.hpp"
+#include "engine/spinup.hpp"
 #include "engine/random.hpp"
 #include "engine/timestep.hpp"
 #include "pipeline/run/run.hpp"
@@ -398,6 +400,56 @@ int bench_scaling(const ScalingBenchOptions& o) {
     return 0;
 }
 
+struct HoldEndBenchOptions {
+    std::string scene = "scenes/homogeneous_0.1.json";
+    std::string packings = "packings";
+    int steps = 400;  ///< steps after the spin-up's start, before the timing
+    int repeat = 20;  ///< calls per timing block
+};
+
+/// The cost of a hold's end (docs/model.md 9 and 9.1) against the hold it ends: the census
+/// (contact components, the main body, its spin and DEEVE), the failure-pattern measures,
+/// and the scene's hold of spinup.hold_steps steps, timed in the same process on one thread.
+int bench_hold_end(const HoldEndBenchOptions& o) {
+    omp_set_num_threads(1);
+    const Scene sc = load_scene(o.scene);
+    PackingReport rep;
+    RunSetup run = setup_run(sc, obtain_packing(sc, o.packings, rep, true));
+    Simulation& s = *run.sim;
+    double total = 0.0;
+    for (std::size_t i = 0; i < s.state.size(); ++i)
+        if (s.state.active[i]) total += s.state.m[i];
+    // as the spin-up starts: the reference, then the start spin, then some steps
+    const BodyCensus start = census(s, total, run.spin.bulk_density);
+    const PatternReference ref = pattern_reference(s.state, start.main);
+    spin_up(s.state, start.main, start.body.com, run.spin.omega0);
+    s.spin_frame();
+    s.advance(std::uint64_t(o.steps));
+    CallTime step = time_per_call(1, [&] { s.advance(std::uint64_t(o.steps)); });
+    step.wall /= o.steps;
+    step.cpu /= o.steps;
+    BodyCensus c;
+    const CallTime tc = time_per_call(o.repeat, [&] { c = census(s, total, run.spin.bulk_density); });
+    HoldRecord r;
+    const CallTime tp = time_per_call(o.repeat, [&] { measure_pattern(s.state, c, ref, total, r); });
+    const double hold = step.wall * double(run.spin.hold_steps);
+    const double hold_cpu = step.cpu * double(run.spin.hold_steps);
+    std::printf("bench hold-end: prepared aggregate of %d grains (%s), one thread; a hold is %llu steps\n",
+                sc.particles, o.scene.c_str(), static_cast<unsigned long long>(run.spin.hold_steps));
+    std::printf("%12s %12s %12s %12s %14s %14s\n", "step_ms", "hold_s", "census_ms", "pattern_ms",
+                "census/hold", "pattern/hold");
+    std::printf("%12.4f %12.3f %12.4f %12.4f %13.4f%% %13.4f%%\n", 1e3 * step.wall, hold,
+                1e3 * tc.wall, 1e3 * tp.wall, 100.0 * tc.wall / hold, 100.0 * tp.wall / hold);
+    std::printf("process CPU: step %.4f ms, census %.4f ms, pattern %.4f ms; pattern/hold %.4f%%\n",
+                1e3 * step.cpu, 1e3 * tc.cpu, 1e3 * tp.cpu, 100.0 * tp.cpu / hold_cpu);
+    std::printf("step_ms: one whole step (the median of 5 blocks of %d steps after %d), hold_s: "
+                "spinup.hold_steps of them; census_ms, pattern_ms: one census and one "
+                "measure_pattern of that state (medians of 5 blocks of %d calls); the ratios: "
+                "their time over the hold's, which a hold's end adds once\n",
+                o.steps, o.steps, o.repeat);
+    return 0;
+}
+
 } // namespace
 
 void register_bench_commands(CLI::App& app,
@@ -423,6 +475,17 @@ void register_bench_commands(CLI::App& app,
     st->add_flag("--whole-list", so.whole_list,
                  "evaluate every pair of the list every step, far ones too (the reference of the near/far split)");
     bind(st, [] { return bench_step(so); });
+
+    static HoldEndBenchOptions ho;
+    auto* he = b->add_subcommand("hold-end", "the cost of a hold's end measurements (census, "
+                                             "failure-pattern measures) against the hold");
+    he->add_option("--scene", ho.scene, "scene whose prepared aggregate is measured")->capture_default_str();
+    he->add_option("--packings", ho.packings, "packing cache")->capture_default_str();
+    he->add_option("--steps", ho.steps, "steps before the timing, and per timed block")
+        ->capture_default_str()
+        ->check(CLI::Range(1, 100000));
+    he->add_option("--repeat", ho.repeat, "calls per timing block")->capture_default_str()->check(CLI::Range(1, 10000));
+    bind(he, [] { return bench_hold_end(ho); });
     static ScalingBenchOptions sc;
     auto* sg = b->add_subcommand(
         "scaling", "the whole step's cost per grain against N, balls timed in turns in one process");

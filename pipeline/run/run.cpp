@@ -197,14 +197,16 @@ RunSetup setup_run(const Scene& s, State st) {
     // Slots in space-filling-curve order, so that neighbours sit near each other in memory
     // (the packing keeps its grains in the order they were drawn, at random places).
     st.reorder(spatial_order(st, 2.0 * packing_scales(st).mean_radius));
+    // the scales of the grains in their run order: the calibration, the time step and the skin
+    const PackingScales scales = packing_scales(st);
     ContactSettings cs = contact_settings(s);
-    ContactParams cp = calibrated_contact(st, cs);
+    ContactParams cp = calibrated_contact(scales, cs);
     // model.md 3.4 fixes phi = 0.63 in this mapping, whatever the grains' filling fraction.
     const double th = s.contact.friction_angle, phi = 0.63;
     cp.sigma_yy = {contact_tensile_strength(s.cohesion.shell, th, phi),
                    contact_tensile_strength(s.cohesion.interface, th, phi),
                    contact_tensile_strength(s.cohesion.core, th, phi)};
-    double dt = calibrated_time_step(st, cp, cs);
+    double dt = calibrated_time_step(scales, cp, cs);
     require_stable_step(s, st, cp, dt, "the spin-up");
     const int every = gravity_every(s, dt);
     RunSetup out;
@@ -228,11 +230,8 @@ RunSetup setup_run(const Scene& s, State st) {
         1, std::uint64_t(std::ceil(s.spinup.hold_time / dt / double(unit))));
     out.spin.hold_steps = blocks * unit;
     dt = s.spinup.hold_time / double(out.spin.hold_steps);
-    double rmean = 0.0;
-    for (double r : st.r) rmean += r;
-    rmean /= double(st.size());
     out.sim = std::make_unique<Simulation>(std::move(st), cp, make_gravity(s), dt, 0.0);
-    set_run_skin(*out.sim, rmean);
+    set_run_skin(*out.sim, scales.mean_radius);
     set_gravity_cadence(*out.sim, s, every);
     out.sim->guards.max_overlap = s.time.max_overlap;
     out.sim->check_time_step();
