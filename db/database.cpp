@@ -409,6 +409,7 @@ ALTER TABLE holds ADD COLUMN disp_shell REAL;
 ALTER TABLE holds ADD COLUMN core_share REAL;
 ALTER TABLE holds ADD COLUMN disp_surface REAL;
 ALTER TABLE holds ADD COLUMN disp_interior REAL;
+ALTER TABLE holds ADD COLUMN disp_subsurface REAL;
 ALTER TABLE holds ADD COLUMN disp_inner REAL;
 ALTER TABLE holds ADD COLUMN surf_radial_eq REAL;
 ALTER TABLE holds ADD COLUMN surf_radial_mid REAL;
@@ -417,6 +418,7 @@ ALTER TABLE holds ADD COLUMN surf_tangential_eq REAL;
 ALTER TABLE holds ADD COLUMN surf_tangential_mid REAL;
 ALTER TABLE holds ADD COLUMN surf_tangential_pol REAL;
 ALTER TABLE holds ADD COLUMN surf_toward_eq REAL;
+ALTER TABLE holds ADD COLUMN sub_toward_eq REAL;
 ALTER TABLE holds ADD COLUMN radius_eq REAL;
 ALTER TABLE holds ADD COLUMN radius_pol REAL;
 ALTER TABLE holds ADD COLUMN dent REAL;
@@ -453,12 +455,14 @@ SELECT c.sweep                AS sweep,
        h.core_share AS core_share,
        h.disp_surface AS disp_surface,
        h.disp_interior AS disp_interior,
+       h.disp_subsurface AS disp_subsurface,
        h.disp_inner AS disp_inner,
        h.surf_radial_eq AS surf_radial_eq,
        h.surf_tangential_eq AS surf_tangential_eq,
        h.surf_radial_mid AS surf_radial_mid,
        h.surf_tangential_mid AS surf_tangential_mid,
        h.surf_toward_eq AS surf_toward_eq,
+       h.sub_toward_eq AS sub_toward_eq,
        h.radius_eq AS radius_eq,
        h.radius_pol AS radius_pol,
        h.dent AS dent,

@@ -44,6 +44,7 @@ struct HoldRecord {
     double core_share = 0.0; ///< the core's part of sum m |u| (0 to 1)
     double disp_surface = 0.0;  ///< mean |u| of the surface layer (at the start) [grain radii]
     double disp_interior = 0.0; ///< mean |u| of the grains below it [grain radii]
+    double disp_subsurface = 0.0; ///< mean |u| of the layer beneath it (PatternReference::surface 2) [grain radii]
     double disp_inner = 0.0;    ///< mean |u| of the grains that started within R_0 / 2 [grain radii]
     /// Mean radial part of u (outward positive) of the surface layer, by latitude band at the
     /// start (equatorial |lat| < 30 deg, middle 30-60, polar > 60) [grain radii]
@@ -57,6 +58,7 @@ struct HoldRecord {
     /// Mean meridional part of u toward the equator of the surface grains above 15 deg of
     /// latitude (positive: toward the equator) [grain radii]
     double surf_toward_eq = 0.0;
+    double sub_toward_eq = 0.0; ///< the same of the layer beneath the surface layer [grain radii]
     double radius_eq = 0.0;  ///< mean distance from the centre of mass of the equatorial surface grains [R]
     double radius_pol = 0.0; ///< the same of the polar surface grains [R]
     /// Deepest dent: the largest inward mean radial u of a surface patch (>= 0) [grain radii]
@@ -99,6 +101,7 @@ inline constexpr auto kHoldColumns = std::tuple{
     Column<HoldRecord, double>{"core_share", &HoldRecord::core_share, true},
     Column<HoldRecord, double>{"disp_surface", &HoldRecord::disp_surface, true},
     Column<HoldRecord, double>{"disp_interior", &HoldRecord::disp_interior, true},
+    Column<HoldRecord, double>{"disp_subsurface", &HoldRecord::disp_subsurface, true},
     Column<HoldRecord, double>{"disp_inner", &HoldRecord::disp_inner, true},
     Column<HoldRecord, double>{"surf_radial_eq", &HoldRecord::surf_radial_eq, true},
     Column<HoldRecord, double>{"surf_radial_mid", &HoldRecord::surf_radial_mid, true},
@@ -107,6 +110,7 @@ inline constexpr auto kHoldColumns = std::tuple{
     Column<HoldRecord, double>{"surf_tangential_mid", &HoldRecord::surf_tangential_mid, true},
     Column<HoldRecord, double>{"surf_tangential_pol", &HoldRecord::surf_tangential_pol, true},
     Column<HoldRecord, double>{"surf_toward_eq", &HoldRecord::surf_toward_eq, true},
+    Column<HoldRecord, double>{"sub_toward_eq", &HoldRecord::sub_toward_eq, true},
     Column<HoldRecord, double>{"radius_eq", &HoldRecord::radius_eq, true},
     Column<HoldRecord, double>{"radius_pol", &HoldRecord::radius_pol, true},
     Column<HoldRecord, double>{"dent", &HoldRecord::dent, true},

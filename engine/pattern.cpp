@@ -99,8 +99,11 @@ PatternReference pattern_reference(const State& s, const std::vector<std::uint8_
         if (!ref.body[i])
             continue;
         const Vec3 r0 = s.x[i] - c0;
-        if (r0.norm() + s.r[i] >= edge[std::size_t(cells.of(unit_or_z(r0)))] - layer)
+        const double depth = edge[std::size_t(cells.of(unit_or_z(r0)))] - (r0.norm() + s.r[i]);
+        if (depth <= layer)
             ref.surface[i] = 1;
+        else if (depth <= 3.0 * layer)
+            ref.surface[i] = 2;
     }
     return ref;
 }
@@ -123,10 +126,10 @@ Eigen::Matrix3d rigid_fit(const State& s, const std::vector<Vec3>& x0,
 void measure_pattern(const State& s, const BodyCensus& c, const PatternReference& ref,
                      double total_mass, HoldRecord& r) {
     r.disp_mean = r.disp_p90 = r.disp_core = r.disp_shell = r.core_share = 0.0;
-    r.disp_surface = r.disp_interior = r.disp_inner = 0.0;
+    r.disp_surface = r.disp_interior = r.disp_subsurface = r.disp_inner = 0.0;
     r.surf_radial_eq = r.surf_radial_mid = r.surf_radial_pol = 0.0;
     r.surf_tangential_eq = r.surf_tangential_mid = r.surf_tangential_pol = 0.0;
-    r.surf_toward_eq = r.radius_eq = r.radius_pol = r.dent = 0.0;
+    r.surf_toward_eq = r.sub_toward_eq = r.radius_eq = r.radius_pol = r.dent = 0.0;
     r.lost_fraction = r.lost_low_lat = r.largest_fragment = 0.0;
     for (double m : c.fragment_masses)
         r.largest_fragment = std::max(r.largest_fragment, m / total_mass);
@@ -167,7 +170,8 @@ void measure_pattern(const State& s, const BodyCensus& c, const PatternReference
     std::vector<Mean> patch(std::size_t(cells.count()));
     std::vector<double> mags;
     mags.reserve(used);
-    Mean all, core, shell, surface, interior, inner, toward, radius_eq, radius_pol;
+    Mean all, core, shell, surface, interior, subsurface, inner, toward, sub_toward, radius_eq,
+        radius_pol;
     Mean radial[3], tangential[3];
     double sum_mu = 0.0, core_mu = 0.0;
     for (std::size_t i = 0; i < n; ++i) {
@@ -189,13 +193,23 @@ void measure_pattern(const State& s, const BodyCensus& c, const PatternReference
         const Vec3 dir0 = ref.x[i] - c_ref;
         if (dir0.norm() < 0.5 * ref.body_radius)
             inner.add(mag);
-        if (!ref.surface[i]) {
+        const Vec3 e_r = unit_or_z(dir0);
+        const double sin_lat = e_r.z();
+        const double cos_lat = std::sqrt(std::max(0.0, 1.0 - sin_lat * sin_lat));
+        // the meridional part toward the equator, above 15 deg (at a pole no meridian points anywhere)
+        const bool meridian = std::abs(sin_lat) >= kSin15 && cos_lat > 1e-9;
+        const double toward_part =
+            meridian ? -std::copysign(1.0, sin_lat) * u.dot((Vec3::UnitZ() - sin_lat * e_r) / cos_lat) : 0.0;
+        if (ref.surface[i] != 1) {
             interior.add(mag);
+            if (ref.surface[i] == 2) {
+                subsurface.add(mag);
+                if (meridian)
+                    sub_toward.add(toward_part);
+            }
             continue;
         }
         surface.add(mag);
-        const Vec3 e_r = unit_or_z(dir0);
-        const double sin_lat = e_r.z();
         const double ur = u.dot(e_r);
         const double ut = (u - ur * e_r).norm();
         const int band = std::abs(sin_lat) < kSin30 ? 0 : std::abs(sin_lat) < kSin60 ? 1 : 2;
@@ -205,11 +219,8 @@ void measure_pattern(const State& s, const BodyCensus& c, const PatternReference
             radius_eq.add(now.norm());
         else if (band == 2)
             radius_pol.add(now.norm());
-        const double cos_lat = std::sqrt(std::max(0.0, 1.0 - sin_lat * sin_lat));
-        if (std::abs(sin_lat) >= kSin15 && cos_lat > 1e-9) { // at a pole no meridian points anywhere
-            const Vec3 north = (Vec3::UnitZ() - sin_lat * e_r) / cos_lat;
-            toward.add(-std::copysign(1.0, sin_lat) * u.dot(north));
-        }
+        if (meridian)
+            toward.add(toward_part);
         patch[std::size_t(cells.of(e_r))].add(ur);
     }
     // the 90th percentile by nearest rank: the smallest value with 90 % of the grains at or below it
@@ -222,6 +233,7 @@ void measure_pattern(const State& s, const BodyCensus& c, const PatternReference
     r.core_share = sum_mu > 0.0 ? core_mu / sum_mu : 0.0;
     r.disp_surface = surface.value();
     r.disp_interior = interior.value();
+    r.disp_subsurface = subsurface.value();
     r.disp_inner = inner.value();
     r.surf_radial_eq = radial[0].value();
     r.surf_radial_mid = radial[1].value();
@@ -230,6 +242,7 @@ void measure_pattern(const State& s, const BodyCensus& c, const PatternReference
     r.surf_tangential_mid = tangential[1].value();
     r.surf_tangential_pol = tangential[2].value();
     r.surf_toward_eq = toward.value();
+    r.sub_toward_eq = sub_toward.value();
     r.radius_eq = radius_eq.value();
     r.radius_pol = radius_pol.value();
     double deepest = 0.0;
@@ -254,10 +267,11 @@ std::string failure_pattern(const std::vector<HoldRecord>& holds, std::size_t k,
         return "shedding";
     if (!(h.disp_p90 >= t.deformed || h.disp_core >= t.deformed))
         return "none";
-    if (h.disp_surface > h.disp_interior && h.surf_tangential_mid > std::abs(h.surf_radial_mid) &&
-        h.surf_toward_eq >= t.toward * h.surf_tangential_mid)
+    if (h.surf_tangential_mid > std::abs(h.surf_radial_mid) && h.surf_toward_eq > 0.0 &&
+        h.surf_toward_eq >= t.toward * h.surf_tangential_mid &&
+        h.surf_toward_eq >= t.slip * h.sub_toward_eq)
         return "surface_flow";
-    if (h.disp_interior >= h.disp_surface || h.surf_radial_eq > h.surf_tangential_eq)
+    if (h.disp_subsurface >= t.reaches * h.disp_surface)
         return "internal";
     return "mixed";
 }

@@ -23,7 +23,9 @@ namespace rubble {
 /// The state at the start of the spin-up, as the pattern measures compare with it. Per slot.
 struct PatternReference {
     std::vector<Vec3> x;                ///< positions at the start [R] (empty: not taken)
-    std::vector<std::uint8_t> surface;  ///< 1 for a grain of the surface layer at the start
+    /// Per slot: 1 for a grain of the surface layer at the start, 2 for one of the layer
+    /// beneath it, 0 for the grains deeper down and those not in the body.
+    std::vector<std::uint8_t> surface;
     std::vector<std::uint8_t> body;     ///< 1 for a grain of the main body at the start
     double grain_radius = 0.0;          ///< mean radius of the body's grains [R]
     double body_radius = 0.0;           ///< the body's outer radius at the start, max |x_0 - c_0| + r [R]
@@ -38,7 +40,7 @@ struct PatternReference {
 /// layer and grain radius. The surface layer: directions from the centre of mass are split
 /// into equal-area cells (bands of equal height in sin(latitude), twice as many longitudes);
 /// a grain is in it when its outer edge |x_0 - c_0| + r lies within one mean grain diameter
-/// of the outermost edge of its cell.
+/// of the outermost edge of its cell, in the layer beneath it when within two more.
 PatternReference pattern_reference(const State& s, const std::vector<std::uint8_t>& main,
                                    int since_hold = 0);
 
@@ -63,10 +65,17 @@ struct PatternThresholds {
     /// deformed: the 90th percentile of |u|, or the mean |u| of the core, at least this many
     /// grain radii (elastic bulging stays below it; see docs/defaults.md).
     double deformed = 0.5;
-    /// surface_flow: the surface layer moves more than the interior, and at middle
-    /// latitudes its motion is mostly tangential and mostly toward the equator
-    /// (surf_toward_eq >= toward * surf_tangential_mid).
+    /// surface_flow: at middle latitudes the surface layer's motion is mostly tangential
+    /// and mostly toward the equator (surf_toward_eq >= toward * surf_tangential_mid) ...
     double toward = 0.5;
+    /// ... and it moves toward the equator at least `slip` times as far as the layer beneath
+    /// it: it slides over that layer. (A body flattening as a whole moves its surface
+    /// toward the equator too, but each layer about in proportion to its radius: about 1.2
+    /// times the layer beneath at N = 3000.)
+    double slip = 2.0;
+    /// internal: the layer beneath the surface moves at least this fraction of the surface
+    /// layer's mean |u|: the deformation reaches inside the body.
+    double reaches = 0.5;
 };
 
 /// The labels, in the order of the tests: "fission", "shedding", "none", "surface_flow",
@@ -74,12 +83,12 @@ struct PatternThresholds {
 /// - fission: the largest fragment of holds[0..k] reached fission_fraction;
 /// - shedding: holds[k].lost_fraction > shed_fraction;
 /// - none: not deformed (PatternThresholds::deformed);
-/// - surface_flow: disp_surface > disp_interior, surf_tangential_mid > |surf_radial_mid| and
-///   surf_toward_eq >= toward * surf_tangential_mid;
-/// - internal: the interior moves at least as much as the surface layer
-///   (disp_interior >= disp_surface), or the equator is pushed out more than it slides
-///   (surf_radial_eq > surf_tangential_eq);
-/// - mixed: deformed, but neither signature.
+/// - surface_flow: surf_tangential_mid > |surf_radial_mid|, surf_toward_eq > 0,
+///   surf_toward_eq >= toward * surf_tangential_mid and surf_toward_eq >= slip * sub_toward_eq;
+/// - internal: disp_subsurface >= reaches * disp_surface (the deformation reaches below the
+///   surface layer: the body yields from the inside, or as a whole);
+/// - mixed: deformed, but neither signature (the surface layer moving alone, not toward
+///   the equator).
 /// Throws std::out_of_range for k >= holds.size().
 std::string failure_pattern(const std::vector<HoldRecord>& holds, std::size_t k,
                             const PatternThresholds& t = {});

@@ -204,13 +204,14 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
     ASSERT_EQ(csv.size(), holds + 1);
     EXPECT_EQ(csv[0], "hold,time,imposed_spin,measured_spin,a1,a2,a3,eps,mass_fraction,fragments,"
                       "kinetic,elastic,gravitational,max_overlap,contacts,disp_mean,disp_p90,"
-                      "disp_core,disp_shell,core_share,disp_surface,disp_interior,disp_inner,"
-                      "surf_radial_eq,surf_radial_mid,surf_radial_pol,surf_tangential_eq,"
-                      "surf_tangential_mid,surf_tangential_pol,surf_toward_eq,radius_eq,radius_pol,"
+                      "disp_core,disp_shell,core_share,disp_surface,disp_interior,disp_subsurface,"
+                      "disp_inner,surf_radial_eq,surf_radial_mid,surf_radial_pol,surf_tangential_eq,"
+                      "surf_tangential_mid,surf_tangential_pol,surf_toward_eq,sub_toward_eq,"
+                      "radius_eq,radius_pol,"
                       "dent,lost_fraction,lost_low_lat,largest_fragment");
     for (std::size_t k = 1; k < csv.size(); ++k) {
         EXPECT_EQ(csv[k].substr(0, csv[k].find(',')), std::to_string(k - 1)) << csv[k];
-        EXPECT_EQ(std::count(csv[k].begin(), csv[k].end(), ','), 35) << csv[k];
+        EXPECT_EQ(std::count(csv[k].begin(), csv[k].end(), ','), 37) << csv[k];
     }
     // the failure pattern: a label at the end, the critical and the failure hold, with the
     // numbers of those holds beside it

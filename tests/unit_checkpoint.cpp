@@ -316,7 +316,7 @@ TEST(CheckpointFields, EveryMemberOfTheSavedAggregatesIsListed) {
     // the hand counts, so that a broken arity trick cannot pass by agreeing with a broken list
     EXPECT_EQ(arity<State>(), 10u);
     EXPECT_EQ(arity<SpinUpState>(), 13u);
-    EXPECT_EQ(arity<HoldRecord>(), 36u);
+    EXPECT_EQ(arity<HoldRecord>(), 38u);
     EXPECT_EQ(arity<PatternReference>(), 6u);
     EXPECT_EQ(arity<ContactParams>(), 10u);
 }

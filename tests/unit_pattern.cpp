@@ -64,7 +64,7 @@ TEST(PatternReference, TheSurfaceLayerIsTheOutermostGrainsOfEveryDirection) {
     EXPECT_NEAR(ref.grain_radius, 1.01 * kGrain, 1e-12);
     std::size_t surface = 0;
     for (std::size_t i = 0; i < s.size(); ++i) {
-        if (!ref.surface[i])
+        if (ref.surface[i] != 1)
             continue;
         ++surface;
         // within one grain diameter (and the lattice's ruggedness) of the outer radius
@@ -73,6 +73,14 @@ TEST(PatternReference, TheSurfaceLayerIsTheOutermostGrainsOfEveryDirection) {
     // the outer shell of a 500-grain ball holds a good part of it, not all and not few
     EXPECT_GT(surface, s.size() / 4);
     EXPECT_LT(surface, 3 * s.size() / 4);
+    // the layer beneath: deeper than the surface layer, not deeper than two more diameters
+    std::size_t beneath = 0;
+    for (std::size_t i = 0; i < s.size(); ++i)
+        if (ref.surface[i] == 2) {
+            ++beneath;
+            EXPECT_GT(s.x[i].norm() + s.r[i], ref.body_radius - 8.0 * kGrain) << i;
+        }
+    EXPECT_GT(beneath, s.size() / 8);
     EXPECT_EQ(ref.since_hold, 0);
     EXPECT_TRUE(ref.taken());
 }
@@ -125,7 +133,7 @@ TEST(PatternMeasures, ASurfaceLayerSlidTowardTheEquatorGivesSurfaceFlow) {
     State now = start;
     // every surface grain above 10 deg turned along its meridian 0.1 rad toward the equator
     for (std::size_t i = 0; i < now.size(); ++i) {
-        if (!ref.surface[i])
+        if (ref.surface[i] != 1)
             continue;
         const Vec3 x = now.x[i];
         const double lat = std::asin(x.z() / x.norm());
@@ -140,8 +148,29 @@ TEST(PatternMeasures, ASurfaceLayerSlidTowardTheEquatorGivesSurfaceFlow) {
     EXPECT_GT(r.surf_toward_eq, 0.5);
     EXPECT_GT(r.surf_tangential_mid, 5.0 * std::abs(r.surf_radial_mid));
     EXPECT_GT(r.disp_surface, 10.0 * r.disp_interior);
+    EXPECT_NEAR(r.sub_toward_eq, 0.0, 1e-9); // the layer beneath stayed
+    EXPECT_NEAR(r.disp_subsurface, 0.0, 1e-9);
     EXPECT_LT(r.core_share, 0.01);
     EXPECT_EQ(label_of(r), "surface_flow");
+}
+
+TEST(PatternMeasures, ABodyFlatteningAsAWholeIsInternalNotSurfaceFlow) {
+    // a volume-keeping flattening of 10 %: the surface moves toward the equator, but every
+    // layer about in proportion to its radius, so the surface does not slide over the layer
+    // beneath it
+    const State start = lattice_ball(0.5);
+    State now = start;
+    const double f = 0.9, g = 1.0 / std::sqrt(f);
+    for (Vec3& x : now.x) x = Vec3(g * x.x(), g * x.y(), f * x.z());
+    for (double& r : now.r) r *= 1.1; // the stretched lattice stays in contact
+    const Measured m = measure(start, now);
+    const HoldRecord& r = m.record;
+    EXPECT_GT(r.surf_toward_eq, 0.0);
+    EXPECT_GT(r.sub_toward_eq, 0.5 * r.surf_toward_eq);
+    EXPECT_GT(r.disp_subsurface, 0.5 * r.disp_surface);
+    EXPECT_GT(r.surf_radial_eq, 0.0);
+    EXPECT_LT(r.surf_radial_pol, 0.0);
+    EXPECT_EQ(label_of(r), "internal");
 }
 
 TEST(PatternMeasures, TwoSeparatedHalvesGiveFission) {
@@ -166,7 +195,7 @@ TEST(PatternMeasures, GrainsLeavingFromTheEquatorGiveShedding) {
     State now = start;
     int gone = 0;
     for (std::size_t i = 0; i < now.size() && gone < 6; ++i)
-        if (ref.surface[i] && std::abs(now.x[i].z()) < 0.05) {
+        if (ref.surface[i] == 1 && std::abs(now.x[i].z()) < 0.05) {
             now.active[i] = 0; // escaped and removed
             ++gone;
         }
@@ -201,9 +230,18 @@ TEST(PatternMeasures, AnElasticStretchIsNotDeformation) {
 TEST(FailurePattern, TheLabelsAreTestedInTheirDocumentedOrder) {
     HoldRecord deformed;
     deformed.disp_p90 = 1.0;
-    deformed.disp_interior = 1.0;
-    deformed.disp_surface = 0.5;
+    deformed.disp_subsurface = 0.5;
+    deformed.disp_surface = 1.0;
     EXPECT_EQ(label_of(deformed), "internal");
+    // the same surface motion, mostly toward the equator: internal while the layer beneath
+    // follows it, surface flow once the surface slides over it
+    HoldRecord flow = deformed;
+    flow.surf_tangential_mid = 1.0;
+    flow.surf_toward_eq = 0.8;
+    flow.sub_toward_eq = 0.5;
+    EXPECT_EQ(label_of(flow), "internal");
+    flow.sub_toward_eq = 0.39;
+    EXPECT_EQ(label_of(flow), "surface_flow");
     HoldRecord shed = deformed;
     shed.lost_fraction = 0.003;
     EXPECT_EQ(label_of(shed), "shedding");
@@ -216,8 +254,7 @@ TEST(FailurePattern, TheLabelsAreTestedInTheirDocumentedOrder) {
     HoldRecord mixed;
     mixed.disp_p90 = 1.0;
     mixed.disp_surface = 1.0;
-    mixed.disp_interior = 0.5;
-    mixed.surf_tangential_eq = 1.0;
+    mixed.disp_subsurface = 0.4;
     mixed.surf_radial_mid = 1.0;
     mixed.surf_tangential_mid = 0.5;
     EXPECT_EQ(label_of(mixed), "mixed");

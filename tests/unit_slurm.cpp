@@ -425,7 +425,7 @@ TEST(Collect, HoldsCsvIsReadByItsHeadersNamesInAnyOrderAndAWrongHeaderIsNamed) {
     // a file written before the pattern measures: its 15 columns, the measures 0
     std::string header = holds_csv_header();
     std::string first_header = header;
-    for (int k = 0; k < 21; ++k) first_header = first_header.substr(0, first_header.rfind(','));
+    for (int k = 0; k < 23; ++k) first_header = first_header.substr(0, first_header.rfind(','));
     ASSERT_EQ(first_header.substr(first_header.rfind(',') + 1), "contacts");
     rubble::test::put_file_bytes(path, first_header + "\n" + first0 + "\n" + first1 + "\n");
     const std::vector<HoldRecord> old = read_holds_csv(path);

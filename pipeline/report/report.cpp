@@ -507,9 +507,12 @@ std::string patterns_caption(const json& sw) {
              " of it lost; none: the 90th percentile and the core's mean of the displacement "
              "below " +
              cell_text(t.value("deformed", json())) +
-             " grain radii; surface_flow: the surface layer moving more than the interior, at "
-             "middle latitudes mostly tangentially and toward the equator by at least " +
-             cell_text(t.value("toward", json())) + " of that)";
+             " grain radii; surface_flow: at middle latitudes the surface layer moving mostly "
+             "tangentially, toward the equator by at least " +
+             cell_text(t.value("toward", json())) + " of that and " +
+             cell_text(t.value("slip", json())) +
+             " times as far as the layer beneath it; internal: the layer beneath moving at least " +
+             cell_text(t.value("reaches", json())) + " of the surface layer's displacement)";
     }
     return s + "; the critical-spin table gives each run's label at its last hold.";
 }

@@ -355,7 +355,9 @@ nlohmann::json patterns_json(const SpinUpState& st, const CriticalSpin& cs) {
     r["thresholds"] = {{"fission_fraction", t.fission_fraction},
                        {"shed_fraction", t.shed_fraction},
                        {"deformed", t.deformed},
-                       {"toward", t.toward}};
+                       {"toward", t.toward},
+                       {"slip", t.slip},
+                       {"reaches", t.reaches}};
     r["critical"] = cs.critical_hold < 0 ? nlohmann::json(nullptr) : pattern_json(st.holds, cs.critical_hold, t);
     r["failure"] = cs.failure_hold < 0 ? nlohmann::json(nullptr) : pattern_json(st.holds, cs.failure_hold, t);
     r["end"] = st.holds.empty() ? nlohmann::json(nullptr) : pattern_json(st.holds, st.holds.back().hold, t);
