@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Tables of the study's database for docs/study.md and bench/RESULTS.md (issue 29).
 
-usage: tables.py DB [--stats] [--lag] [--start-bias] [--sweeps=A,B]
+usage: tables.py DB [--stats] [--lag] [--start-bias] [--patterns] [--sweeps=A,B]
 
 --stats        per sweep and point: n, the critical spin and the ellipticity at critical,
                mean +- standard error over the replicates, and the spread (min-max), from
@@ -19,6 +19,11 @@ usage: tables.py DB [--stats] [--lag] [--start-bias] [--sweeps=A,B]
                bodies, spun up from rest, against the same points of the study's sweeps (the
                study's fast start at 0.75 of the weakest Drucker-Prager spin), mean +- standard
                error over the replicates, the difference and its standard error.
+--patterns     every done run of the sweeps (default: every sweep of the file) with its
+               failure-pattern labels (docs/model.md section 9.1) and the pattern measures of
+               its last hold, from the failure_patterns view, with the largest 90th percentile
+               of the non-rigid displacement over the holds up to the critical one (what the
+               body does before it fails: the evidence for the `deformed` threshold) (Markdown).
 The rule is engine/measure.cpp's analyze_holds(), as bench/contact_mechanics/analyze.py
 writes it again (imported from there)."""
 import json
@@ -167,6 +172,32 @@ def start_bias(db):
                      fmt(ds[0], ds[1], digits=2)))
 
 
+def patterns_table(db, sweeps):
+    if not sweeps:
+        sweeps = [r[0] for r in db.execute("SELECT name FROM sweeps ORDER BY name")]
+    cols = ("disp_p90", "disp_core", "disp_surface", "disp_subsurface", "surf_radial_eq",
+            "surf_toward_eq", "sub_toward_eq", "radius_eq", "radius_pol", "dent",
+            "lost_fraction", "largest_fragment")
+    print("| sweep | body | seed | critical spin | label at critical / failure / end | end hold |"
+          " max p90 to critical | " + " | ".join(cols) + " |")
+    print("|---" * (7 + len(cols)) + "|")
+    q = ("SELECT p.sweep, p.run_id, p.core_radius, p.shell_cohesion, p.interface_cohesion, "
+         "p.core_cohesion, p.seed, p.critical_spin, p.pattern_at_critical, p.pattern_at_failure, "
+         "p.failure_pattern, p.end_hold, s.critical_hold, " + ", ".join("p." + c for c in cols) +
+         " FROM failure_patterns AS p JOIN results AS s USING (run_id) WHERE p.sweep IN (%s) "
+         "AND p.failure_pattern IS NOT NULL ORDER BY p.sweep, p.core_radius, p.core_cohesion, "
+         "p.interface_cohesion, p.shell_cohesion, p.seed" % ",".join("?" * len(sweeps)))
+    for row in db.execute(q, sweeps):
+        (sweep, run_id, rb, shell, iface, core, seed, spin, at_c, at_f, at_e, end, crit) = row[:13]
+        values = row[13:]
+        before = db.execute("SELECT MAX(disp_p90) FROM holds WHERE run_id = ? AND hold <= ?",
+                            (run_id, crit)).fetchone()[0]
+        body = body_name({"core_radius": rb, "cohesion": {"shell": shell, "interface": iface, "core": core}})
+        print("| %s | %s | %s | %.5f | %s / %s / %s | %d | %.3f | " % (
+            sweep, body, seed, spin, at_c, at_f or "-", at_e, end, before)
+            + " | ".join("%.3f" % v for v in values) + " |")
+
+
 def main(argv):
     if len(argv) < 2:
         sys.stderr.write(__doc__)
@@ -176,6 +207,10 @@ def main(argv):
         if a.startswith("--sweeps="):
             STUDY = tuple(a.split("=", 1)[1].split(","))
     db = sqlite3.connect("file:%s?mode=ro" % argv[1], uri=True)
+    if "--patterns" in argv:
+        patterns_table(db, [a.split("=", 1)[1].split(",") for a in argv if a.startswith("--sweeps=")][0]
+                       if any(a.startswith("--sweeps=") for a in argv) else [])
+        return 0
     only = [a for a in argv[2:] if a in ("--stats", "--lag", "--start-bias")]
     if "--stats" in argv or not only:
         stats_table(db)
