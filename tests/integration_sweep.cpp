@@ -591,6 +591,25 @@ TEST(SweepQuery, CsvMatchesTheDatabaseAndTheRunDirectories) {
         EXPECT_EQ(scalar(db, "SELECT count(*) FROM holds WHERE run_id = '" + id + "'"), std::int64_t(holds));
     }
 
+    // query --patterns: each run's failure-pattern labels as result.json gives them, and
+    // its last hold's measures as holds.csv gives them
+    const Ran pq = run({kBinary, "query", "--db", db, "--patterns", "--format", "json"}, tmp.file("pq"));
+    ASSERT_EQ(pq.code, 0) << pq.err;
+    const json patterns = json::parse(pq.out);
+    ASSERT_EQ(patterns.size(), 2u);
+    for (const json& p : patterns) {
+        const std::string id = p.at("run_id").get<std::string>();
+        const json result = json::parse(read_text(tmp.file("runs/" + id + "/result.json")));
+        EXPECT_EQ(p.at("failure_pattern"), result.at("failure_pattern")) << id;
+        EXPECT_EQ(p.at("pattern_at_critical"), result.at("pattern_at_critical")) << id;
+        EXPECT_EQ(p.at("end_hold"), result.at("pattern").at("end").at("hold")) << id;
+        EXPECT_NEAR(p.at("disp_p90").get<double>(),
+                    result.at("pattern").at("end").at("disp_p90").get<double>(), 1e-9) << id;
+    }
+    const Ran both = run({kBinary, "query", "--db", db, "--patterns", "--stats"}, tmp.file("both"));
+    EXPECT_NE(both.code, 0);
+    EXPECT_THAT(both.err, HasSubstr("--patterns: not with --stats"));
+
     // --format json and --sql give the same values
     const Ran j = run({kBinary, "query", "--db", db, "--format", "json", "--sql",
                        "SELECT run_id, critical_spin FROM results ORDER BY run_id"},
