@@ -61,7 +61,8 @@ struct HoldRecord {
     double sub_toward_eq = 0.0; ///< the same of the layer beneath the surface layer [grain radii]
     double radius_eq = 0.0;  ///< mean distance from the centre of mass of the equatorial surface grains [R]
     double radius_pol = 0.0; ///< the same of the polar surface grains [R]
-    /// Deepest dent: the largest inward mean radial u of a surface patch (>= 0) [grain radii]
+    /// Deepest dent: the largest inward mean radial u of a surface patch against the mean of
+    /// its latitude band (the axisymmetric flattening removed; >= 0) [grain radii]
     double dent = 0.0;
     double lost_fraction = 0.0;    ///< mass of the start's main body no longer in it, over the initial mass
     double lost_low_lat = 0.0;     ///< the part of that mass that started below 30 deg of latitude (0 to 1)

@@ -21,6 +21,7 @@ struct DirectionCells {
     explicit DirectionCells(std::size_t grains)
         : bands(std::clamp(int(std::lround(std::sqrt(double(grains) / 40.0))), 2, 16)) {}
     int count() const { return 2 * bands * bands; }
+    int band_of_cell(int cell) const { return cell / (2 * bands); }
     int of(const Vec3& unit) const {
         const int b = std::min(bands - 1, int(std::floor(0.5 * (unit.z() + 1.0) * bands)));
         const int longitudes = 2 * bands;
@@ -245,11 +246,18 @@ void measure_pattern(const State& s, const BodyCensus& c, const PatternReference
     r.sub_toward_eq = sub_toward.value();
     r.radius_eq = radius_eq.value();
     r.radius_pol = radius_pol.value();
+    // a dent: a patch pushed in against its latitude band (the band's own mean, the body's
+    // axisymmetric flattening or bulging, removed)
+    std::vector<Mean> band(std::size_t(cells.bands));
+    for (std::size_t k = 0; k < patch.size(); ++k) {
+        band[std::size_t(cells.band_of_cell(int(k)))].sum += patch[k].sum;
+        band[std::size_t(cells.band_of_cell(int(k)))].n += patch[k].n;
+    }
     double deepest = 0.0;
-    for (const Mean& p : patch)
-        if (p.n >= 3)
-            deepest = std::min(deepest, p.value());
-    r.dent = -deepest;
+    for (std::size_t k = 0; k < patch.size(); ++k)
+        if (patch[k].n >= 3)
+            deepest = std::max(deepest, band[std::size_t(cells.band_of_cell(int(k)))].value() - patch[k].value());
+    r.dent = deepest;
 }
 
 std::string failure_pattern(const std::vector<HoldRecord>& holds, std::size_t k,

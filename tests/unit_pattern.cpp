@@ -170,7 +170,28 @@ TEST(PatternMeasures, ABodyFlatteningAsAWholeIsInternalNotSurfaceFlow) {
     EXPECT_GT(r.disp_subsurface, 0.5 * r.disp_surface);
     EXPECT_GT(r.surf_radial_eq, 0.0);
     EXPECT_LT(r.surf_radial_pol, 0.0);
+    // an axisymmetric flattening is no dent
+    EXPECT_LT(r.dent, 0.25 * std::abs(r.surf_radial_pol));
     EXPECT_EQ(label_of(r), "internal");
+}
+
+TEST(PatternMeasures, APatchOfTheSurfacePushedInIsADent) {
+    const State start = lattice_ball(0.5);
+    std::vector<std::uint8_t> all(start.size(), 1);
+    const PatternReference ref = pattern_reference(start, all);
+    State now = start;
+    int pushed = 0;
+    for (std::size_t i = 0; i < now.size(); ++i) {
+        const Vec3 e = now.x[i].normalized();
+        if (ref.surface[i] == 1 && e.x() > std::cos(25.0 * M_PI / 180.0)) {
+            now.x[i] -= kGrain * e; // one grain radius in
+            ++pushed;
+        }
+    }
+    ASSERT_GE(pushed, 3);
+    const Measured m = measure(start, now);
+    EXPECT_GT(m.record.dent, 0.5);
+    EXPECT_LE(m.record.dent, 1.0 + 1e-9);
 }
 
 TEST(PatternMeasures, TwoSeparatedHalvesGiveFission) {
