@@ -190,8 +190,12 @@ TEST(PatternMeasures, APatchOfTheSurfacePushedInIsADent) {
     }
     ASSERT_GE(pushed, 3);
     const Measured m = measure(start, now);
-    EXPECT_GT(m.record.dent, 0.5);
+    // a pit of one grain radius reads diluted by the patches it shares with grains that
+    // stayed (about 1/32 of the surface each at 500 grains, 1/162 at 3000) and by the fit,
+    // which moves the body toward it
+    EXPECT_GT(m.record.dent, 0.2);
     EXPECT_LE(m.record.dent, 1.0 + 1e-9);
+    EXPECT_LT(measure(start, start).record.dent, 1e-12);
 }
 
 TEST(PatternMeasures, TwoSeparatedHalvesGiveFission) {
