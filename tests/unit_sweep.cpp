@@ -142,6 +142,22 @@ TEST(StudySweeps, CoreStrengthHasTwentyOnePointsWithTheStrengthsPairedNotCrossed
     EXPECT_EQ(got, want);
 }
 
+TEST(StudySweeps, EveryBodyIsSpunUpFromRestAndTheStartComparisonsRunsAreTheStudys) {
+    // the fast start biases the ellipticity at critical (docs/study.md, "The start"): the
+    // study's bodies start from rest, and the start comparison's runs from rest are then
+    // the study's own runs of those points
+    std::set<std::string> study = ids(load_sweep(kSweeps + "core_size.json"));
+    study.merge(ids(load_sweep(kSweeps + "core_strength.json")));
+    for (const char* f : {"core_size.json", "core_strength.json"})
+        for (const auto& r : load_sweep(kSweeps + f).runs) {
+            EXPECT_EQ(r.scene.spinup.start_fraction, 0.0) << f << " " << r.run_id;
+            EXPECT_EQ(r.scene.spinup.omega0, 0.0) << f << " " << r.run_id;
+        }
+    const std::set<std::string> rest = ids(load_sweep(kSweeps + "start_bias.json"));
+    EXPECT_EQ(rest.size(), 9u);
+    for (const auto& id : rest) EXPECT_EQ(study.count(id), 1u) << id;
+}
+
 TEST(StudySweeps, TogetherTheyAreTwentyFiveDistinctPointsSharingThreeOnThreePackings) {
     const SweepPlan size = load_sweep(kSweeps + "core_size.json");
     const SweepPlan strength = load_sweep(kSweeps + "core_strength.json");
