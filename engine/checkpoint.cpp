@@ -147,7 +147,8 @@ template <class Self> struct ColumnSupport {
             else
                 self(base + "/" + c.name, col);
             if constexpr (Self::kLoads) {
-                if (c.added && !self.f.exists(base + "/" + c.name)) return; // left at its default
+                // a column the file lacks (Load::optional noted it): the rows keep their default
+                if (c.added && !self.absent.empty() && self.absent.back() == base + "/" + c.name) return;
                 rows.resize(col.size());
                 for (std::size_t i = 0; i < col.size(); ++i) rows[i].*c.member = col[i];
             }

@@ -5,6 +5,7 @@
 /// it without knowing the engine.
 
 #include <cstddef>
+#include <string_view>
 #include <tuple>
 
 namespace rubble {
@@ -121,6 +122,11 @@ inline constexpr auto kHoldColumns = std::tuple{
 };
 
 inline constexpr std::size_t kHoldColumnCount = std::tuple_size_v<decltype(kHoldColumns)>;
+
+/// The failure-pattern measures are the columns from this one (disp_mean) to the last.
+inline constexpr std::size_t kFirstPatternColumn = 15;
+static_assert(std::string_view(std::get<kFirstPatternColumn>(kHoldColumns).name) == "disp_mean");
+static_assert(std::string_view(std::get<kFirstPatternColumn - 1>(kHoldColumns).name) == "contacts");
 
 /// Calls f(index, name, member) for each hold column, in order.
 template <class F> constexpr void for_each_hold_column(F&& f) {

@@ -78,8 +78,11 @@ struct PatternThresholds {
     double reaches = 0.5;
 };
 
-/// The labels, in the order of the tests: "fission", "shedding", "none", "surface_flow",
-/// "internal", "mixed".
+/// The labels failure_pattern gives, in the order of its tests.
+inline constexpr const char* kPatternLabels[] = {"fission",      "shedding", "none",
+                                                 "surface_flow", "internal", "mixed"};
+
+/// The label of holds[k], the first of these that holds:
 /// - fission: the largest fragment of holds[0..k] reached fission_fraction;
 /// - shedding: holds[k].lost_fraction > shed_fraction;
 /// - none: not deformed (PatternThresholds::deformed);

@@ -26,12 +26,14 @@
 namespace rubble {
 namespace {
 
-/// The header of holds.csv as written before the failure-pattern measures (its first 15
-/// columns, through contacts): still read, the measures 0.
+/// The header of holds.csv as written before the failure-pattern measures (its columns
+/// before kFirstPatternColumn, through contacts): still read, the measures 0.
 std::string first_hold_columns() {
-    const std::string h = holds_csv_header();
-    const std::size_t end = h.find(",contacts") + std::string(",contacts").size();
-    return h.substr(0, end);
+    std::string h;
+    for_each_hold_column([&](std::size_t k, const char* name, auto) {
+        if (k < kFirstPatternColumn) h += (k ? "," : "") + std::string(name);
+    });
+    return h;
 }
 
 namespace fs = std::filesystem;
@@ -397,7 +399,7 @@ TEST(Collect, HoldsCsvIsReadByItsHeadersNamesInAnyOrderAndAWrongHeaderIsNamed) {
     const std::string first0 = "0,0.6,1,0.99,1.1,1.05,0.95,0.01,1,0,0.1,0.01,-1,0.01,900";
     const std::string first1 = "1,1.2,1.02,1.01,1.1,1.05,0.95,0.02,0.98,3,0.1,0.01,-1,0.01,890";
     std::string pattern;
-    for (std::size_t k = 15; k < kHoldColumnCount; ++k) pattern += "," + std::to_string(0.01 * double(k));
+    for (std::size_t k = kFirstPatternColumn; k < kHoldColumnCount; ++k) pattern += "," + std::to_string(0.01 * double(k));
     const std::string row0 = first0 + pattern, row1 = first1 + pattern;
     auto reversed = [](const std::string& line) {
         std::vector<std::string> c = rubble::test::csv_cells(line);
@@ -424,10 +426,7 @@ TEST(Collect, HoldsCsvIsReadByItsHeadersNamesInAnyOrderAndAWrongHeaderIsNamed) {
     EXPECT_DOUBLE_EQ(b[1].largest_fragment, 0.01 * double(kHoldColumnCount - 1));
     // a file written before the pattern measures: its 15 columns, the measures 0
     std::string header = holds_csv_header();
-    std::string first_header = header;
-    for (int k = 0; k < 23; ++k) first_header = first_header.substr(0, first_header.rfind(','));
-    ASSERT_EQ(first_header.substr(first_header.rfind(',') + 1), "contacts");
-    rubble::test::put_file_bytes(path, first_header + "\n" + first0 + "\n" + first1 + "\n");
+    rubble::test::put_file_bytes(path, first_hold_columns() + "\n" + first0 + "\n" + first1 + "\n");
     const std::vector<HoldRecord> old = read_holds_csv(path);
     ASSERT_EQ(old.size(), 2u);
     EXPECT_EQ(old[1].contacts, 890u);

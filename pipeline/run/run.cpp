@@ -338,7 +338,7 @@ nlohmann::json pattern_json(const std::vector<HoldRecord>& holds, int hold,
     p["hold"] = hold;
     p["label"] = failure_pattern(holds, std::size_t(at - holds.begin()), t);
     for_each_hold_column([&](std::size_t k, const char* name, auto member) {
-        if (hold_column_added(k)) p[name] = (*at).*member;
+        if (k >= kFirstPatternColumn) p[name] = (*at).*member;
     });
     return p;
 }

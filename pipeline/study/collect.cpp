@@ -152,9 +152,10 @@ void check_result(const nlohmann::json& result, const std::vector<HoldRecord>& h
         const auto it = result.find(key);
         if (it == result.end() || it->is_null())
             continue;
-        static const std::set<std::string> labels = {"fission", "shedding",     "none",
-                                                     "surface_flow", "internal", "mixed"};
-        if (!it->is_string() || labels.count(it->get<std::string>()) == 0)
+        const auto known = [&](const std::string& l) {
+            return std::find(std::begin(kPatternLabels), std::end(kPatternLabels), l) != std::end(kPatternLabels);
+        };
+        if (!it->is_string() || !known(it->get<std::string>()))
             throw std::runtime_error(path + ": " + key + ": not a failure-pattern label, got " + it->dump());
     }
 }
