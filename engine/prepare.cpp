@@ -124,9 +124,9 @@ State prepare_packing(State cloud, const ContactParams& contact, double dt,
     if (p.isotropic_cloud) make_isotropic(cloud);
     ContactParams cp = contact;
     cp.mu = p.mu; // the preparation's own friction (docs/defaults.md, "Packing")
-    Simulation sim(std::move(cloud), cp, std::move(gravity), dt, 0.3 * rmean);
+    Simulation sim(std::move(cloud), cp, std::move(gravity), dt, 0.3 * rmean,
+                   Guards{.max_overlap = p.max_overlap});
     sim.gravity_every = p.gravity_every;
-    sim.guards.max_overlap = p.max_overlap;
     auto steps_for = [&](double t) {
         const auto k = std::uint64_t(std::ceil(t / dt / p.gravity_every));
         return k * std::uint64_t(p.gravity_every);

@@ -19,8 +19,9 @@
 namespace rubble {
 
 Simulation::Simulation(State s, ContactParams c, std::unique_ptr<Gravity> g, double dt_,
-                       double skin)
-    : state(std::move(s)), contact(c), gravity(std::move(g)), neighbors(skin), dt(dt_) {
+                       double skin, Guards guards_)
+    : state(std::move(s)), contact(c), gravity(std::move(g)), neighbors(skin), guards(guards_),
+      dt(dt_) {
     check_time_step();
 }
 

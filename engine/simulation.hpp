@@ -68,8 +68,9 @@ struct Guards {
 /// One simulation: state, contact history, gravity and the clock.
 class Simulation {
 public:
+    /// Checks dt against the stability limit at the guards' overlap limit (check_time_step).
     Simulation(State state, ContactParams contact, std::unique_ptr<Gravity> gravity, double dt,
-               double skin);
+               double skin, Guards guards = {});
 
     State state;                       ///< particles
     ContactParams contact;             ///< contact law parameters

@@ -44,14 +44,14 @@ cleanup() {
 }
 trap cleanup EXIT
 
-# Polls "$@" every second for up to $1 seconds; $2 says what is awaited.
+# Polls "$@" every $POLL seconds (default 1) for up to $1 seconds; $2 says what is awaited.
 wait_until() {
     local timeout=$1 what=$2
     shift 2
     local t0=$SECONDS
     until "$@"; do
         [ $((SECONDS - t0)) -lt "$timeout" ] || fail "waited $timeout s for $what"
-        sleep 1
+        sleep "${POLL:-1}"
     done
 }
 
@@ -139,27 +139,43 @@ grep -q "5 run(s) still queued or running in earlier jobs" <<< "$out" &&
     "SELECT count(*) FROM jobs WHERE sweep = 'demo' AND scheduler = 'slurm' AND job_id = '$demo_job'" |
     tail -n 1)" = 1 ] || fail "job $demo_job is not recorded in the jobs table"
 
-# 2: cancel the first task seen with a checkpoint and no result yet
+# 2: cancel the first task seen with a checkpoint and no result yet. On an idle machine a
+# demo run lasts about a second and Slurm starts the tasks seconds apart, so the task is
+# caught by a fast poll and its `rubble run` frozen (SIGSTOP) before the cancel: the run
+# cannot end between being picked and the cancel landing. Once Slurm has signalled the
+# task, SIGCONT lets the run take the pending TERM (forwarded by the batch script).
 victim_task=
 victim_dir=
+victim_pid=
 find_victim() {
-    local k=0 d
+    local k=0 d pid
     while read -r d; do
         if ls "$d"/checkpoints/ckpt-*.h5 > /dev/null 2>&1 && [ ! -f "$d/result.json" ]; then
-            victim_task=$k
-            victim_dir=$d
-            return 0
+            pid=$(pgrep -f -- "run $d/scene.json" | head -n 1) || true
+            if [ -n "$pid" ] && kill -STOP "$pid" 2> /dev/null; then
+                if [ -f "$d/result.json" ]; then # it finished as it was frozen
+                    kill -CONT "$pid" 2> /dev/null || true
+                else
+                    victim_task=$k
+                    victim_dir=$d
+                    victim_pid=$pid
+                    return 0
+                fi
+            fi
         fi
         k=$((k + 1))
     done < "$runs_file"
     return 1
 }
-# A run can reach its end between being picked and the cancel landing (the demo runs
-# last seconds): that is a race of the test, not a fault, so pick another (at most 3).
+task_signalled() { grep -q "TERM or INT: checkpointing" "$victim_dir/run.log"; }
+# A run can still reach its end if it was frozen inside its last hold's writes: pick
+# another then (at most 3).
 for attempt in 1 2 3; do
-    wait_until 120 "a demo task with a checkpoint" find_victim
-    say "scancel ${demo_job}_$victim_task ($victim_dir)"
+    POLL=0.05 wait_until 120 "a demo task with a checkpoint" find_victim
+    say "froze the run of task ${demo_job}_$victim_task (pid $victim_pid, $victim_dir); scancel"
     scancel "${demo_job}_$victim_task"
+    POLL=0.1 wait_until 60 "the batch script to take the cancel" task_signalled
+    kill -CONT "$victim_pid" 2> /dev/null || true
     wait_until 60 "the cancelled task to end" job_gone "${demo_job}_$victim_task"
     [ -f "$victim_dir/result.json" ] || break
     say "run $victim_dir finished before the cancel landed; another task"

@@ -79,6 +79,29 @@ TEST(TimeStepGuard, CheckTimeStepRefusesAStepRaisedAfterConstruction) {
     EXPECT_NO_THROW(sim.check_time_step());
 }
 
+TEST(TimeStepGuard, TheConstructorChecksTheStepAtTheGuardsItIsGiven) {
+    // A deeper overlap guard linearises the Hertz spring stiffer, so its limit is lower: a
+    // step between the two limits passes at the default guard and is refused at the deeper
+    // one when the guards come with the construction (they used to be set after it, unchecked).
+    const State s = pair_at(0.2, 0, 1);
+    const ContactParams p = params(1e5, 0.01);
+    const double lim_default = stable_time_step(s, p, Guards{}.max_overlap);
+    const double lim_deep = stable_time_step(s, p, 0.2);
+    ASSERT_LT(lim_deep, lim_default);
+    const double dt = 0.5 * (lim_deep + lim_default);
+    EXPECT_NO_THROW(Simulation(s, p, nullptr, dt, 0.01));
+    try {
+        Simulation sim(s, p, nullptr, dt, 0.01, Guards{.max_overlap = 0.2});
+        FAIL() << "a step above the limit at the given guard was accepted";
+    } catch (const std::invalid_argument& e) {
+        const std::string m = e.what();
+        EXPECT_TRUE(contains(m, "overlap limit 0.2 ")) << m;
+        EXPECT_TRUE(contains(m, formatted(lim_deep))) << m;
+    }
+    const Simulation sim(s, p, nullptr, 0.9 * lim_deep, 0.01, Guards{.max_overlap = 0.2});
+    EXPECT_EQ(sim.guards.max_overlap, 0.2);
+}
+
 TEST(TimeStepGuard, UndampedNormalLimitIsTwoOverOmegaAtTheOverlapLimit) {
     const State s = pair_at(0.2, 0, 1);
     ContactParams p = params(1e5, 0.0);

@@ -234,6 +234,7 @@ struct Law {
     ContactParams p;
     double dt = 0.0;
     double stable = 0.0;
+    Guards guards; ///< the scene's overlap guard
 };
 
 Law make_law(const Scene& sc, const State& cloud, const Case& c) {
@@ -246,7 +247,8 @@ Law make_law(const Scene& sc, const State& cloud, const Case& c) {
     l.p = calibrated_contact(cloud, cs);
     l.p.sigma_yy = {0.0, 0.0, 0.0};
     l.dt = calibrated_time_step(cloud, l.p, cs);
-    l.stable = stable_time_step(cloud, l.p, sc.time.max_overlap);
+    l.guards.max_overlap = sc.time.max_overlap;
+    l.stable = stable_time_step(cloud, l.p, l.guards.max_overlap);
     if (l.dt > l.stable)
         throw std::invalid_argument("bench repose: dt " + std::to_string(l.dt) +
                                     " above the stability limit " + std::to_string(l.stable));
@@ -318,7 +320,8 @@ Setup build(const ReposeOptions& o, const GrainPool& pool, const Law& law, std::
     st.reorder(spatial_order(st, 2.0 * pool.rmean));
     auto g = std::make_unique<UniformGravity>(o.g, law.p.k_n);
     su.gravity = g.get();
-    su.sim = std::make_unique<Simulation>(std::move(st), law.p, std::move(g), law.dt, 0.0);
+    su.sim = std::make_unique<Simulation>(std::move(st), law.p, std::move(g), law.dt, 0.0,
+                                          law.guards);
     Simulation& sim = *su.sim;
     set_run_skin(sim, pool.rmean);
     sim.gravity_every = 1;
@@ -615,7 +618,6 @@ int bench_repose(const ReposeOptions& o) {
         const Law law = make_law(sc, cloud, c);
         Setup su = build(o, pool, law, c.seed, false, o.floor_radius);
         Simulation& sim = *su.sim;
-        sim.guards.max_overlap = sc.time.max_overlap;
         const double unit = double(o.particles) * su.mean_mass * o.g * 2.0 * pool.rmean;
         const double zmin = -2.0 * pool.rmax;
         std::printf("case mu %g, mu_r %g, %s, seed %llu: %zu floor grains (%zu hole fillers) in "

@@ -230,11 +230,10 @@ RunSetup setup_run(const Scene& s, State st) {
         1, std::uint64_t(std::ceil(s.spinup.hold_time / dt / double(unit))));
     out.spin.hold_steps = blocks * unit;
     dt = s.spinup.hold_time / double(out.spin.hold_steps);
-    out.sim = std::make_unique<Simulation>(std::move(st), cp, make_gravity(s), dt, 0.0);
+    out.sim = std::make_unique<Simulation>(std::move(st), cp, make_gravity(s), dt, 0.0,
+                                           Guards{.max_overlap = s.time.max_overlap});
     set_run_skin(*out.sim, scales.mean_radius);
     set_gravity_cadence(*out.sim, s, every);
-    out.sim->guards.max_overlap = s.time.max_overlap;
-    out.sim->check_time_step();
     return out;
 }
 
