@@ -156,7 +156,9 @@ endforeach()
 # --- a real single-node Slurm (tools/local-slurm) for `rubble sweep submit --slurm` (issue 9)
 add_test(NAME integration_slurm
     COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_slurm.sh ${CMAKE_BINARY_DIR}/rubble ${CMAKE_SOURCE_DIR})
-set_tests_properties(integration_slurm PROPERTIES LABELS integration TIMEOUT 900)
+# COST: ctest -j starts it first (a clean build has no cost data): it mostly waits on Slurm
+# and its one long run, about a minute, beside the rest of the suite instead of after it.
+set_tests_properties(integration_slurm PROPERTIES LABELS integration TIMEOUT 900 COST 1000)
 
 # --- bench step --ball warns when its ball came apart (a scene without cohesion)
 add_test(NAME integration_bench_ball

@@ -26,8 +26,10 @@ fail() {
     echo "FAIL: $*" >&2
     exit 1
 }
+limit_raiser=
 cleanup() {
     local rc=$?
+    [ -z "$limit_raiser" ] || kill "$limit_raiser" 2> /dev/null || true
     if [ $rc -ne 0 ]; then
         echo "----- squeue / run logs (the test failed; kept $work)" >&2
         [ -f "$cluster/slurm.conf" ] && SLURM_CONF=$cluster/slurm.conf squeue -a >&2 || true
@@ -73,7 +75,8 @@ slurm_db=$work/slurm/results.db
 mkdir -p "$work/slurm" "$work/local"
 
 # 3 (submitted first): about 220 holds of 400 grains on one CPU, each of 3 time units,
-# some 40 s of CPU time (holds of 1.5 took 20 s with model 5's packing and springs, 2026-12-24,
+# some 60 s on one idle core (27 s to the USR1 and 33 s after the requeue, 2026-12-25; holds of
+# 1.5 took 20 s with model 5's packing and springs, 2026-12-24,
 # and holds of 0.75 27 s on 2026-12-14: too close to the check): longer than the latest the
 # USR1 can come (Slurm checks time limits every 30 s).
 cat > "$work/long.json" << 'EOF'
@@ -97,6 +100,20 @@ long_job=$(job_of "$out")
 long_dir=$(head -n 1 "$work/slurm/sweeps/time_limit/job-$long_job.runs")
 grep -q -- '--signal=B:USR1@59' "$work/slurm/sweeps/time_limit/job-$long_job.sbatch" ||
     fail "the script asks for no USR1 before the time limit"
+# One requeue shows it all: once the task has requeued itself, its time limit is raised to
+# 10 minutes, so the next start runs to the end instead of being requeued every 1-30 s
+# (about 70 s of the suite's time when it was left to requeue three times).
+(
+    for _ in $(seq 1 1200); do
+        if grep -q "checkpointed before the time limit; requeueing" "$long_dir/run.log" 2> /dev/null; then
+            scontrol update JobId="${long_job}_0" TimeLimit=10 > /dev/null 2>&1 ||
+                scontrol update JobId="$long_job" TimeLimit=10 > /dev/null 2>&1 || true
+            exit 0
+        fi
+        sleep 0.25
+    done
+) &
+limit_raiser=$!
 
 # A task whose run fails without a result: submitted held (--sbatch-option), its scene
 # broken, released; collect records the run as failed with the task's text.
