@@ -128,7 +128,8 @@ void read_vec(hid_t f, const std::string& p, const std::string& n, std::vector<T
 // flip in the rest changes its hash (FNV-1a's step is a bijection of the state for a given
 // byte, so one changed byte changes the result), a flip in the seal breaks the magic, the
 // length, the hash or the zero padding after them. Files written before the seal start
-// with HDF5's signature and are read unverified.
+// with HDF5's signature: H5File reads them as they are and says so (sealed()); a packing
+// refuses them (a cache, prepared again), a checkpoint relies on its own checksum.
 constexpr std::size_t kSealBytes = 512;
 constexpr char kSealMagic[16] = "rubble-seal-v1\n";
 constexpr unsigned char kHdf5Signature[8] = {0x89, 'H', 'D', 'F', '\r', '\n', 0x1a, '\n'};
@@ -185,12 +186,19 @@ std::pair<std::vector<char>, std::size_t> read_sealed(const std::string& path) {
 
 } // namespace
 
+std::string sealed_file_bytes(const std::string& hdf5) {
+    const std::vector<char> image(hdf5.begin(), hdf5.end());
+    const std::vector<char> head = seal_of(image);
+    return std::string(head.begin(), head.end()) + hdf5;
+}
+
 H5File::H5File(const std::string& path, Mode mode)
     : m_path(path), m_create(mode == Mode::Create), m_uncaught(std::uncaught_exceptions()) {
     hid_t id = -1;
     if (mode == Mode::Read) {
         // verified whole, then opened from the verified bytes (the core driver on a copy)
         auto [bytes, at] = read_sealed(path);
+        m_sealed = at != 0;
         const hid_t fapl = H5Pcreate(H5P_FILE_ACCESS);
         H5Pset_fapl_core(fapl, 1 << 20, 0);
         H5Pset_file_image(fapl, bytes.data() + at, bytes.size() - at);

@@ -21,7 +21,7 @@ public:
 /// Every file written is sealed: 512 bytes before the HDF5 file hold its length and its
 /// FNV-1a checksum, and a file opened to read is verified whole first (a
 /// damaged one throws "damaged: ..."; files of versions before the seal are read as they
-/// are). HDF5 then reads the verified bytes from memory.
+/// are, and sealed() says so). HDF5 then reads the verified bytes from memory.
 class H5File {
 public:
     enum class Mode { Read, Create };
@@ -75,13 +75,22 @@ public:
     void flush();
     /// Path of the file.
     const std::string& path() const { return m_path; }
+    /// A file opened to read carried a seal (false: written by a version before the seal,
+    /// read with the checks below the seal only). Created files are always sealed.
+    bool sealed() const { return m_sealed; }
 
 private:
     long long m_id = -1;
     std::string m_path;
     bool m_create = false;
     bool m_written = false;
+    bool m_sealed = true;
     int m_uncaught = 0;
 };
+
+/// The bytes of a sealed file holding the HDF5 file image `hdf5` (what H5File writes): for
+/// tools and tests that build a file by hand, such as the packing fuzz target, which seals
+/// its inputs so that they reach the parser as a crafted file would.
+std::string sealed_file_bytes(const std::string& hdf5);
 
 }  // namespace rubble

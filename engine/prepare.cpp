@@ -285,6 +285,12 @@ State read_packing(const std::string& path, const std::string& key, PackingRepor
             throw PackingDamaged(e.what());
         }
     }();
+    // A packing of a version before the seal cannot be verified whole (its HDF5 structure
+    // would reach libhdf5 unchecked, and packings from before their checksum not even their
+    // values): it is a cache, so it is prepared again, to the same bits, rather than trusted.
+    if (!f.sealed())
+        throw PackingDamaged("packing " + path + ": written before packings were sealed (an older "
+                             "rubble), so it cannot be verified");
     if (f.attr_string("key") != key)
         throw std::runtime_error("packing " + path + ": key " + f.attr_string("key") +
                                  " does not match the scene's packing key " + key);
@@ -316,14 +322,12 @@ State read_packing(const std::string& path, const std::string& key, PackingRepor
         r->contacts = std::size_t(f.attr_u64("contacts"));
         r->steps = f.attr_u64("steps");
     }
-    // Files written before the packing had a checksum load unverified.
-    if (f.has_attr("checksum")) {
-        const std::uint64_t want = f.attr_u64("checksum");
-        const std::uint64_t got = packing_checksum(s, f.attr_string("key"), f.attr_string("description"), *r);
-        if (want != got)
-            throw PackingDamaged("packing " + path + ": checksum mismatch (stored " + hex_digest(want) +
-                                 ", computed " + hex_digest(got) + "): the file is damaged");
-    }
+    // Below the seal, the packing's own checksum (every sealed packing has one).
+    const std::uint64_t want = f.attr_u64("checksum");
+    const std::uint64_t got = packing_checksum(s, f.attr_string("key"), f.attr_string("description"), *r);
+    if (want != got)
+        throw PackingDamaged("packing " + path + ": checksum mismatch (stored " + hex_digest(want) +
+                             ", computed " + hex_digest(got) + "): the file is damaged");
     return s;
 }
 

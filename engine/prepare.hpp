@@ -84,15 +84,16 @@ State prepare_packing(State cloud, const ContactParams& contact, double dt,
 /// Writes a packing (positions, radii, masses, ids) with string attributes.
 void write_packing(const std::string& path, const State& s, const std::string& key,
                    const std::string& description, const PackingReport& report);
-/// A packing file whose contents do not match its checksum.
+/// A packing file that cannot be verified: its seal or its checksum does not match, or it
+/// was written before packings were sealed.
 class PackingDamaged : public std::runtime_error {
 public:
     using std::runtime_error::runtime_error;
 };
 
-/// Reads a packing written by write_packing; the key must match (else throws), and the
-/// contents their checksum (else PackingDamaged; a file written before packings had one
-/// loads unverified).
+/// Reads a packing written by write_packing; the key must match (else throws), the file
+/// must be sealed and its contents match their checksum (else PackingDamaged: the cache
+/// prepares it again).
 State read_packing(const std::string& path, const std::string& key, PackingReport* report = nullptr);
 
 }  // namespace rubble

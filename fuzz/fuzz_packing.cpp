@@ -1,6 +1,6 @@
 // Fuzz target: a cached packing file (HDF5) as obtain_packing reads it: read_packing with the
 // key the file names (so that the reading goes on past the key check), the arrays, the
-// report and the checksum.
+// report and the checksum. Inputs without a seal are sealed first.
 
 #include "engine/h5file.hpp"
 #include "engine/prepare.hpp"
@@ -10,7 +10,12 @@
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     const std::string path = rubble::fuzz::scratch_dir() + "/packing.h5";
-    rubble::fuzz::write_bytes(path, rubble::fuzz::text(data, size));
+    // Sealed here unless it is already: an unsealed packing is refused before HDF5 reads a
+    // byte, and the seal is a checksum, not a signature, so a crafted file can carry a valid
+    // one. What is fuzzed is everything past the seal.
+    std::string bytes(rubble::fuzz::text(data, size));
+    if (bytes.rfind("rubble-seal-v1\n", 0) != 0) bytes = rubble::sealed_file_bytes(bytes);
+    rubble::fuzz::write_bytes(path, bytes);
     std::string key = "no key";
     try {
         key = rubble::H5File(path, rubble::H5File::Mode::Read).attr_string("key");

@@ -379,23 +379,40 @@ TEST(Packing, ADamagedCacheFileIsDetectedAndPreparedAgainTheSame) {
     const std::string path = cache + "/packing-" + packing_key(scene) + ".h5";
     EXPECT_NO_THROW(read_packing(path, packing_key(scene)));
     // one bit of one grain's position, then one bit of the recorded filling fraction: the
-    // file's seal refuses it; under the seal (the HDF5 file alone, as a packing of a version
-    // before the seal) the packing's own checksum does
+    // file's seal refuses it; a flipped value sealed anew (a crafted file) the packing's own
+    // checksum does
+    const std::string copy = path + ".damaged";
     for (const double value : {fresh.x[7].y(), rep.filling_fraction}) {
-        for (const bool sealed : {true, false}) {
-            const std::string copy = path + ".damaged";
-            put_file_bytes(copy, sealed ? file_bytes(path) : file_bytes(path).substr(512));
-            EXPECT_NO_THROW(read_packing(copy, packing_key(scene))) << (sealed ? "sealed" : "unsealed");
+        for (const bool sealed_again : {false, true}) {
+            put_file_bytes(copy, file_bytes(path));
             ASSERT_TRUE(flip_value_in_file(copy, value));
+            if (sealed_again) put_file_bytes(copy, sealed_file_bytes(file_bytes(copy).substr(512)));
             try {
                 read_packing(copy, packing_key(scene));
                 ADD_FAILURE() << "a damaged packing was read";
             } catch (const PackingDamaged& e) {
-                const char* why = sealed ? "damaged: checksum of the file" : "checksum mismatch";
+                const char* why = sealed_again ? "checksum mismatch" : "damaged: checksum of the file";
                 EXPECT_NE(std::string(e.what()).find(why), std::string::npos) << e.what();
             }
-            fs::remove(copy);
         }
+    }
+    // the HDF5 file alone, as a version before the seal wrote it: refused, not trusted
+    put_file_bytes(copy, file_bytes(path).substr(512));
+    try {
+        read_packing(copy, packing_key(scene));
+        ADD_FAILURE() << "an unsealed packing was read";
+    } catch (const PackingDamaged& e) {
+        EXPECT_NE(std::string(e.what()).find("written before packings were sealed"), std::string::npos)
+            << e.what();
+    }
+    fs::remove(copy);
+    // an unsealed cache file (a packing of an older rubble) is prepared again, the same
+    put_file_bytes(path, file_bytes(path).substr(512));
+    {
+        PackingReport legacy_report;
+        const State legacy = obtain_packing(scene, cache, legacy_report, true);
+        EXPECT_EQ(packing_digest(legacy), packing_digest(fresh));
+        EXPECT_EQ(file_bytes(path).substr(0, 15), "rubble-seal-v1\n");
     }
     // the cache itself damaged: the next run prepares it again, bit for bit the same
     ASSERT_TRUE(flip_value_in_file(path, fresh.x[7].y()));
