@@ -41,10 +41,12 @@ const rubble::Database& database() {
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
     try {
-        // the command line's limits but the time: a statement is stopped at a quarter of the
-        // fuzzer's one-second timeout (the limit is what is tested, not its value)
+        // the command line's limits but the time: a statement is stopped at a tenth of the
+        // fuzzer's one-second timeout (the limit is what is tested, not its value; at a
+        // quarter, an endless WITH RECURSIVE took 0.26 s alone and over 1 s beside two
+        // other jobs on two cores)
         rubble::QueryLimits limits;
-        limits.seconds = 0.25;
+        limits.seconds = 0.1;
         const rubble::QueryResult res =
             database().query(std::string(rubble::fuzz::text(data, size)), limits);
         std::size_t chars = 0;
