@@ -45,8 +45,11 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         // fuzzer's one-second timeout (the limit is what is tested, not its value; at a
         // quarter, an endless WITH RECURSIVE took 0.26 s alone and over 1 s beside two
         // other jobs on two cores)
+        // The same for the longest value: 1 MB instead of 16 (zeroblob(15000000) is 0.35 s
+        // of the command in release, 90 MB of table, and 4.2 s under the sanitizers).
         rubble::QueryLimits limits;
         limits.seconds = 0.1;
+        limits.value_bytes = 1 << 20;
         const rubble::QueryResult res =
             database().query(std::string(rubble::fuzz::text(data, size)), limits);
         std::size_t chars = 0;

@@ -1,0 +1,1 @@
+SELECT zeroblob(15000000)
