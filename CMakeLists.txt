@@ -105,15 +105,6 @@ target_link_libraries(rubble_pipeline PUBLIC rubble_engine rubble_db nlohmann_js
 # tools/plot_*.py of this source tree, the last place `rubble report` and `render` look
 target_compile_definitions(rubble_pipeline PRIVATE RUBBLE_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools")
 
-# Precompiled headers: every test file parses gtest and, through the project's headers,
-# Eigen and nlohmann-json; every pipeline file nlohmann-json and many CLI11. Parsed once per
-# target instead of once per file (the build is most of `make test`).
-option(RUBBLE_PCH "precompile the third-party headers of the tests and the pipeline" ON)
-if(RUBBLE_PCH)
-    target_precompile_headers(rubble_pipeline PRIVATE
-        <nlohmann/json.hpp> <CLI/CLI.hpp> <Eigen/Core> <string> <vector> <filesystem>)
-endif()
-
 add_executable(rubble pipeline/cli/main.cpp)
 target_link_libraries(rubble PRIVATE rubble_pipeline)
 set_target_properties(rubble PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
@@ -126,11 +117,6 @@ foreach(label unit integration validation)
     if(sources)
         add_executable(test_${label} ${sources})
         target_link_libraries(test_${label} PRIVATE rubble_pipeline GTest::gtest GTest::gtest_main)
-        if(RUBBLE_PCH)
-            target_precompile_headers(test_${label} PRIVATE
-                <gtest/gtest.h> <gmock/gmock.h> <nlohmann/json.hpp> <Eigen/Core> <string>
-                <vector> <filesystem>)
-        endif()
         target_compile_definitions(test_${label} PRIVATE
             RUBBLE_BINARY="${CMAKE_BINARY_DIR}/rubble"
             RUBBLE_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
