@@ -187,6 +187,8 @@ std::pair<std::vector<char>, std::size_t> read_sealed(const std::string& path) {
 } // namespace
 
 std::string sealed_file_bytes(const std::string& hdf5) {
+    if (hdf5.size() >= kSealBytes && std::memcmp(hdf5.data(), kSealMagic, sizeof kSealMagic) == 0)
+        return hdf5; // sealed already
     const std::vector<char> image(hdf5.begin(), hdf5.end());
     const std::vector<char> head = seal_of(image);
     return std::string(head.begin(), head.end()) + hdf5;

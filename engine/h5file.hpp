@@ -88,9 +88,10 @@ private:
     int m_uncaught = 0;
 };
 
-/// The bytes of a sealed file holding the HDF5 file image `hdf5` (what H5File writes): for
-/// tools and tests that build a file by hand, such as the packing fuzz target, which seals
-/// its inputs so that they reach the parser as a crafted file would.
+/// The bytes of a sealed file holding the HDF5 file image `hdf5` (what H5File writes), or
+/// `hdf5` itself when it starts with a seal already: for tools and tests that build a file
+/// by hand, such as the packing fuzz target, which seals its inputs so that they reach the
+/// parser as a crafted file would.
 std::string sealed_file_bytes(const std::string& hdf5);
 
 }  // namespace rubble

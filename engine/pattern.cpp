@@ -249,14 +249,15 @@ void measure_pattern(const State& s, const BodyCensus& c, const PatternReference
     // a dent: a patch pushed in against its latitude band (the band's own mean, the body's
     // axisymmetric flattening or bulging, removed)
     std::vector<Mean> band(std::size_t(cells.bands));
+    auto band_of = [&](std::size_t k) -> Mean& { return band[std::size_t(cells.band_of_cell(int(k)))]; };
     for (std::size_t k = 0; k < patch.size(); ++k) {
-        band[std::size_t(cells.band_of_cell(int(k)))].sum += patch[k].sum;
-        band[std::size_t(cells.band_of_cell(int(k)))].n += patch[k].n;
+        band_of(k).sum += patch[k].sum;
+        band_of(k).n += patch[k].n;
     }
     double deepest = 0.0;
     for (std::size_t k = 0; k < patch.size(); ++k)
         if (patch[k].n >= 3)
-            deepest = std::max(deepest, band[std::size_t(cells.band_of_cell(int(k)))].value() - patch[k].value());
+            deepest = std::max(deepest, band_of(k).value() - patch[k].value());
     r.dent = deepest;
 }
 

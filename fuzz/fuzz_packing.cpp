@@ -13,9 +13,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     // Sealed here unless it is already: an unsealed packing is refused before HDF5 reads a
     // byte, and the seal is a checksum, not a signature, so a crafted file can carry a valid
     // one. What is fuzzed is everything past the seal.
-    std::string bytes(rubble::fuzz::text(data, size));
-    if (bytes.rfind("rubble-seal-v1\n", 0) != 0) bytes = rubble::sealed_file_bytes(bytes);
-    rubble::fuzz::write_bytes(path, bytes);
+    rubble::fuzz::write_bytes(path, rubble::sealed_file_bytes(std::string(rubble::fuzz::text(data, size))));
     std::string key = "no key";
     try {
         key = rubble::H5File(path, rubble::H5File::Mode::Read).attr_string("key");

@@ -412,7 +412,7 @@ TEST(Packing, ADamagedCacheFileIsDetectedAndPreparedAgainTheSame) {
         PackingReport legacy_report;
         const State legacy = obtain_packing(scene, cache, legacy_report, true);
         EXPECT_EQ(packing_digest(legacy), packing_digest(fresh));
-        EXPECT_EQ(file_bytes(path).substr(0, 15), "rubble-seal-v1\n");
+        EXPECT_TRUE(H5File(path, H5File::Mode::Read).sealed());
     }
     // the cache itself damaged: the next run prepares it again, bit for bit the same
     ASSERT_TRUE(flip_value_in_file(path, fresh.x[7].y()));

@@ -37,6 +37,12 @@ State lattice_ball(double core_radius) {
     return s;
 }
 
+/// The reference of a ball taken whole (every grain in the body), for tests that pick the
+/// start's surface layer.
+PatternReference whole_ball_reference(const State& s) {
+    return pattern_reference(s, std::vector<std::uint8_t>(s.size(), 1));
+}
+
 /// The census and pattern measures of `now`, against the reference taken of `start`.
 struct Measured {
     HoldRecord record;
@@ -59,8 +65,7 @@ std::string label_of(const HoldRecord& r) { return failure_pattern({r}, 0); }
 
 TEST(PatternReference, TheSurfaceLayerIsTheOutermostGrainsOfEveryDirection) {
     const State s = lattice_ball(0.0);
-    std::vector<std::uint8_t> all(s.size(), 1);
-    const PatternReference ref = pattern_reference(s, all);
+    const PatternReference ref = whole_ball_reference(s);
     EXPECT_NEAR(ref.grain_radius, 1.01 * kGrain, 1e-12);
     std::size_t surface = 0;
     for (std::size_t i = 0; i < s.size(); ++i) {
@@ -128,8 +133,7 @@ TEST(PatternMeasures, ACoreExpandedRadiallyGivesTheInternalSignature) {
 
 TEST(PatternMeasures, ASurfaceLayerSlidTowardTheEquatorGivesSurfaceFlow) {
     const State start = lattice_ball(0.5);
-    std::vector<std::uint8_t> all(start.size(), 1);
-    const PatternReference ref = pattern_reference(start, all);
+    const PatternReference ref = whole_ball_reference(start);
     State now = start;
     // every surface grain above 10 deg turned along its meridian 0.1 rad toward the equator
     for (std::size_t i = 0; i < now.size(); ++i) {
@@ -177,8 +181,7 @@ TEST(PatternMeasures, ABodyFlatteningAsAWholeIsInternalNotSurfaceFlow) {
 
 TEST(PatternMeasures, APatchOfTheSurfacePushedInIsADent) {
     const State start = lattice_ball(0.5);
-    std::vector<std::uint8_t> all(start.size(), 1);
-    const PatternReference ref = pattern_reference(start, all);
+    const PatternReference ref = whole_ball_reference(start);
     State now = start;
     int pushed = 0;
     for (std::size_t i = 0; i < now.size(); ++i) {
@@ -215,8 +218,7 @@ TEST(PatternMeasures, TwoSeparatedHalvesGiveFission) {
 
 TEST(PatternMeasures, GrainsLeavingFromTheEquatorGiveShedding) {
     const State start = lattice_ball(0.0);
-    std::vector<std::uint8_t> all(start.size(), 1);
-    const PatternReference ref = pattern_reference(start, all);
+    const PatternReference ref = whole_ball_reference(start);
     State now = start;
     int gone = 0;
     for (std::size_t i = 0; i < now.size() && gone < 6; ++i)

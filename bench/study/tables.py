@@ -203,13 +203,14 @@ def main(argv):
         sys.stderr.write(__doc__)
         return 2
     global STUDY
+    sweeps = []
     for a in argv:
         if a.startswith("--sweeps="):
-            STUDY = tuple(a.split("=", 1)[1].split(","))
+            sweeps = a.split("=", 1)[1].split(",")
+            STUDY = tuple(sweeps)
     db = sqlite3.connect("file:%s?mode=ro" % argv[1], uri=True)
     if "--patterns" in argv:
-        patterns_table(db, [a.split("=", 1)[1].split(",") for a in argv if a.startswith("--sweeps=")][0]
-                       if any(a.startswith("--sweeps=") for a in argv) else [])
+        patterns_table(db, sweeps)
         return 0
     only = [a for a in argv[2:] if a in ("--stats", "--lag", "--start-bias")]
     if "--stats" in argv or not only:
