@@ -41,6 +41,23 @@ if(RUBBLE_FUZZ)
     add_link_options(-fsanitize=address,undefined)
 endif()
 
+# The engine is built at the Release level (-O3): it is where a run spends its time. The
+# rest (database, pipeline, command line, tests, fuzz replays) spends its time in the engine,
+# SQLite and the file system, and is built at RUBBLE_SUPPORT_OPT, which halves its compile
+# time (no -ffast-math and no contraction anywhere, so no result changes: ARCHITECTURE.md
+# "Build"). Empty: every target at the build type's level.
+set(RUBBLE_SUPPORT_OPT "-O1" CACHE STRING "optimisation flag for the code outside the engine")
+function(rubble_support_target target)
+    if(RUBBLE_SUPPORT_OPT)
+        target_compile_options(${target} PRIVATE ${RUBBLE_SUPPORT_OPT})
+    endif()
+endfunction()
+
+# Unity builds (ARCHITECTURE.md "Build"): the pipeline and each test executable compiled in
+# batches of 4 files, so that gtest, nlohmann-json, CLI11 and Eigen are parsed once a batch
+# instead of once a file. With RUBBLE_SUPPORT_OPT, half the build's time.
+option(RUBBLE_UNITY "build the pipeline and each test executable as unity batches" ON)
+
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(OpenMP REQUIRED)
 find_package(HDF5 REQUIRED COMPONENTS C)
@@ -95,6 +112,7 @@ file(GLOB RUBBLE_DB_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/db/*.cpp)
 add_library(rubble_db STATIC ${RUBBLE_DB_SOURCES})
 target_include_directories(rubble_db PUBLIC ${CMAKE_SOURCE_DIR})
 target_link_libraries(rubble_db PUBLIC nlohmann_json::nlohmann_json PRIVATE SQLite::SQLite3)
+rubble_support_target(rubble_db)
 
 # --- pipeline: the only place that ties engine, scenes, files and the command line together.
 file(GLOB_RECURSE RUBBLE_PIPELINE_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/pipeline/*.cpp)
@@ -104,9 +122,12 @@ add_dependencies(rubble_pipeline rubble_revision)
 target_link_libraries(rubble_pipeline PUBLIC rubble_engine rubble_db nlohmann_json::nlohmann_json CLI11::CLI11)
 # tools/plot_*.py of this source tree, the last place `rubble report` and `render` look
 target_compile_definitions(rubble_pipeline PRIVATE RUBBLE_TOOLS_DIR="${CMAKE_SOURCE_DIR}/tools")
+rubble_support_target(rubble_pipeline)
+set_target_properties(rubble_pipeline PROPERTIES UNITY_BUILD ${RUBBLE_UNITY} UNITY_BUILD_BATCH_SIZE 4)
 
 add_executable(rubble pipeline/cli/main.cpp)
 target_link_libraries(rubble PRIVATE rubble_pipeline)
+rubble_support_target(rubble)
 set_target_properties(rubble PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR})
 
 # --- tests: one executable per label; file prefix gives the label.
@@ -117,6 +138,8 @@ foreach(label unit integration validation)
     if(sources)
         add_executable(test_${label} ${sources})
         target_link_libraries(test_${label} PRIVATE rubble_pipeline GTest::gtest GTest::gtest_main)
+        rubble_support_target(test_${label})
+        set_target_properties(test_${label} PROPERTIES UNITY_BUILD ${RUBBLE_UNITY} UNITY_BUILD_BATCH_SIZE 4)
         target_compile_definitions(test_${label} PRIVATE
             RUBBLE_BINARY="${CMAKE_BINARY_DIR}/rubble"
             RUBBLE_SOURCE_DIR="${CMAKE_SOURCE_DIR}")
@@ -134,11 +157,14 @@ file(GLOB RUBBLE_FUZZ_SOURCES CONFIGURE_DEPENDS ${CMAKE_SOURCE_DIR}/fuzz/fuzz_*.
 if(RUBBLE_FUZZ)
     add_custom_target(fuzz)
 endif()
+add_library(rubble_fuzz_replay_main OBJECT ${CMAKE_SOURCE_DIR}/fuzz/replay_main.cpp)
+rubble_support_target(rubble_fuzz_replay_main)
 foreach(source ${RUBBLE_FUZZ_SOURCES})
     get_filename_component(name ${source} NAME_WE)
     string(REGEX REPLACE "^fuzz_" "" target ${name})
-    add_executable(fuzz_replay_${target} ${source} ${CMAKE_SOURCE_DIR}/fuzz/replay_main.cpp)
+    add_executable(fuzz_replay_${target} ${source} $<TARGET_OBJECTS:rubble_fuzz_replay_main>)
     target_link_libraries(fuzz_replay_${target} PRIVATE rubble_pipeline)
+    rubble_support_target(fuzz_replay_${target})
     set_target_properties(fuzz_replay_${target} PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/fuzz)
     add_test(NAME unit_fuzz_replay_${target}
         COMMAND fuzz_replay_${target} --max-seconds 1

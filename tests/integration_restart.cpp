@@ -5,6 +5,7 @@
 // skipped for the previous one.
 
 #include "engine/checkpoint.hpp"
+#include "tests/run_support.hpp"
 #include "tests/support.hpp"
 #include "engine/diagnostics.hpp"
 #include "engine/grains.hpp"
@@ -38,6 +39,8 @@ using rubble::test::file_bytes;
 using rubble::test::put_file_bytes;
 using rubble::test::OneThread;
 using rubble::test::Threads;
+using rubble::test::fresh_run_dir;
+using rubble::test::quiet_run_options;
 using rubble::test::shared_packings;
 namespace fs = std::filesystem;
 
@@ -50,25 +53,6 @@ using rubble::test::small_scene;
 
 std::string root() {
     return std::string(RUBBLE_BINARY) + "-test-runs/restart";
-}
-
-/// A fresh directory in the build tree for one test.
-std::string fresh_dir(const std::string& name) {
-    const std::string d = root() + "/" + name;
-    fs::remove_all(d);
-    fs::create_directories(root());
-    return d;
-}
-
-RunOptions options(const std::string& out) {
-    RunOptions o;
-    o.out_dir = out;
-    o.packings_dir = shared_packings();
-    o.threads = 1;
-    o.quiet = true;
-    o.checkpoint_minutes = 0.0;
-    o.handle_signals = false;
-    return o;
 }
 
 /// The uninterrupted run of the small scene, shared by the tests of this file: computed once
@@ -93,7 +77,7 @@ nlohmann::json reference() {
         if (t < fs::last_write_time("/proc/self/exe") || t < fs::last_write_time(RUBBLE_BINARY))
             fs::remove_all(reference_dir());
     }
-    const RunOutcome out = run_scene(small_scene(), options(reference_dir()));
+    const RunOutcome out = run_scene(small_scene(), quiet_run_options(reference_dir()));
     if (out.exit_code != 0)
         throw std::runtime_error("the reference run did not finish");
     return out.result;
@@ -231,11 +215,11 @@ TEST(Restart, StoppedAtThreeStepsAndResumedEachTimeGivesTheUninterruptedResult) 
     const std::string ref_csv = file_bytes(reference_dir() + "/holds.csv");
     const std::uint64_t holds = ref.at("holds");
     ASSERT_GE(holds, 6u);
-    const std::string dir = fresh_dir("stops");
+    const std::string dir = fresh_run_dir("restart", "stops");
     // first half of hold 1; exactly the end of hold 3; second half of the last hold but one,
     // while its spin samples are being summed
     for (const std::uint64_t stop : {H + 500, 4 * H, (holds - 2) * H + H / 2 + 400}) {
-        RunOptions o = options(dir);
+        RunOptions o = quiet_run_options(dir);
         o.stop_at_step = stop;
         const RunOutcome out = run_scene(small_scene(), o);
         ASSERT_EQ(out.exit_code, kExitCheckpointed) << "stop at " << stop;
@@ -251,7 +235,7 @@ TEST(Restart, StoppedAtThreeStepsAndResumedEachTimeGivesTheUninterruptedResult) 
             cut = ref_csv.find('\n', cut) + 1;
         EXPECT_EQ(file_bytes(dir + "/holds.csv"), ref_csv.substr(0, cut)) << "stop at " << stop;
     }
-    const RunOutcome out = run_scene(small_scene(), options(dir));
+    const RunOutcome out = run_scene(small_scene(), quiet_run_options(dir));
     ASSERT_EQ(out.exit_code, 0);
     EXPECT_EQ(science(out.result), science(ref));
     expect_as_reference(dir, ref);
@@ -269,7 +253,7 @@ TEST(Restart, CheckpointWrittenOnOneThreadResumesOnTwoToTheSameBits) {
       "spinup": {"omega0": 0.5, "d_omega": 0.02, "hold_time": 0.012, "samples": 1},
       "gravity": {"every": 10}
     })"));
-    const std::string base = fresh_dir("threads");
+    const std::string base = fresh_run_dir("restart", "threads");
     const std::string cache = base + "/packings";
     fs::create_directories(cache);
     GrainSpec gs;
@@ -286,7 +270,7 @@ TEST(Restart, CheckpointWrittenOnOneThreadResumesOnTwoToTheSameBits) {
     ASSERT_LE(H, 200u) << "keep the test short";
     const std::uint64_t s1 = H / 2 + 3, s2 = H + H / 2 + 7; // the 2-thread leg crosses a hold end
 
-    RunOptions oa = options(base + "/a");
+    RunOptions oa = quiet_run_options(base + "/a");
     oa.packings_dir = cache;
     oa.stop_at_step = s1;
     {
@@ -326,7 +310,7 @@ TEST(Restart, CheckpointWrittenOnOneThreadResumesOnTwoToTheSameBits) {
 
 TEST(Restart, BinaryKilledWithSigkillResumesToTheSameDigest) {
     const nlohmann::json ref = reference();
-    const std::string dir = fresh_dir("sigkill");
+    const std::string dir = fresh_run_dir("restart", "sigkill");
     {
         Child c(run_args(dir, 700), dir + ".1");
         const std::uint64_t first = wait_for_checkpoint(c, dir, 0);
@@ -349,7 +333,7 @@ TEST(Restart, BinaryKilledWithSigkillResumesToTheSameDigest) {
 
 TEST(Restart, BinaryStoppedBySigtermSigusr1AndSigintExits75AndResumesToTheSameDigest) {
     const nlohmann::json ref = reference();
-    const std::string dir = fresh_dir("signals");
+    const std::string dir = fresh_run_dir("restart", "signals");
     std::uint64_t last = 0;
     int leg = 0;
     for (const int sig : {SIGTERM, SIGUSR1, SIGINT}) {
@@ -384,7 +368,7 @@ namespace {
 std::string stopped_late(const std::string& dir, const nlohmann::json& ref, std::string& previous) {
     Threads threads(1);
     const std::uint64_t H = ref.at("engine").at("hold_steps"), holds = ref.at("holds");
-    RunOptions o = options(dir);
+    RunOptions o = quiet_run_options(dir);
     o.stop_at_step = (holds - 2) * H + 500;
     if (run_scene(small_scene(), o).exit_code != kExitCheckpointed)
         throw std::runtime_error("the run did not stop");
@@ -415,7 +399,7 @@ void flip_dataset_bit(const std::string& path, const std::string& name) {
 
 TEST(Restart, AFlippedByteInTheNewestCheckpointsSceneFallsBackInsteadOfRefusingTheRun) {
     const nlohmann::json ref = reference();
-    const std::string dir = fresh_dir("scene_flip");
+    const std::string dir = fresh_run_dir("restart", "scene_flip");
     std::string previous;
     const std::string newest = stopped_late(dir, ref, previous);
     // one byte of the scene attribute: still a string, now of a "different scene"
@@ -439,7 +423,7 @@ TEST(Restart, AFlippedByteInTheNewestCheckpointsSceneFallsBackInsteadOfRefusingT
 
 TEST(Restart, TruncatedNewestCheckpointFallsBackToThePreviousOne) {
     const nlohmann::json ref = reference();
-    const std::string dir = fresh_dir("truncated");
+    const std::string dir = fresh_run_dir("restart", "truncated");
     std::string previous;
     const std::string newest = stopped_late(dir, ref, previous);
     const auto size = fs::file_size(newest);
@@ -455,7 +439,7 @@ TEST(Restart, TruncatedNewestCheckpointFallsBackToThePreviousOne) {
 
 TEST(Restart, AlteredNewestCheckpointFailsItsChecksumAndIsSkipped) {
     const nlohmann::json ref = reference();
-    const std::string dir = fresh_dir("altered");
+    const std::string dir = fresh_run_dir("restart", "altered");
     std::string previous;
     const std::string newest = stopped_late(dir, ref, previous);
     flip_dataset_bit(newest, "state/v");

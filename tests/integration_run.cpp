@@ -3,6 +3,7 @@
 // another scene is refused untouched; the packing is prepared once and reused; core labels.
 
 #include "engine/analytic.hpp"
+#include "tests/run_support.hpp"
 #include "tests/support.hpp"
 #include "engine/checkpoint.hpp"
 #include "engine/diagnostics.hpp"
@@ -31,6 +32,8 @@ using rubble::test::file_bytes;
 using rubble::test::put_file_bytes;
 using rubble::test::OneThread;
 using rubble::test::Threads;
+using rubble::test::fresh_run_dir;
+using rubble::test::quiet_run_options;
 using rubble::test::shared_packings;
 namespace fs = std::filesystem;
 
@@ -38,25 +41,6 @@ namespace {
 
 using rubble::test::kSmallScene;
 using rubble::test::small_scene;
-
-/// A fresh directory in the build tree for one test.
-std::string fresh_dir(const std::string& name) {
-    const std::string d = std::string(RUBBLE_BINARY) + "-test-runs/run/" + name;
-    fs::remove_all(d);
-    fs::create_directories(fs::path(d).parent_path());
-    return d;
-}
-
-RunOptions options(const std::string& out) {
-    RunOptions o;
-    o.out_dir = out;
-    o.packings_dir = shared_packings();
-    o.threads = 1;
-    o.quiet = true;
-    o.checkpoint_minutes = 0.0;
-    o.handle_signals = false;
-    return o;
-}
 
 /// Every file under a directory with its size, modification time and content.
 struct Entry {
@@ -110,7 +94,7 @@ std::vector<std::string> packing_files(const std::string& dir) {
 void expect_refused(const std::string& dir, const Scene& other, const Scene& owner) {
     const auto before = snapshot(dir);
     try {
-        run_scene(other, options(dir));
+        run_scene(other, quiet_run_options(dir));
         ADD_FAILURE() << "a run directory of another scene was accepted";
     } catch (const std::invalid_argument& e) {
         const std::string m = e.what();
@@ -126,8 +110,8 @@ void expect_refused(const std::string& dir, const Scene& other, const Scene& own
 TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
     Threads threads(1);
     const Scene scene = small_scene();
-    const std::string dir = fresh_dir("complete");
-    const RunOutcome out = run_scene(scene, options(dir));
+    const std::string dir = fresh_run_dir("run", "complete");
+    const RunOutcome out = run_scene(scene, quiet_run_options(dir));
     ASSERT_EQ(out.exit_code, 0);
     const nlohmann::json& r = out.result;
     EXPECT_EQ(r, nlohmann::json::parse(read_file(dir + "/result.json")));
@@ -256,7 +240,7 @@ TEST(CompletedRun, ReachesFailureAndWritesResultHoldsCsvAndHoldsH5) {
     // the checkpoints of a finished run stay, rotated to the newest few
     const auto ckpts = list_checkpoints(dir + "/checkpoints");
     EXPECT_GE(ckpts.size(), 1u);
-    EXPECT_LE(ckpts.size(), std::size_t(options(dir).keep_checkpoints));
+    EXPECT_LE(ckpts.size(), std::size_t(quiet_run_options(dir).keep_checkpoints));
 }
 
 TEST(CompletedRun, StartAboveTheCriticalSpinIsFlaggedAndNotPassedOffAsCritical) {
@@ -267,8 +251,8 @@ TEST(CompletedRun, StartAboveTheCriticalSpinIsFlaggedAndNotPassedOffAsCritical) 
     scene.spinup.omega0 = 2.0;
     scene.spinup.max_spin = 2.2;
     scene.stop.holds_after_failure = 1;
-    const std::string dir = fresh_dir("above_critical");
-    const RunOutcome out = run_scene(scene, options(dir));
+    const std::string dir = fresh_run_dir("run", "above_critical");
+    const RunOutcome out = run_scene(scene, quiet_run_options(dir));
     ASSERT_EQ(out.exit_code, 0);
     const nlohmann::json& r = out.result;
     EXPECT_EQ(r.at("failed"), true);
@@ -295,8 +279,8 @@ TEST(CompletedRun, StartFractionStartsTheSpinUpAtThatFractionOfTheWeakestDrucker
     const double start = 0.95 * drucker_prager_spin(0.1, scene.contact.friction_angle);
     scene.spinup.max_spin = start + 2.5 * scene.spinup.d_omega;
     ASSERT_NEAR(start_spin(scene), start, 1e-15);
-    const std::string dir = fresh_dir("start_fraction");
-    const RunOutcome out = run_scene(scene, options(dir));
+    const std::string dir = fresh_run_dir("run", "start_fraction");
+    const RunOutcome out = run_scene(scene, quiet_run_options(dir));
     ASSERT_EQ(out.exit_code, 0);
     EXPECT_DOUBLE_EQ(out.result.at("start_spin").get<double>(), start);
     // stopped at spinup.max_spin before any failure: its critical spin is a lower bound
@@ -320,12 +304,12 @@ TEST(CompletedRun, StartFractionStartsTheSpinUpAtThatFractionOfTheWeakestDrucker
 TEST(CompletedRun, RerunReturnsTheSameResultAndChangesNothing) {
     Threads threads(1);
     const Scene scene = small_scene();
-    const std::string dir = fresh_dir("rerun");
-    const RunOutcome first = run_scene(scene, options(dir));
+    const std::string dir = fresh_run_dir("run", "rerun");
+    const RunOutcome first = run_scene(scene, quiet_run_options(dir));
     ASSERT_EQ(first.exit_code, 0);
     const auto before = snapshot(dir);
 
-    const RunOutcome again = run_scene(scene, options(dir));
+    const RunOutcome again = run_scene(scene, quiet_run_options(dir));
     EXPECT_EQ(again.exit_code, 0);
     EXPECT_EQ(again.result, first.result);
     EXPECT_TRUE(snapshot(dir) == before) << "re-running a finished run changed its directory";
@@ -335,14 +319,14 @@ TEST(CompletedRun, RerunReturnsTheSameResultAndChangesNothing) {
     other.cohesion.shell = 0.05;
     expect_refused(dir, other, scene);
     // the refusal did not spoil it: the owner still gets its result
-    EXPECT_EQ(run_scene(scene, options(dir)).result, first.result);
+    EXPECT_EQ(run_scene(scene, quiet_run_options(dir)).result, first.result);
 }
 
 TEST(CompletedRun, StoppedRunDirectoryOfAnotherSceneIsRefusedUntouched) {
     Threads threads(1);
     const Scene scene = small_scene();
-    const std::string dir = fresh_dir("refuse_stopped");
-    RunOptions o = options(dir);
+    const std::string dir = fresh_run_dir("run", "refuse_stopped");
+    RunOptions o = quiet_run_options(dir);
     o.stop_at_step = 300;
     const RunOutcome out = run_scene(scene, o);
     ASSERT_EQ(out.exit_code, kExitCheckpointed);
@@ -373,7 +357,7 @@ bool flip_value_in_file(const std::string& path, double value) {
 TEST(Packing, ADamagedCacheFileIsDetectedAndPreparedAgainTheSame) {
     Threads threads(1);
     const Scene scene = small_scene();
-    const std::string cache = fresh_dir("damaged_packing") + "/packings";
+    const std::string cache = fresh_run_dir("run", "damaged_packing") + "/packings";
     PackingReport rep;
     const State fresh = obtain_packing(scene, cache, rep, true);
     const std::string path = cache + "/packing-" + packing_key(scene) + ".h5";
@@ -425,9 +409,9 @@ TEST(Packing, ADamagedCacheFileIsDetectedAndPreparedAgainTheSame) {
 TEST(Packing, PreparedOnceReusedByEveryRunOfTheSamePreparationAndReproducibleFromTheSeed) {
     Threads threads(1);
     const Scene scene = small_scene();
-    const std::string base = fresh_dir("packing");
+    const std::string base = fresh_run_dir("run", "packing");
     const std::string cache = base + "/packings";
-    RunOptions o = options(base + "/a");
+    RunOptions o = quiet_run_options(base + "/a");
     o.packings_dir = cache;
     o.stop_at_step = 1;
     ASSERT_EQ(run_scene(scene, o).exit_code, kExitCheckpointed);
@@ -509,8 +493,8 @@ TEST(Packing, GrainsWithinTheCoreRadiusAreCore) {
     EXPECT_GT(run.sim->contact.sigma_yy[2], 0.0);
 
     // and the run's checkpoint carries the same labels
-    const std::string dir = fresh_dir("core_labels");
-    RunOptions o = options(dir);
+    const std::string dir = fresh_run_dir("run", "core_labels");
+    RunOptions o = quiet_run_options(dir);
     o.stop_at_step = 1;
     ASSERT_EQ(run_scene(scene, o).exit_code, kExitCheckpointed);
     H5File f(dir + "/checkpoints/" + checkpoint_name(1), H5File::Mode::Read);
@@ -566,7 +550,7 @@ TEST(RunSetup, AStepAboveTheStabilityLimitNamesTheSceneKeyAndAStableValue) {
 }
 
 TEST(RunCommand, UnknownRubbleIsaIsAnErrorNamingTheVariableAndItsValue) {
-    const std::string base = fresh_dir("rubble_isa");
+    const std::string base = fresh_run_dir("run", "rubble_isa");
     fs::create_directories(base);
     EXPECT_EQ(rubble_exit("demo", base + "/unset"), 0);
     // the engine's choice of pair loop reads RUBBLE_ISA at its first force evaluation
@@ -581,7 +565,7 @@ TEST(RunCommand, UnknownRubbleIsaIsAnErrorNamingTheVariableAndItsValue) {
 
 TEST(RunCommand, ExitStatusIs0Finished75Stopped1Error2Usage) {
     ASSERT_TRUE(fs::exists(RUBBLE_BINARY));
-    const std::string base = fresh_dir("exit_codes");
+    const std::string base = fresh_run_dir("run", "exit_codes");
     fs::create_directories(base);
     // the small scene stopped after its first hold by the spin limit: 2100 steps
     Scene quick = small_scene();
@@ -629,7 +613,7 @@ TEST(RunCommand, ExitStatusIs0Finished75Stopped1Error2Usage) {
 // one process; each round's cost per grain over the first ball's. A smoke test of the
 // command and its table (the figures of bench/RESULTS.md come from bench/run).
 TEST(BenchCommand, ScalingTimesBallsInTurnsAndPrintsRatiosToTheFirst) {
-    const std::string base = fresh_dir("bench_scaling");
+    const std::string base = fresh_run_dir("run", "bench_scaling");
     fs::create_directories(base);
     const std::string scene = std::string(RUBBLE_SOURCE_DIR) + "/scenes/homogeneous_0.1.json";
     ASSERT_EQ(rubble_exit("bench scaling --scene '" + scene +

@@ -8,8 +8,8 @@
 #   3. a run longer than its time limit (--time 1, USR1 59 s before it) checkpoints on the
 #      signal, requeues itself (at least once), resumes and completes;
 # and a task whose run exits with an error is collected as a failed run with its text.
-# The long run of 3 is submitted first and runs beside 1 and 2 (the node has the machine's
-# CPUs), so the test takes about as long as that run plus its requeues.
+# The long run of 3 is submitted first and waits out its time limit beside 1 and 2 (the node
+# has the machine's CPUs), so the test takes about as long as that wait plus its requeue.
 #
 # usage: integration_slurm.sh RUBBLE_BINARY SOURCE_DIR
 set -euo pipefail
@@ -74,18 +74,18 @@ say "cluster up: $(sinfo -h -o '%P %D %c %T')"
 slurm_db=$work/slurm/results.db
 mkdir -p "$work/slurm" "$work/local"
 
-# 3 (submitted first): about 220 holds of 400 grains on one CPU, each of 3 time units,
-# some 60 s on one idle core (27 s to the USR1 and 33 s after the requeue, 2026-12-25; holds of
-# 1.5 took 20 s with model 5's packing and springs, 2026-12-24,
-# and holds of 0.75 27 s on 2026-12-14: too close to the check): longer than the latest the
-# USR1 can come (Slurm checks time limits every 30 s).
+# 3 (submitted first): about 60 holds of 400 grains on one CPU, each of a quarter time unit,
+# some 5 s on one idle core. A time limit counts wall time, and the USR1 comes at Slurm's
+# first time-limit check (every 30 s) after the limit less 59 s, so the run is frozen
+# (SIGSTOP) at its first checkpoint until the batch script has taken the USR1, then let go
+# (SIGCONT) to take it as forwarded: the limit is met without half a minute of computing.
 cat > "$work/long.json" << 'EOF'
 {
   "name": "time_limit",
   "base": {
     "particles": 400,
     "cohesion": {"shell": 0.1, "interface": 0.05, "core": 0.01},
-    "spinup": {"omega0": 0.1, "d_omega": 0.005, "hold_time": 3.0},
+    "spinup": {"omega0": 0.6, "d_omega": 0.01, "hold_time": 0.25},
     "stop": {"holds_after_failure": 2},
     "preparation": {"collapse_time": 6.0, "compaction_time": 2.0, "relax_time": 1.0}
   },
@@ -100,18 +100,25 @@ long_job=$(job_of "$out")
 long_dir=$(head -n 1 "$work/slurm/sweeps/time_limit/job-$long_job.runs")
 grep -q -- '--signal=B:USR1@59' "$work/slurm/sweeps/time_limit/job-$long_job.sbatch" ||
     fail "the script asks for no USR1 before the time limit"
+# Freeze the run at its first checkpoint, let it go once the batch script has the USR1.
 # One requeue shows it all: once the task has requeued itself, its time limit is raised to
-# 10 minutes, so the next start runs to the end instead of being requeued every 1-30 s
-# (about 70 s of the suite's time when it was left to requeue three times).
+# 10 minutes, so the next start runs to the end instead of being requeued again.
+long_pid=
+freeze_long() {
+    ls "$long_dir"/checkpoints/ckpt-*.h5 > /dev/null 2>&1 || return 1
+    long_pid=$(pgrep -f -- "run $long_dir/scene.json" | head -n 1) || true
+    [ -n "$long_pid" ] && kill -STOP "$long_pid" 2> /dev/null
+}
 (
-    for _ in $(seq 1 1200); do
-        if grep -q "checkpointed before the time limit; requeueing" "$long_dir/run.log" 2> /dev/null; then
-            scontrol update JobId="${long_job}_0" TimeLimit=10 > /dev/null 2>&1 ||
-                scontrol update JobId="$long_job" TimeLimit=10 > /dev/null 2>&1 || true
-            exit 0
-        fi
-        sleep 0.25
-    done
+    POLL=0.05 wait_until 120 "the time-limited run's first checkpoint" freeze_long
+    say "froze the time-limited run (pid $long_pid) until the USR1"
+    POLL=0.25 wait_until 120 "the USR1 before the time limit" \
+        grep -q "USR1: the time limit is near" "$long_dir/run.log"
+    kill -CONT "$long_pid"
+    POLL=0.25 wait_until 120 "the time-limited run to requeue" \
+        grep -q "checkpointed before the time limit; requeueing" "$long_dir/run.log"
+    scontrol update JobId="${long_job}_0" TimeLimit=10 > /dev/null 2>&1 ||
+        scontrol update JobId="$long_job" TimeLimit=10 > /dev/null 2>&1 || true
 ) &
 limit_raiser=$!
 
@@ -240,9 +247,7 @@ say "demo on Slurm: critical spins and digests equal the local ones"
 wait_until 420 "the time-limited run" job_gone "$long_job"
 grep "slurm task" "$long_dir/run.log"
 grep -q "checkpointed before the time limit; requeueing" "$long_dir/run.log" ||
-    fail "the time-limited run was never requeued on the time-limit signal (it took" \
-        "$(sed -n 's/.*"wall_seconds": \([0-9.]*\).*/\1/p' "$long_dir/result.json") s; it must" \
-        "outlast Slurm's 30 s time-limit check: give long.json more holds on a faster machine)"
+    fail "the time-limited run was never requeued on the time-limit signal"
 grep -q "restart 1" "$long_dir/run.log" || fail "the requeued task did not start again"
 grep -q "resuming from" "$long_dir/run.log" || fail "the requeued run did not resume from a checkpoint"
 grep -q '"status": "completed"' "$long_dir/result.json" || fail "the time-limited run did not complete"

@@ -1,4 +1,5 @@
 #include "db/database.hpp"
+#include "tests/db_support.hpp"
 #include "tests/support.hpp"
 
 #include <gmock/gmock.h>
@@ -28,28 +29,15 @@ using nlohmann::json;
 using ::testing::ElementsAre;
 using ::testing::HasSubstr;
 
+using rubble::test::planned_run;
 using rubble::test::TempDir;
-
-/// A planned run with distinct parameters from its index.
-PlannedRun planned(const std::string& id, double core_radius = 0.5, double core = 0.01) {
-    PlannedRun r;
-    r.run_id = id;
-    r.scene_json = json{{"id", id}, {"core_radius", core_radius}, {"core", core}}.dump();
-    r.run_dir = "runs/" + id;
-    r.core_radius = core_radius;
-    r.shell_cohesion = 0.1;
-    r.interface_cohesion = 0.05;
-    r.core_cohesion = core;
-    r.particles = 3000;
-    return r;
-}
 
 std::vector<PlannedRun> planned_runs(int n, const std::string& prefix = "r") {
     std::vector<PlannedRun> runs;
     for (int k = 0; k < n; ++k) {
         char id[32];
         std::snprintf(id, sizeof id, "%s%04d", prefix.c_str(), k);
-        runs.push_back(planned(id, 0.5 + 0.1 * (k % 5), 0.01 * (1 + k / 5)));
+        runs.push_back(planned_run(id, 0.5 + 0.1 * (k % 5), 0.01 * (1 + k / 5)));
     }
     return runs;
 }
@@ -174,7 +162,7 @@ TEST(DatabaseSchema, NewFileGetsEveryTableTheViewAndTheCurrentVersion) {
 TEST(DatabaseSchema, FailurePatternsViewGivesEachRunsLabelsAndItsLastHoldsMeasures) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    db.add_sweep("s", "{}", {planned("a", 0.5, 0.01), planned("b", 0.7, 0.01)});
+    db.add_sweep("s", "{}", {planned_run("a", 0.5, 0.01), planned_run("b", 0.7, 0.01)});
     ASSERT_EQ(db.claim_run("s", "w", 60, 3)->run_id, "a");
     db.finish_run("a", "w", result_of("a", 1.2), holds_of(5));
     const QueryResult q = db.failure_patterns("s");
@@ -298,7 +286,7 @@ TEST(DatabaseSchema, VersionZeroFileIsUpgradedInPlace) {
         Database db(empty);
         EXPECT_EQ(db.schema_version(), schema_migrations().back().version);
         EXPECT_EQ(count(db, "SELECT count(*) FROM runs"), 0);
-        db.add_sweep("s", "{}", {planned("a")});
+        db.add_sweep("s", "{}", {planned_run("a")});
     }
     Database reopened(empty);
     EXPECT_EQ(count(reopened, "SELECT count(*) FROM runs"), 1);
@@ -392,7 +380,7 @@ TEST(AddSweep, SameSweepTwiceAddsNoRuns) {
 TEST(AddSweep, RunListedTwiceInOneSweepIsOneRun) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    db.add_sweep("s", "{}", {planned("a"), planned("b"), planned("a")});
+    db.add_sweep("s", "{}", {planned_run("a"), planned_run("b"), planned_run("a")});
     EXPECT_EQ(count(db, "SELECT count(*) FROM runs"), 2);
     EXPECT_EQ(count(db, "SELECT count(*) FROM sweep_runs"), 2);
 }
@@ -400,11 +388,11 @@ TEST(AddSweep, RunListedTwiceInOneSweepIsOneRun) {
 TEST(AddSweep, TwoSweepsSharingARunHaveOneRunRowAndTwoLinks) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    const PlannedRun shared = planned("homog", 0.0, 0.1);
-    db.add_sweep("core_size", R"({"a": 1})", {planned("x", 0.5), shared});
+    const PlannedRun shared = planned_run("homog", 0.0, 0.1);
+    db.add_sweep("core_size", R"({"a": 1})", {planned_run("x", 0.5), shared});
     PlannedRun again = shared;
     again.run_dir = "elsewhere/homog"; // another sweep's directory: the first one is kept
-    db.add_sweep("core_strength", R"({"b": 2})", {again, planned("y", 0.7)});
+    db.add_sweep("core_strength", R"({"b": 2})", {again, planned_run("y", 0.7)});
     EXPECT_EQ(count(db, "SELECT count(*) FROM runs"), 3);
     EXPECT_EQ(count(db, "SELECT count(*) FROM runs WHERE run_id = 'homog'"), 1);
     EXPECT_EQ(count(db, "SELECT count(*) FROM sweep_runs WHERE run_id = 'homog'"), 2);
@@ -452,11 +440,11 @@ TEST(AddSweep, DifferentSpecUnderTheSameNameIsRefusedUnlessReplacing) {
 TEST(AddSweep, KnownRunIdWithAnotherSceneIsRefusedAndNothingIsStored) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    db.add_sweep("one", "{}", {planned("a")});
-    PlannedRun clash = planned("a");
+    db.add_sweep("one", "{}", {planned_run("a")});
+    PlannedRun clash = planned_run("a");
     clash.scene_json = R"({"something": "else"})";
     try {
-        db.add_sweep("two", "{}", {planned("b"), clash});
+        db.add_sweep("two", "{}", {planned_run("b"), clash});
         FAIL() << "a run_id with two scenes was accepted";
     } catch (const DatabaseError& e) {
         EXPECT_THAT(e.what(), HasSubstr("run a"));
@@ -484,7 +472,7 @@ TEST(ClaimRun, HandsOutRunsInSweepOrderThenNothing) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
     // sweep order, not run_id order
-    db.add_sweep("s", "{}", {planned("c"), planned("a"), planned("b")});
+    db.add_sweep("s", "{}", {planned_run("c"), planned_run("a"), planned_run("b")});
     std::vector<std::string> got;
     while (auto c = db.claim_run("s", "w", 60, 3)) {
         EXPECT_EQ(c->attempts, 1);
@@ -503,7 +491,7 @@ TEST(ClaimRun, HeldLeaseIsNotClaimedByAnotherWorker) {
     Database db(tmp.file("a.db"));
     Clock clock;
     clock.attach(db);
-    db.add_sweep("s", "{}", {planned("a")});
+    db.add_sweep("s", "{}", {planned_run("a")});
     auto a = db.claim_run("s", "alice", 100, 3);
     ASSERT_TRUE(a);
     clock.t += 99;
@@ -519,7 +507,7 @@ TEST(ClaimRun, ExpiredLeaseIsClaimedAgainAsSecondAttempt) {
     Database db(tmp.file("a.db"));
     Clock clock;
     clock.attach(db);
-    db.add_sweep("s", "{}", {planned("a"), planned("b")});
+    db.add_sweep("s", "{}", {planned_run("a"), planned_run("b")});
     ASSERT_EQ(db.claim_run("s", "alice", 100, 3)->run_id, "a");
     clock.t += 101; // alice died
     // the dead worker's run comes before the pending one: it has checkpoints to resume
@@ -535,7 +523,7 @@ TEST(ClaimRun, LeaseExpiredAtTheAttemptLimitMakesTheRunFailed) {
     Database db(tmp.file("a.db"));
     Clock clock;
     clock.attach(db);
-    db.add_sweep("s", "{}", {planned("a")});
+    db.add_sweep("s", "{}", {planned_run("a")});
     ASSERT_TRUE(db.claim_run("s", "w1", 10, 2));
     clock.t += 11;
     ASSERT_EQ(db.claim_run("s", "w2", 10, 2)->attempts, 2);
@@ -552,7 +540,7 @@ TEST(Heartbeat, ExtendsTheLeaseAndIsRefusedAfterTakeover) {
     Database db(tmp.file("a.db"));
     Clock clock;
     clock.attach(db);
-    db.add_sweep("s", "{}", {planned("a")});
+    db.add_sweep("s", "{}", {planned_run("a")});
     ASSERT_TRUE(db.claim_run("s", "alice", 100, 3));
     clock.t += 90;
     EXPECT_TRUE(db.heartbeat("a", "alice", 100)); // now until t0 + 190
@@ -571,7 +559,7 @@ TEST(Heartbeat, ExtendsTheLeaseAndIsRefusedAfterTakeover) {
 TEST(ReleaseRun, GivesTheRunBackWithoutCountingTheAttempt) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    db.add_sweep("s", "{}", {planned("a")});
+    db.add_sweep("s", "{}", {planned_run("a")});
     ASSERT_TRUE(db.claim_run("s", "alice", 100, 3));
     EXPECT_FALSE(db.release_run("a", "bob"));
     EXPECT_TRUE(db.release_run("a", "alice"));
@@ -587,7 +575,7 @@ TEST(ReleaseRun, GivesTheRunBackWithoutCountingTheAttempt) {
 TEST(FinishRun, TwiceKeepsOneResultRowAndTheHoldsOnce) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    db.add_sweep("s", "{}", {planned("a"), planned("b")});
+    db.add_sweep("s", "{}", {planned_run("a"), planned_run("b")});
     ASSERT_TRUE(db.claim_run("s", "w", 60, 3));
     EXPECT_FALSE(db.has_result("a"));
     db.finish_run("a", "w", result_of("a", 0.25), holds_of(4));
@@ -637,7 +625,7 @@ TEST(FinishRun, TwiceKeepsOneResultRowAndTheHoldsOnce) {
 TEST(FinishRun, ResultOfAnotherRunOrAnUnknownRunIsRefused) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    db.add_sweep("s", "{}", {planned("a")});
+    db.add_sweep("s", "{}", {planned_run("a")});
     EXPECT_THROW(db.finish_run("a", "w", result_of("b", 0.2), {}), DatabaseError);
     EXPECT_THROW(db.finish_run("zzz", "w", result_of("zzz", 0.2), {}), DatabaseError);
     EXPECT_THROW(db.finish_run("a", "w", json::array(), {}), DatabaseError);
@@ -652,7 +640,7 @@ TEST(FinishRun, ResultOfAnotherRunOrAnUnknownRunIsRefused) {
 TEST(FailRun, FailedRunIsRetriedUpToTheLimitKeepingItsError) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
-    db.add_sweep("s", "{}", {planned("a"), planned("b")});
+    db.add_sweep("s", "{}", {planned_run("a"), planned_run("b")});
     auto c = db.claim_run("s", "w", 60, 3);
     ASSERT_EQ(c->run_id, "a");
     EXPECT_TRUE(db.fail_run("a", "w", "boom 1"));
@@ -689,8 +677,8 @@ TEST(CriticalSpinsView, HasTheDocumentedColumnsOrderedByCoreRadiusAndStrength) {
     TempDir tmp;
     Database db(tmp.file("a.db"));
     db.add_sweep("s", "{}",
-                 {planned("p", 0.7, 0.05), planned("q", 0.5, 0.30), planned("r", 0.5, 0.01)});
-    db.add_sweep("t", "{}", {planned("z", 0.9, 0.01)});
+                 {planned_run("p", 0.7, 0.05), planned_run("q", 0.5, 0.30), planned_run("r", 0.5, 0.01)});
+    db.add_sweep("t", "{}", {planned_run("z", 0.9, 0.01)});
     ASSERT_TRUE(db.claim_run("s", "w", 60, 3));
     db.finish_run("p", "w", result_of("p", 0.31), {});
     const QueryResult q = db.critical_spins("s");
@@ -733,7 +721,7 @@ TEST(CriticalSpinsView, HasTheDocumentedColumnsOrderedByCoreRadiusAndStrength) {
 
 /// A replicate of a point: run `id` of point `point`, packing seed `seed`.
 PlannedRun replicate_of(const std::string& id, const std::string& point, int seed, int replicate) {
-    PlannedRun r = planned(id);
+    PlannedRun r = planned_run(id);
     r.seed = seed;
     r.point_json = point;
     r.replicate = replicate;
@@ -789,7 +777,7 @@ TEST(CriticalSpinStats, MeanStandardDeviationErrorAndRangeOfEachPointsDoneReplic
     EXPECT_EQ(cell(q, 1, "critical_spin_mean"), 0.9);
     EXPECT_TRUE(cell(q, 1, "critical_spin_std").is_null());
     EXPECT_TRUE(cell(q, 1, "critical_spin_stderr").is_null());
-    EXPECT_EQ(cell(q, 1, "core_radius"), 0.5); // planned() gives every run core radius 0.5
+    EXPECT_EQ(cell(q, 1, "core_radius"), 0.5); // planned_run() gives every run core radius 0.5
     // the per-run view carries the qualifiers
     const QueryResult runs = db.critical_spins("s");
     for (std::size_t k = 0; k < runs.rows.size(); ++k)
@@ -1106,9 +1094,9 @@ void populate(const std::string& path) {
     Database db(path);
     db.set_clock([] { return 1.0e9; }); // 2001: every lease has long expired
     db.add_sweep("core_size", R"({"grid": "..."})",
-                 {planned("a", 0.5, 0.01), planned("b", 0.5, 0.05), planned("c", 0.7, 0.01),
-                  planned("d", 0.9, 0.01)});
-    db.add_sweep("core_strength", "{}", {planned("a", 0.5, 0.01), planned("e", 0.5, 0.3)});
+                 {planned_run("a", 0.5, 0.01), planned_run("b", 0.5, 0.05), planned_run("c", 0.7, 0.01),
+                  planned_run("d", 0.9, 0.01)});
+    db.add_sweep("core_strength", "{}", {planned_run("a", 0.5, 0.01), planned_run("e", 0.5, 0.3)});
     for (const std::string id : {"a", "b"}) {
         ASSERT_EQ(db.claim_run("core_size", "w", 60, 3)->run_id, id);
         db.finish_run(id, "w", result_of(id, 0.3), holds_of(5));

@@ -2,6 +2,7 @@
 // recorded result.json, Database::holds the per-hold time series in hold order with every
 // column as stored; unknown runs give nothing.
 #include "db/database.hpp"
+#include "tests/db_support.hpp"
 #include "tests/support.hpp"
 
 #include <gtest/gtest.h>
@@ -18,25 +19,13 @@ namespace {
 namespace fs = std::filesystem;
 using nlohmann::json;
 
+using rubble::test::planned_run;
 using rubble::test::TempDir;
-
-PlannedRun planned(const std::string& id) {
-    PlannedRun r;
-    r.run_id = id;
-    r.scene_json = json{{"id", id}}.dump();
-    r.run_dir = "runs/" + id;
-    r.core_radius = 0.5;
-    r.shell_cohesion = 0.1;
-    r.interface_cohesion = 0.05;
-    r.core_cohesion = 0.01;
-    r.particles = 200;
-    return r;
-}
 
 TEST(DatabaseRead, ResultAndHoldsComeBackAsRecorded) {
     TempDir tmp;
     Database db((tmp.dir / "r.db").string());
-    db.add_sweep("s", R"({"name":"s"})", {planned("a"), planned("b")});
+    db.add_sweep("s", R"({"name":"s"})", {planned_run("a", 0.5, 0.01, 200), planned_run("b", 0.5, 0.01, 200)});
     ASSERT_TRUE(db.claim_run("s", "w", 60, 3).has_value());
     const json result = {
         {"status", "completed"},        {"run_id", "a"},     {"critical_spin", 1.25},

@@ -6,6 +6,7 @@
 #include <cstdint>
 #include <functional>
 #include <memory>
+#include <string>
 #include <vector>
 
 namespace rubble {
@@ -31,6 +32,10 @@ double median(std::vector<double> v);
 
 /// CPU time of the whole process so far [s] (every thread): the benches' CPU figure.
 double process_cpu_seconds();
+
+/// The first line of /proc/loadavg, "unknown" if it cannot be read: printed at a bench's
+/// start and end, since other work on the machine skews wall times.
+std::string load_average();
 
 /// Adds the `bench` subcommands; `bind` attaches each leaf's action.
 void register_bench_commands(CLI::App& app,

@@ -22,7 +22,6 @@
 #include <cstdio>
 #include <ctime>
 #include <filesystem>
-#include <fstream>
 #include <map>
 #include <set>
 #include <sstream>
@@ -241,13 +240,6 @@ struct Row {
     double err_spin = NAN, err_rel = NAN, err_domega = NAN, err_eps = NAN, speedup = NAN;
     bool pareto = false;
 };
-
-std::string load_average() {
-    std::ifstream f("/proc/loadavg");
-    std::string line;
-    std::getline(f, line);
-    return line;
-}
 
 int bench_accuracy(const AccuracyOptions& o) {
     if (!o.worker.empty()) return run_worker(o.worker);

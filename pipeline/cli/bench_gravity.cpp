@@ -14,7 +14,6 @@
 #include <cmath>
 #include <cstdio>
 #include <ctime>
-#include <fstream>
 #include <string>
 #include <vector>
 
@@ -34,14 +33,6 @@ struct GravityBenchOptions {
     double budget = 3.0;               ///< seconds of timed calls per measurement
     int rounds = 3;                    ///< interleaved rounds of direct and tree calls
 };
-
-/// The first line of /proc/loadavg (other work on the machine skews wall times).
-std::string load_average() {
-    std::ifstream f("/proc/loadavg");
-    std::string line;
-    std::getline(f, line);
-    return line.empty() ? "unknown" : line;
-}
 
 /// n points uniform in the unit ball (rejection from the cube), equal masses summing to
 /// the mass of the unit ball at density 1.

@@ -221,7 +221,7 @@ double heap_kinetic(const State& s) {
     return k;
 }
 
-struct Case {
+struct ReposeCase {
     double mu, mu_r;
     std::string frame;
     std::uint64_t seed;
@@ -237,7 +237,7 @@ struct Law {
     Guards guards; ///< the scene's overlap guard
 };
 
-Law make_law(const Scene& sc, const State& cloud, const Case& c) {
+Law make_law(const Scene& sc, const State& cloud, const ReposeCase& c) {
     ContactSettings cs = contact_settings(sc);
     cs.mu = c.mu;
     cs.mu_r = c.mu_r;
@@ -448,7 +448,7 @@ struct SurfaceFit {
 /// in [lo, hi] of the apex's, between the last bin above the window and the first below it;
 /// angle = atan(-dh/dr).
 SurfaceFit fit_surface(const State& s, const ReposeOptions& o, double bin, std::FILE* csv,
-                       const Case& c) {
+                       const ReposeCase& c) {
     const int ns = std::max(1, o.sectors);
     double rmax = 0.0;
     double m = 0.0;
@@ -524,7 +524,7 @@ SurfaceFit fit_surface(const State& s, const ReposeOptions& o, double bin, std::
 
 /// One grain of the mean radius dropped 1 % of its radius above the floor: it must come to
 /// rest in its pocket and stay there.
-int single_grain(const ReposeOptions& o, const GrainPool& pool, const Law& law, const Case& c) {
+int single_grain(const ReposeOptions& o, const GrainPool& pool, const Law& law, const ReposeCase& c) {
     Setup su = build(o, pool, law, c.seed, true, 10.0 * pool.rmax);
     Simulation& sim = *su.sim;
     std::size_t g = 0;
@@ -571,7 +571,7 @@ int bench_repose(const ReposeOptions& o) {
     for (double r : cloud.r) pool.rmean += r;
     pool.rmean /= double(cloud.r.size());
 
-    std::vector<Case> cases;
+    std::vector<ReposeCase> cases;
     const std::vector<double> mus = o.mu.empty() ? std::vector<double>{sc.contact.mu} : o.mu;
     const std::vector<double> murs = o.mu_r.empty() ? std::vector<double>{sc.contact.mu_r} : o.mu_r;
     const std::vector<std::string> frames =
@@ -595,7 +595,7 @@ int bench_repose(const ReposeOptions& o) {
                 law0.p.gamma_n, law0.p.kt_ratio, law0.p.eta_r, sc.contact.limit_basis.c_str(),
                 law0.dt, law0.stable, o.threads);
     if (o.single) {
-        for (const Case& c : cases) single_grain(o, pool, make_law(sc, cloud, c), c);
+        for (const ReposeCase& c : cases) single_grain(o, pool, make_law(sc, cloud, c), c);
         return 0;
     }
     std::FILE* csv = nullptr;
@@ -605,14 +605,14 @@ int bench_repose(const ReposeOptions& o) {
         std::fprintf(csv, "mu,mu_r,frame,seed,sector,r,h,in_window\n");
     }
     struct Row {
-        Case c;
+        ReposeCase c;
         SurfaceFit fit;
         RunLog log;
         double wall_s, cpu_s;
         std::size_t n_floor;
     };
     std::vector<Row> rows;
-    for (const Case& c : cases) {
+    for (const ReposeCase& c : cases) {
         const auto t0 = std::chrono::steady_clock::now();
         const double c0 = process_cpu_seconds();
         const Law law = make_law(sc, cloud, c);

@@ -1,6 +1,7 @@
 #include "pipeline/cli/commands_slurm.hpp"
 
 #include "db/database.hpp"
+#include "pipeline/io/files.hpp"
 #include "pipeline/study/collect.hpp"
 #include "pipeline/study/slurm.hpp"
 
@@ -19,11 +20,9 @@ int collect_and_report(const std::string& db_path, const std::string& sweep, boo
     Database db(db_path);
     if (!sweep.empty() && !db.sweep_spec(sweep))
         throw std::invalid_argument("--sweep: no sweep '" + sweep + "' in " + db_path);
-    char host[256] = {0};
-    ::gethostname(host, sizeof host - 1);
     const CollectReport rep = collect_results(
         db, sweep.empty() ? std::vector<std::string>{} : std::vector<std::string>{sweep},
-        std::string("collect:") + host);
+        "collect:" + host_name());
     for (const auto& p : rep.problems)
         std::fprintf(stderr, "rubble: collect: %s\n", p.c_str());
     if (!quiet)

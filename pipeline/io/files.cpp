@@ -74,6 +74,12 @@ std::string text_hash(const std::string& text) {
     return hex_digest(h.value());
 }
 
+std::string host_name() {
+    char buf[256] = {0};
+    ::gethostname(buf, sizeof buf - 1);
+    return buf;
+}
+
 std::string format_hms(double seconds) {
     if (!std::isfinite(seconds) || seconds < 0) return "--:--:--";
     const long t = long(seconds + 0.5);

@@ -1,5 +1,5 @@
 #pragma once
-/// File helpers for the pipeline: atomic writes, hashing text.
+/// File and process helpers for the pipeline: atomic writes, hashing text, the host name.
 
 #include <string>
 
@@ -24,5 +24,8 @@ std::string format_hms(double seconds);
 int remove_stale_temporaries(const std::string& dir, bool owned);
 /// fsyncs a file or directory by path (best effort for directories).
 void sync_path(const std::string& path);
+/// This machine's host name (gethostname; empty if it fails): leases and collect records
+/// name their holder by it.
+std::string host_name();
 
 }  // namespace rubble

@@ -43,12 +43,6 @@ struct Worker {
     std::chrono::steady_clock::time_point started, last_beat;
 };
 
-std::string host_name() {
-    char buf[256] = {0};
-    ::gethostname(buf, sizeof buf - 1);
-    return buf;
-}
-
 std::string tail_of(const std::string& path, std::size_t lines) {
     std::ifstream in(path);
     std::vector<std::string> all;

@@ -50,12 +50,6 @@ std::string utc_now() {
     return buf;
 }
 
-std::string host_name() {
-    char buf[256] = {0};
-    ::gethostname(buf, sizeof buf - 1);
-    return buf;
-}
-
 /// A directory name from a sweep name: letters, digits, '.', '_' and '-' kept.
 std::string safe_name(const std::string& name) {
     std::string out;
