@@ -552,10 +552,12 @@ TEST(RunSetup, AStepAboveTheStabilityLimitNamesTheSceneKeyAndAStableValue) {
 TEST(RunCommand, UnknownRubbleIsaIsAnErrorNamingTheVariableAndItsValue) {
     const std::string base = fresh_run_dir("run", "rubble_isa");
     fs::create_directories(base);
-    EXPECT_EQ(rubble_exit("demo", base + "/unset"), 0);
+    // a short collapse (the demo's first 0.5 time units, some 2000 steps)
+    EXPECT_EQ(rubble_exit("demo --time 0.5", base + "/unset"), 0);
+    EXPECT_NE(read_file(base + "/unset.out").find("state digest"), std::string::npos);
     // the engine's choice of pair loop reads RUBBLE_ISA at its first force evaluation
     ASSERT_EQ(setenv("RUBBLE_ISA", "avx2", 1), 0);
-    const int status = rubble_exit("demo", base + "/bad");
+    const int status = rubble_exit("demo --time 0.5", base + "/bad");
     unsetenv("RUBBLE_ISA");
     EXPECT_EQ(status, 1);
     const std::string err = read_file(base + "/bad.err");
