@@ -119,8 +119,14 @@ struct ContactBlock {
 /// computation of a value used by one side into a branch, and then does not
 /// if-convert the branch because its floating-point operations "could trap": the loop
 /// would not vectorise. The blend is exact (it moves bits, it computes nothing).
+/// It spells out blend_mask's two lines rather than calling it: with the call (one more
+/// level of inlining) GCC 12 schedules and allocates the AVX-512 pair loop otherwise, the
+/// same bits at 1.02x the step's time (bench/RESULTS.md "Step and scaling", before and after
+/// the reorganisation).
 [[gnu::always_inline]] inline double blend(bool c, double a, double b) {
-    return blend_mask(std::uint64_t(0) - std::uint64_t(c), a, b);
+    const std::uint64_t m = std::uint64_t(0) - std::uint64_t(c);
+    return std::bit_cast<double>((std::bit_cast<std::uint64_t>(a) & m) |
+                                 (std::bit_cast<std::uint64_t>(b) & ~m));
 }
 
 /// A spring (h) carried with the pair into o: turned by NormalRotation(n_prev, n) = (k, c,
