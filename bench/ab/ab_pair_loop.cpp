@@ -66,11 +66,11 @@ void prepare(Input& sd, Simulation& sim, std::vector<double>& f, std::vector<dou
 
 void compare(const char* name, Simulation& sim, int blocks, int calls) {
     // Both sides on the same memory. With a copy each, the sides' data lay on different
-    // physical pages, and at 100 000 grains the same code read 0.89-1.02 (bench/RESULTS.md,
-    // eleventh pass). At spring dt 0 the springs only turn into the current normals, but
-    // their values still move in the last bits every call, so each side reads what the
-    // other left. The time does not depend on it: the law is branch-free, and which pairs
-    // are closed depends on the positions only.
+    // physical pages, and at 100 000 grains the same code read 0.89-1.02 (2026-12-15, the
+    // log at `git show 0bf460c:bench/RESULTS.md`). At spring dt 0 the springs only turn
+    // into the current normals, but their values still move in the last bits every call, so
+    // each side reads what the other left. The time does not depend on it: the law is
+    // branch-free, and which pairs are closed depends on the positions only.
     std::vector<double> f(3 * sim.state.size()), tau(3 * sim.state.size());
     Input shared;
     prepare(shared, sim, f, tau);
