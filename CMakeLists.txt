@@ -191,6 +191,12 @@ add_test(NAME integration_bench_ball
     COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_bench_ball.sh ${CMAKE_BINARY_DIR}/rubble ${CMAKE_SOURCE_DIR})
 set_tests_properties(integration_bench_ball PROPERTIES LABELS integration TIMEOUT 120)
 
+# --- bench/same_code.sh (do two builds run the step's hot loops on the same instructions?)
+# finds this build's objects and tells a changed one from the rest
+add_test(NAME integration_same_code
+    COMMAND ${CMAKE_SOURCE_DIR}/tests/integration_same_code.sh ${CMAKE_SOURCE_DIR} ${CMAKE_BINARY_DIR})
+set_tests_properties(integration_same_code PROPERTIES LABELS integration TIMEOUT 120)
+
 # --- bench/ab_pair_loop (two revisions' pair loops in one process) keeps compiling and runs.
 # An optimisation tool, not part of the product's suite: registered only with
 # -DRUBBLE_BENCH_TOOL_TESTS=ON (about 2-4 minutes: it builds two pair loops).
