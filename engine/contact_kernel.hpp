@@ -153,9 +153,12 @@ template <bool kTangent>
 
 #if defined(__AVX512F__)
 // GCC 12 warns that the intrinsics' undefined pass-through operand "may be used
-// uninitialized" (a false positive: the unmasked forms never read it).
+// uninitialized" (a false positive: the unmasked forms never read it). Clang has no such
+// warning (nor the group).
 #pragma GCC diagnostic push
+#if !defined(__clang__)
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 /// Rows r[0..7] of 8 doubles into columns c[0..7] (c[k][l] = r[l][k]).
 [[gnu::always_inline]] inline void transpose8(const __m512d r[8], __m512d c[8]) {
     __m512d t[8], u[8];
@@ -220,14 +223,22 @@ std::size_t stage_packed(const PairSource& src, std::size_t k0, std::size_t coun
 #pragma GCC diagnostic pop
 #endif
 
+/// GCC: no loop vectorisation in this function (its scalar loads and stores are cheaper than
+/// the gathers GCC would make of them). Clang knows no such attribute (the fuzz build).
+#if defined(__clang__)
+#define RUBBLE_NO_TREE_VECTORIZE
+#else
+#define RUBBLE_NO_TREE_VECTORIZE [[gnu::optimize("no-tree-vectorize")]]
+#endif
+
 /// Stages the pairs k0 .. k0 + count into B, read by slot: d = x_i - x_j, the radii, the
 /// relative velocity and (with kSpins) both spins. With packed records (AVX-512 copy)
 /// stage_packed() takes eight pairs at a time; otherwise, and for the last pairs, scalar
 /// loads and stores (on the processor measured, AMD Zen 5, cheaper than vector gathers:
 /// bench/RESULTS.md).
 template <bool kSpins>
-[[gnu::optimize("no-tree-vectorize")]] void stage_pairs(const PairSource& src, std::size_t k0,
-                                                        std::size_t count, ContactBlock& B) {
+RUBBLE_NO_TREE_VECTORIZE void stage_pairs(const PairSource& src, std::size_t k0,
+                                          std::size_t count, ContactBlock& B) {
     std::size_t b0 = 0;
 #if defined(__AVX512F__)
     if (src.pack)

@@ -92,7 +92,9 @@ KickSums kick_scalar(const KickArgs& a, std::size_t lo, std::size_t hi) {
 // GCC 12 warns that the intrinsics' undefined pass-through operand "may be used
 // uninitialized", or is (the reductions': false positives, the unmasked forms never read it).
 #pragma GCC diagnostic push
+#if !defined(__clang__) // clang has no -Wmaybe-uninitialized
 #pragma GCC diagnostic ignored "-Wmaybe-uninitialized"
+#endif
 #pragma GCC diagnostic ignored "-Wuninitialized"
 
 /// Lane indices of the two-source permutes that sort eight grains' 24 values (x0 y0 z0 x1

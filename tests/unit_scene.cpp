@@ -304,7 +304,7 @@ Scene every_value_changed() {
     s.stop.holds_after_failure = 12;
     s.failure = {0.25, 0.2};
     s.grains = {1.2, 0.6};
-    s.contact = {0.001, 0.3, 0.4, 0.5, 0.2, 0.25, 30.0};
+    s.contact = {{0.001, 0.3, 0.4, 0.5, 0.2, 0.25}, 30.0}; // ContactMaterial, friction_angle
     s.gravity = {"direct", "corotating", 0.6, 5, 0.002, 0.7, 1e-3, 0.05};
     s.time = {40.0, 0.1};
     s.escape.removal_radius = 4.0;
