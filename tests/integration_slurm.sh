@@ -110,6 +110,8 @@ freeze_long() {
     [ -n "$long_pid" ] && kill -STOP "$long_pid" 2> /dev/null
 }
 (
+    # a run left frozen by a failure below would hang the test until its 420 s wait
+    trap '[ -z "$long_pid" ] || kill -CONT "$long_pid" 2> /dev/null || true' EXIT
     POLL=0.05 wait_until 120 "the time-limited run's first checkpoint" freeze_long
     say "froze the time-limited run (pid $long_pid) until the USR1"
     POLL=0.25 wait_until 120 "the USR1 before the time limit" \
@@ -245,6 +247,8 @@ say "demo on Slurm: critical spins and digests equal the local ones"
 
 # 3: the long run, requeued before its time limit
 wait_until 420 "the time-limited run" job_gone "$long_job"
+wait "$limit_raiser" || fail "freezing the time-limited run or raising its limit failed (above)"
+limit_raiser=
 grep "slurm task" "$long_dir/run.log"
 grep -q "checkpointed before the time limit; requeueing" "$long_dir/run.log" ||
     fail "the time-limited run was never requeued on the time-limit signal"

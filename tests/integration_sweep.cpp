@@ -52,7 +52,7 @@ using test::run;
 using test::spawn;
 using test::wait_for;
 
-using test::host_name;
+using rubble::host_name; // the lease holder's name, as the runner writes it
 using test::kBinary;
 using test::kFastBase;
 using test::longer_base;

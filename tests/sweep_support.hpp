@@ -3,6 +3,7 @@
 /// test, sweep specs and runner command lines, and the runs table as the database holds it.
 
 #include "db/database.hpp"
+#include "pipeline/io/files.hpp"
 #include "pipeline/study/sweep.hpp"
 #include "tests/process.hpp"
 #include "tests/support.hpp"
@@ -10,8 +11,6 @@
 #include <gtest/gtest.h>
 #include <sqlite3.h>
 #include <nlohmann/json.hpp>
-
-#include <unistd.h>
 
 #include <cstdint>
 #include <filesystem>
@@ -129,12 +128,6 @@ inline std::map<std::string, RunRow> runs_table(const std::string& db_path) {
 inline std::int64_t scalar(const std::string& db_path, const std::string& sql) {
     Database db(db_path);
     return db.query(sql).rows.at(0).at(0).get<std::int64_t>();
-}
-
-inline std::string host_name() {
-    char buf[256] = {0};
-    ::gethostname(buf, sizeof buf - 1);
-    return buf;
 }
 
 /// Every result and hold of a database, one line each, for comparing two sweeps.

@@ -25,7 +25,8 @@ using rubble::test::TempDir;
 TEST(DatabaseRead, ResultAndHoldsComeBackAsRecorded) {
     TempDir tmp;
     Database db((tmp.dir / "r.db").string());
-    db.add_sweep("s", R"({"name":"s"})", {planned_run("a", 0.5, 0.01, 200), planned_run("b", 0.5, 0.01, 200)});
+    db.add_sweep("s", R"({"name":"s"})",
+                 {planned_run("a", 0.5, 0.01, 200), planned_run("b", 0.5, 0.01, 200)});
     ASSERT_TRUE(db.claim_run("s", "w", 60, 3).has_value());
     const json result = {
         {"status", "completed"},        {"run_id", "a"},     {"critical_spin", 1.25},

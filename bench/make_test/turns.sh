@@ -15,6 +15,7 @@ src=$(git -C "$(dirname "$0")" rev-parse --show-toplevel)
 mkdir -p "$work"
 for rev in "$a" "$b"; do
     [ -d "$work/$rev" ] || git clone -q "$src" "$work/$rev"
+    git -C "$work/$rev" fetch -q origin # a clone left by an earlier run may predate REV
     git -C "$work/$rev" checkout -q "$rev"
 done
 printf '%-12s %5s %6s %10s %s\n' revision round status "wall [s]" "tests [s]"

@@ -5,7 +5,6 @@
 #include "pipeline/study/collect.hpp"
 #include "pipeline/study/slurm.hpp"
 
-#include <unistd.h>
 
 #include <cstdio>
 #include <cstdlib>
